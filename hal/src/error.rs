@@ -1,0 +1,83 @@
+//! Error handling in the embedded-hal style: one [`ErrorType`] supertrait whose error has a
+//! [`kind()`](Error::kind). All backends in this crate use the concrete [`HalError`].
+
+use std::time::Duration;
+
+/// What went wrong, coarsely, so callers can react without matching on backend details.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum ErrorKind {
+    /// No frame / no complete tick arrived within the timeout.
+    Timeout,
+    /// The link is gone (interface down, serial port closed, peer hung up).
+    Disconnected,
+    /// A frame or line that does not decode (unknown ID, wrong DLC, bad SLCAN line).
+    Malformed,
+    /// The request is not allowed in the current state (e.g. enable while disarmed).
+    NotArmed,
+    /// Bad argument or configuration (bad interface string, bad bitrate, ...).
+    InvalidInput,
+    /// An operating-system I/O error.
+    Io,
+    /// Anything else.
+    Other,
+}
+
+/// A HAL error: anything with a [`kind`](Error::kind).
+pub trait Error: std::error::Error + Send + Sync + 'static {
+    fn kind(&self) -> ErrorKind;
+}
+
+/// Names the error type of a backend.
+pub trait ErrorType {
+    type Error: Error;
+}
+
+impl<T: ErrorType + ?Sized> ErrorType for &mut T {
+    type Error = T::Error;
+}
+
+/// The concrete error every backend in this crate returns.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum HalError {
+    #[error("timed out after {0:?} waiting for data (is the I/O node or emulator running?)")]
+    Timeout(Duration),
+    #[error("link lost: {0}")]
+    Disconnected(String),
+    #[error("malformed frame: {0}")]
+    Malformed(String),
+    #[error("drive enable refused: the backend is not armed (pass --arm to move the axes)")]
+    NotArmed,
+    #[error("invalid input: {0}")]
+    InvalidInput(String),
+    #[error("I/O error on {context}: {source}")]
+    Io {
+        context: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    Other(String),
+}
+
+impl HalError {
+    /// Wrap an `std::io::Error` with a short description of what was being done.
+    pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
+        HalError::Io { context: context.into(), source }
+    }
+}
+
+impl Error for HalError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            HalError::Timeout(_) => ErrorKind::Timeout,
+            HalError::Disconnected(_) => ErrorKind::Disconnected,
+            HalError::Malformed(_) => ErrorKind::Malformed,
+            HalError::NotArmed => ErrorKind::NotArmed,
+            HalError::InvalidInput(_) => ErrorKind::InvalidInput,
+            HalError::Io { .. } => ErrorKind::Io,
+            HalError::Other(_) => ErrorKind::Other,
+        }
+    }
+}

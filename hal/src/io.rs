@@ -1,0 +1,45 @@
+//! The raw-frame layer every backend implements.
+
+use std::time::{Duration, SystemTime};
+
+use crate::error::ErrorType;
+use crate::frame::CanFrame;
+
+/// A received frame with the receive time, where the backend knows it (kernel timestamp on
+/// SocketCAN, adapter or host time on SLCAN).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RxFrame {
+    pub frame: CanFrame,
+    pub timestamp: Option<SystemTime>,
+}
+
+/// Send and receive raw CAN frames.
+pub trait FrameIo: ErrorType {
+    /// Queue one frame for transmission.
+    fn send(&mut self, frame: &CanFrame) -> Result<(), Self::Error>;
+
+    /// Wait at most `timeout` for the next frame; `Ok(None)` when none came in time.
+    fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, Self::Error>;
+}
+
+impl<T: FrameIo + ?Sized> FrameIo for &mut T {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), Self::Error> {
+        T::send(self, frame)
+    }
+    fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, Self::Error> {
+        T::recv(self, timeout)
+    }
+}
+
+impl<T: ErrorType + ?Sized> ErrorType for Box<T> {
+    type Error = T::Error;
+}
+
+impl<T: FrameIo + ?Sized> FrameIo for Box<T> {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), Self::Error> {
+        T::send(self, frame)
+    }
+    fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, Self::Error> {
+        T::recv(self, timeout)
+    }
+}

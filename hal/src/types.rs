@@ -1,0 +1,201 @@
+//! The physical-unit HAL trait the tuner runs against.
+
+use std::time::{Duration, SystemTime};
+
+use crate::error::ErrorType;
+
+/// Controller rate, Hz (MODEL.md §1).
+pub const FS_HZ: f64 = 512.0;
+/// Controller period, s.
+pub const TS_S: f64 = 1.0 / FS_HZ;
+
+/// One of the two pedestal axes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Axis {
+    Az,
+    El,
+}
+
+impl Axis {
+    pub const ALL: [Axis; 2] = [Axis::Az, Axis::El];
+
+    /// 0 for azimuth, 1 for elevation.
+    pub fn index(self) -> usize {
+        match self {
+            Axis::Az => 0,
+            Axis::El => 1,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Axis::Az => "az",
+            Axis::El => "el",
+        }
+    }
+}
+
+impl std::fmt::Display for Axis {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Axis {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.to_ascii_lowercase().as_str() {
+            "az" | "azimuth" => Ok(Axis::Az),
+            "el" | "elevation" => Ok(Axis::El),
+            other => Err(format!("unknown axis {other:?} (expected az or el)")),
+        }
+    }
+}
+
+/// One axis' sensor readings at one tick, in physical units.
+///
+/// `gyro_fine_rad_s` is the fine A/D channel already divided by its gain of 4, so both gyro
+/// fields estimate the same inertial rate (MODEL.md §5).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AxisSample {
+    pub gyro_fine_rad_s: f64,
+    pub gyro_coarse_rad_s: f64,
+    /// Resolver angle relative to the deck, in [0, 2π).
+    pub resolver_rad: f64,
+}
+
+/// Both axes' readings of one 512 Hz tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickSample {
+    /// The I/O node's tick counter (wraps at 65536).
+    pub tick: u16,
+    pub az: AxisSample,
+    pub el: AxisSample,
+    /// Receive time of the tick's last frame, where the backend knows it.
+    pub rx_time: Option<SystemTime>,
+}
+
+impl TickSample {
+    pub fn axis(&self, axis: Axis) -> &AxisSample {
+        match axis {
+            Axis::Az => &self.az,
+            Axis::El => &self.el,
+        }
+    }
+}
+
+/// One axis' phase current references (commutated), in volts over the ±10 V D/A range.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PhaseRefs {
+    pub i_r_ref_volts: f64,
+    pub i_s_ref_volts: f64,
+    /// Drive enable (flag bit 0 in the command frame).
+    pub enable: bool,
+}
+
+impl PhaseRefs {
+    /// Zero current, drive disabled.
+    pub const ZERO: PhaseRefs = PhaseRefs { i_r_ref_volts: 0.0, i_s_ref_volts: 0.0, enable: false };
+}
+
+/// The I/O node's last status frame, decoded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct NodeStatus {
+    /// 0 idle (drive disabled), 1 running (drive enabled), 2 fault.
+    pub state: u8,
+    pub fault_watchdog: bool,
+    pub fault_end_stop: bool,
+    pub fault_overrun: bool,
+    pub fault_cmd_rejected: bool,
+    pub overrun_count: u16,
+    pub rejected_count: u16,
+    pub watchdog_count: u16,
+}
+
+/// Counters kept by the gateway below the algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct HalStats {
+    /// References outside ±10 V that were clamped before sending.
+    pub clamped_refs: u64,
+    /// Non-finite references replaced by zero before sending.
+    pub non_finite_refs: u64,
+    /// Frames received that did not decode (unknown ID, wrong DLC).
+    pub malformed_frames: u64,
+    /// Ticks abandoned because one axis' sensor frame never arrived.
+    pub incomplete_ticks: u64,
+    pub frames_sent: u64,
+    pub frames_received: u64,
+}
+
+/// Read gyro + resolver samples, write current references.
+///
+/// Implementations must clamp references to ±10 V, refuse `enable` until [`arm`](Hal::arm)
+/// where the backend drives hardware, and leave zero current with enable cleared when dropped.
+pub trait Hal: ErrorType {
+    /// Block until the next complete tick (both axes' sensor frames) or `timeout`
+    /// (error of kind `Timeout`).
+    fn read_tick(&mut self, timeout: Duration) -> Result<TickSample, Self::Error>;
+
+    /// Send one axis' phase references answering `tick`.
+    fn write_axis(&mut self, tick: u16, axis: Axis, refs: PhaseRefs) -> Result<(), Self::Error>;
+
+    /// Allow drive enable (hardware backends refuse enable until armed).
+    fn arm(&mut self) -> Result<(), Self::Error>;
+
+    /// Forbid drive enable and send zero references with enable cleared on both axes.
+    fn disarm(&mut self) -> Result<(), Self::Error>;
+
+    /// The I/O node's last status frame, if one has been received.
+    fn node_status(&self) -> Option<NodeStatus>;
+
+    /// The gateway's own counters.
+    fn stats(&self) -> HalStats;
+
+    /// Zero references with enable cleared on both axes (provided).
+    fn write_zero(&mut self, tick: u16) -> Result<(), Self::Error> {
+        self.write_axis(tick, Axis::Az, PhaseRefs::ZERO)?;
+        self.write_axis(tick, Axis::El, PhaseRefs::ZERO)
+    }
+}
+
+impl<T: Hal + ?Sized> Hal for &mut T {
+    fn read_tick(&mut self, timeout: Duration) -> Result<TickSample, Self::Error> {
+        T::read_tick(self, timeout)
+    }
+    fn write_axis(&mut self, tick: u16, axis: Axis, refs: PhaseRefs) -> Result<(), Self::Error> {
+        T::write_axis(self, tick, axis, refs)
+    }
+    fn arm(&mut self) -> Result<(), Self::Error> {
+        T::arm(self)
+    }
+    fn disarm(&mut self) -> Result<(), Self::Error> {
+        T::disarm(self)
+    }
+    fn node_status(&self) -> Option<NodeStatus> {
+        T::node_status(self)
+    }
+    fn stats(&self) -> HalStats {
+        T::stats(self)
+    }
+}
+
+impl<T: Hal + ?Sized> Hal for Box<T> {
+    fn read_tick(&mut self, timeout: Duration) -> Result<TickSample, Self::Error> {
+        T::read_tick(self, timeout)
+    }
+    fn write_axis(&mut self, tick: u16, axis: Axis, refs: PhaseRefs) -> Result<(), Self::Error> {
+        T::write_axis(self, tick, axis, refs)
+    }
+    fn arm(&mut self) -> Result<(), Self::Error> {
+        T::arm(self)
+    }
+    fn disarm(&mut self) -> Result<(), Self::Error> {
+        T::disarm(self)
+    }
+    fn node_status(&self) -> Option<NodeStatus> {
+        T::node_status(self)
+    }
+    fn stats(&self) -> HalStats {
+        T::stats(self)
+    }
+}

@@ -1,0 +1,1 @@
+//! tuner (to be written)

@@ -1,0 +1,1 @@
+//! vcan-sim (to be written)
