@@ -1,0 +1,434 @@
+//! The gateway over the in-process loopback, against a scripted peer playing the I/O node:
+//! tick assembly, incomplete ticks, timeouts, clamping, arming, zero on drop, malformed frames.
+
+use std::thread;
+use std::time::{Duration, Instant};
+
+use hal::gateway::{Gateway, GatewayConfig};
+use hal::loopback::{self, LoopbackIo};
+use hal::protocol::{
+    self, CommandFrame, GYRO_COARSE_RAD_S_PER_COUNT, GYRO_FINE_RAD_S_PER_COUNT, Message,
+    RESOLVER_RAD_PER_COUNT, SensorFrame, StatsFrame,
+};
+use hal::{Axis, AxisSample, CanFrame, Error, ErrorKind, FrameIo, Hal, NodeStatus, PhaseRefs};
+use proptest::prelude::*;
+
+const SHORT: Duration = Duration::from_millis(50);
+
+fn setup(require_arm: bool) -> (Gateway<LoopbackIo>, LoopbackIo) {
+    let (ours, peer) = loopback::pair(256);
+    (Gateway::new(ours, GatewayConfig { require_arm }), peer)
+}
+
+fn sample(axis: Axis, tick: u16) -> AxisSample {
+    let k = f64::from(tick) + if axis == Axis::El { 0.5 } else { 0.0 };
+    AxisSample {
+        gyro_fine_rad_s: 0.001 * k,
+        gyro_coarse_rad_s: -0.01 * k,
+        resolver_rad: 0.1 * k,
+    }
+}
+
+fn send(peer: &mut LoopbackIo, msg: Message) {
+    peer.send(&protocol::encode(&msg)).expect("peer send");
+}
+
+fn send_sensor(peer: &mut LoopbackIo, axis: Axis, tick: u16) {
+    send(
+        peer,
+        Message::Sensor(SensorFrame::from_sample(axis, tick, &sample(axis, tick))),
+    );
+}
+
+fn recv_command(peer: &mut LoopbackIo) -> CommandFrame {
+    let rx = peer
+        .recv(SHORT)
+        .expect("peer recv")
+        .expect("a command frame");
+    match protocol::decode(&rx.frame) {
+        Ok(Message::Command(c)) => c,
+        other => panic!("expected a command frame, got {other:?}"),
+    }
+}
+
+fn assert_sample_close(got: &AxisSample, want: &AxisSample) {
+    // Quantisation ≤ ½ LSB of the DBC factors (docs/protocol.dbc).
+    assert!((got.gyro_fine_rad_s - want.gyro_fine_rad_s).abs() <= GYRO_FINE_RAD_S_PER_COUNT / 2.0);
+    assert!(
+        (got.gyro_coarse_rad_s - want.gyro_coarse_rad_s).abs() <= GYRO_COARSE_RAD_S_PER_COUNT / 2.0
+    );
+    assert!((got.resolver_rad - want.resolver_rad).abs() <= RESOLVER_RAD_PER_COUNT / 2.0 + 1e-12);
+}
+
+#[test]
+fn assembles_both_axes_of_a_tick_in_either_order() {
+    let (mut gw, mut peer) = setup(false);
+    send_sensor(&mut peer, Axis::Az, 5);
+    send_sensor(&mut peer, Axis::El, 5);
+    send_sensor(&mut peer, Axis::El, 6);
+    send_sensor(&mut peer, Axis::Az, 6);
+    for tick in [5, 6] {
+        let t = gw.read_tick(SHORT).expect("complete tick");
+        assert_eq!(t.tick, tick);
+        assert_sample_close(&t.az, &sample(Axis::Az, tick));
+        assert_sample_close(&t.el, &sample(Axis::El, tick));
+        assert!(t.rx_time.is_some());
+    }
+    let stats = gw.stats();
+    assert_eq!(
+        (
+            stats.frames_received,
+            stats.incomplete_ticks,
+            stats.malformed_frames
+        ),
+        (4, 0, 0)
+    );
+    assert_eq!(gw.last_tick(), Some(6));
+}
+
+#[test]
+fn a_newer_tick_drops_the_incomplete_older_one() {
+    let (mut gw, mut peer) = setup(false);
+    send_sensor(&mut peer, Axis::Az, 100); // EL of tick 100 never comes
+    send_sensor(&mut peer, Axis::El, 101);
+    send_sensor(&mut peer, Axis::Az, 101);
+    let t = gw.read_tick(SHORT).expect("tick 101");
+    assert_eq!(t.tick, 101);
+    assert_eq!(gw.stats().incomplete_ticks, 1);
+
+    // Across the u16 wrap: 65535 (AZ only) then 0 complete.
+    send_sensor(&mut peer, Axis::Az, 65535);
+    send_sensor(&mut peer, Axis::Az, 0);
+    send_sensor(&mut peer, Axis::El, 0);
+    assert_eq!(gw.read_tick(SHORT).expect("tick 0").tick, 0);
+    assert_eq!(gw.stats().incomplete_ticks, 2);
+}
+
+#[test]
+fn stale_duplicates_are_discarded_but_a_counter_restart_is_followed() {
+    let (mut gw, mut peer) = setup(false);
+    send_sensor(&mut peer, Axis::Az, 10);
+    send_sensor(&mut peer, Axis::El, 10);
+    assert_eq!(gw.read_tick(SHORT).expect("tick 10").tick, 10);
+    // A duplicate of tick 10 and a straggler of tick 9 must not start a new tick.
+    send_sensor(&mut peer, Axis::Az, 10);
+    send_sensor(&mut peer, Axis::El, 9);
+    send_sensor(&mut peer, Axis::El, 11);
+    send_sensor(&mut peer, Axis::Az, 11);
+    assert_eq!(gw.read_tick(SHORT).expect("tick 11").tick, 11);
+    assert_eq!(gw.stats().incomplete_ticks, 0);
+    // The I/O node restarts: its counter jumps far back, to 0; that is followed at once.
+    gw_read_after_restart(&mut gw, &mut peer);
+}
+
+fn gw_read_after_restart(gw: &mut Gateway<LoopbackIo>, peer: &mut LoopbackIo) {
+    let t0 = 40_000u16;
+    send_sensor(peer, Axis::Az, t0);
+    send_sensor(peer, Axis::El, t0);
+    assert_eq!(gw.read_tick(SHORT).expect("jump forward").tick, t0);
+    send_sensor(peer, Axis::Az, 0);
+    send_sensor(peer, Axis::El, 0);
+    assert_eq!(gw.read_tick(SHORT).expect("restart at 0").tick, 0);
+}
+
+#[test]
+fn timeout_without_frames_and_with_only_half_a_tick() {
+    let (mut gw, mut peer) = setup(false);
+    let timeout = Duration::from_millis(40);
+    let start = Instant::now();
+    let err = gw.read_tick(timeout).expect_err("nothing sent");
+    let waited = start.elapsed();
+    assert_eq!(err.kind(), ErrorKind::Timeout);
+    assert!(
+        waited >= timeout && waited < timeout + Duration::from_millis(300),
+        "{waited:?}"
+    );
+
+    send_sensor(&mut peer, Axis::El, 3);
+    assert_eq!(
+        gw.read_tick(timeout).map(|t| t.tick).map_err(|e| e.kind()),
+        Err(ErrorKind::Timeout)
+    );
+    // The half tick is still being assembled: its other half completes it later.
+    send_sensor(&mut peer, Axis::Az, 3);
+    assert_eq!(gw.read_tick(timeout).expect("completed").tick, 3);
+}
+
+#[test]
+fn a_zero_timeout_polls_the_frames_already_queued() {
+    let (mut gw, mut peer) = setup(false);
+    assert_eq!(
+        gw.read_tick(Duration::ZERO)
+            .map(|_| ())
+            .map_err(|e| e.kind()),
+        Err(ErrorKind::Timeout)
+    );
+    send(&mut peer, Message::Status(NodeStatus::default()));
+    send_sensor(&mut peer, Axis::Az, 12);
+    send_sensor(&mut peer, Axis::El, 12);
+    assert_eq!(gw.read_tick(Duration::ZERO).expect("queued tick").tick, 12);
+}
+
+#[test]
+fn the_deadline_holds_while_other_frames_keep_arriving() {
+    let (mut gw, mut peer) = setup(false);
+    let stop = Instant::now() + Duration::from_millis(400);
+    let talker = thread::spawn(move || {
+        // NODE_STATUS every millisecond, never a sensor frame.
+        while Instant::now() < stop {
+            if peer
+                .send(&protocol::encode(&Message::Status(NodeStatus::default())))
+                .is_err()
+            {
+                break;
+            }
+            thread::sleep(Duration::from_millis(1));
+        }
+        peer
+    });
+    let timeout = Duration::from_millis(60);
+    let start = Instant::now();
+    let err = gw.read_tick(timeout).expect_err("no sensor frames");
+    let waited = start.elapsed();
+    assert_eq!(err.kind(), ErrorKind::Timeout);
+    assert!(
+        waited >= timeout && waited < timeout + Duration::from_millis(300),
+        "{waited:?}"
+    );
+    assert!(gw.stats().frames_received > 5);
+    assert_eq!(gw.node_status(), Some(NodeStatus::default()));
+    let _peer = talker.join().expect("talker thread");
+}
+
+#[test]
+fn status_stats_and_foreign_commands_are_handled_and_malformed_frames_counted() {
+    let (mut gw, mut peer) = setup(false);
+    let status = NodeStatus {
+        state: 2,
+        fault_watchdog: true,
+        watchdog_count: 4,
+        ..Default::default()
+    };
+    let stats = StatsFrame {
+        sensor_drops: 3,
+        garbage_bytes: 9,
+        lockstep_timeouts: 1,
+        commands_received: 77,
+    };
+    send(&mut peer, Message::Status(status));
+    send(&mut peer, Message::Stats(stats));
+    // Another controller's command on the bus: ignored, not malformed.
+    let (cmd, _) = CommandFrame::from_refs(Axis::Az, 1, &PhaseRefs::ZERO, 0);
+    send(&mut peer, Message::Command(cmd));
+    peer.send(&CanFrame::new(0x555, &[1, 2, 3, 4, 5, 6, 7, 8]).expect("frame"))
+        .expect("send");
+    peer.send(&CanFrame::new(protocol::ID_SENS_AZ, &[0; 4]).expect("frame"))
+        .expect("send");
+    peer.send(&CanFrame::new(protocol::ID_NODE_STATUS, &[]).expect("frame"))
+        .expect("send");
+    send_sensor(&mut peer, Axis::Az, 8);
+    send_sensor(&mut peer, Axis::El, 8);
+    let t = gw.read_tick(SHORT).expect("malformed frames are not fatal");
+    assert_eq!(t.tick, 8);
+    assert_eq!(gw.node_status(), Some(status));
+    assert_eq!(gw.node_stats(), Some(stats));
+    let s = gw.stats();
+    assert_eq!(
+        (s.malformed_frames, s.frames_received, s.incomplete_ticks),
+        (3, 8, 0)
+    );
+}
+
+#[test]
+fn disconnected_peer_is_an_error_of_kind_disconnected() {
+    let (mut gw, peer) = setup(false);
+    drop(peer);
+    assert_eq!(
+        gw.read_tick(SHORT).map(|_| ()).map_err(|e| e.kind()),
+        Err(ErrorKind::Disconnected)
+    );
+    // Dropping the gateway now must not panic even though zeroing cannot be delivered.
+    drop(gw);
+}
+
+#[test]
+fn commands_carry_tick_refs_enable_and_a_per_axis_alive_counter() {
+    let (mut gw, mut peer) = setup(false);
+    let refs = PhaseRefs {
+        i_r_ref_volts: 1.25,
+        i_s_ref_volts: -2.5,
+        enable: true,
+    };
+    for k in 0..3u16 {
+        gw.write_axis(20 + k, Axis::Az, refs).expect("write az");
+    }
+    gw.write_axis(20, Axis::El, refs).expect("write el");
+    for k in 0..3u16 {
+        let c = recv_command(&mut peer);
+        assert_eq!(
+            (c.axis, c.tick, c.alive, c.enable),
+            (Axis::Az, 20 + k, k as u8, true)
+        );
+        // 1.25 V = 4096 and −2.5 V = −8192 counts of 10/32768 V: exact.
+        assert_eq!(
+            (c.to_refs().i_r_ref_volts, c.to_refs().i_s_ref_volts),
+            (1.25, -2.5)
+        );
+    }
+    let c = recv_command(&mut peer);
+    assert_eq!((c.axis, c.alive), (Axis::El, 0));
+    assert_eq!(gw.stats().frames_sent, 4);
+}
+
+#[test]
+fn out_of_range_and_non_finite_refs_are_clamped_or_zeroed_and_counted() {
+    let (mut gw, mut peer) = setup(false);
+    let refs = PhaseRefs {
+        i_r_ref_volts: 37.0,
+        i_s_ref_volts: f64::NAN,
+        enable: true,
+    };
+    gw.write_axis(1, Axis::El, refs).expect("write");
+    let c = recv_command(&mut peer);
+    assert_eq!((c.i_r_ref_raw, c.i_s_ref_raw), (i16::MAX, 0));
+    let refs = PhaseRefs {
+        i_r_ref_volts: f64::NEG_INFINITY,
+        i_s_ref_volts: -10.5,
+        enable: true,
+    };
+    gw.write_axis(2, Axis::Az, refs).expect("write");
+    let c = recv_command(&mut peer);
+    assert_eq!((c.i_r_ref_raw, c.i_s_ref_raw), (0, i16::MIN));
+    let s = gw.stats();
+    assert_eq!((s.clamped_refs, s.non_finite_refs), (2, 2));
+}
+
+#[test]
+fn enable_is_refused_until_armed_and_zero_is_sent_instead() {
+    let (mut gw, mut peer) = setup(true);
+    assert!(!gw.is_armed());
+    let refs = PhaseRefs {
+        i_r_ref_volts: 3.0,
+        i_s_ref_volts: -3.0,
+        enable: true,
+    };
+    let err = gw.write_axis(7, Axis::Az, refs).expect_err("not armed");
+    assert_eq!(err.kind(), ErrorKind::NotArmed);
+    let c = recv_command(&mut peer);
+    assert_eq!(
+        (c.tick, c.i_r_ref_raw, c.i_s_ref_raw, c.enable),
+        (7, 0, 0, false)
+    );
+
+    // Disabled references are fine while disarmed (zero current anyway).
+    let off = PhaseRefs {
+        enable: false,
+        ..refs
+    };
+    gw.write_axis(8, Axis::Az, off)
+        .expect("enable cleared is allowed");
+    assert!(!recv_command(&mut peer).enable);
+
+    gw.arm().expect("arm");
+    gw.write_axis(9, Axis::Az, refs).expect("armed");
+    let c = recv_command(&mut peer);
+    assert!(c.enable);
+    assert!((c.to_refs().i_r_ref_volts - 3.0).abs() <= protocol::VOLTS_PER_COUNT / 2.0);
+
+    gw.disarm().expect("disarm");
+    let zeros = [recv_command(&mut peer), recv_command(&mut peer)];
+    for c in zeros {
+        assert_eq!((c.i_r_ref_raw, c.i_s_ref_raw, c.enable), (0, 0, false));
+    }
+    assert_eq!([zeros[0].axis, zeros[1].axis], [Axis::Az, Axis::El]);
+    assert_eq!(
+        gw.write_axis(10, Axis::El, refs).map_err(|e| e.kind()),
+        Err(ErrorKind::NotArmed)
+    );
+}
+
+#[test]
+fn sim_gateway_does_not_require_arming() {
+    let (mut gw, mut peer) = setup(false);
+    let refs = PhaseRefs {
+        i_r_ref_volts: 0.5,
+        i_s_ref_volts: 0.5,
+        enable: true,
+    };
+    gw.write_axis(0, Axis::Az, refs).expect("sim needs no arm");
+    assert!(recv_command(&mut peer).enable);
+}
+
+#[test]
+fn drop_sends_zero_references_with_enable_cleared_on_both_axes() {
+    let (mut gw, mut peer) = setup(true);
+    gw.arm().expect("arm");
+    send_sensor(&mut peer, Axis::Az, 33);
+    send_sensor(&mut peer, Axis::El, 33);
+    gw.read_tick(SHORT).expect("tick");
+    let refs = PhaseRefs {
+        i_r_ref_volts: 5.0,
+        i_s_ref_volts: -5.0,
+        enable: true,
+    };
+    gw.write_axis(33, Axis::Az, refs).expect("write");
+    gw.write_axis(33, Axis::El, refs).expect("write");
+    assert!(recv_command(&mut peer).enable && recv_command(&mut peer).enable);
+    drop(gw);
+    let got = [recv_command(&mut peer), recv_command(&mut peer)];
+    for c in got {
+        assert_eq!(
+            (c.tick, c.i_r_ref_raw, c.i_s_ref_raw, c.enable),
+            (33, 0, 0, false)
+        );
+        assert_eq!(c.alive, 1, "alive continues the axis' sequence");
+    }
+    assert_eq!([got[0].axis, got[1].axis], [Axis::Az, Axis::El]);
+    // Nothing else, then the link is gone.
+    assert_eq!(
+        peer.recv(SHORT).map(|_| ()).map_err(|e| e.kind()),
+        Err(ErrorKind::Disconnected)
+    );
+}
+
+fn any_f64() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        any::<f64>(),
+        -20.0f64..20.0,
+        Just(f64::NAN),
+        Just(f64::INFINITY),
+        Just(f64::NEG_INFINITY),
+        Just(f64::MAX),
+        Just(f64::MIN),
+        Just(10.0),
+        Just(-10.0),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(500))]
+
+    /// Whatever f64 goes in, the frame on the wire decodes within ±10 V, and every clamp or
+    /// replacement is counted.
+    #[test]
+    fn whatever_goes_in_the_wire_stays_within_ten_volts(
+        r in any_f64(), s in any_f64(), enable in any::<bool>(), axis in prop_oneof![Just(Axis::Az), Just(Axis::El)],
+    ) {
+        let (mut gw, mut peer) = setup(false);
+        gw.write_axis(1, axis, PhaseRefs { i_r_ref_volts: r, i_s_ref_volts: s, enable }).expect("write");
+        let c = recv_command(&mut peer);
+        let back = c.to_refs();
+        for (sent, got) in [(r, back.i_r_ref_volts), (s, back.i_s_ref_volts)] {
+            prop_assert!(got.abs() <= 10.0, "{} went out as {}", sent, got);
+            if !sent.is_finite() {
+                prop_assert_eq!(got, 0.0);
+            } else if sent.abs() <= 10.0 - protocol::VOLTS_PER_COUNT {
+                prop_assert!((got - sent).abs() <= protocol::VOLTS_PER_COUNT / 2.0 + 1e-12);
+            }
+        }
+        let clamped = [r, s].iter().filter(|v| v.is_finite() && v.abs() > 10.0).count() as u64;
+        let non_finite = [r, s].iter().filter(|v| !v.is_finite()).count() as u64;
+        prop_assert_eq!(gw.stats().clamped_refs, clamped);
+        prop_assert_eq!(gw.stats().non_finite_refs, non_finite);
+    }
+}
