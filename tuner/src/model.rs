@@ -1,0 +1,526 @@
+//! Plant models for design and verification, and the tuner's own discrete closed-loop
+//! simulator of the identified model.
+//!
+//! * [`FirstOrderDelay`] is the identified model α/(s+β)·e^(−sL) (thesis (3.10)); the delay
+//!   L is the *effective* loop delay and already contains the D/A hold (MODEL.md §3).
+//! * [`SecondOrderDelay`] is the full linear model (2.18) built from motor parameters, the
+//!   "true plant" designs are checked on.
+//! * [`DiscreteFotd`] samples the identified model exactly (ZOH, fractional input delay), and
+//!   [`predict_step`] closes it with the discrete [`Pid`](crate::pid::Pid) to predict the
+//!   verification step the driver then measures on the real axis.
+
+use nalgebra::Complex;
+use serde::{Deserialize, Serialize};
+
+use crate::pid::{Pid, PidConfig, PidError, PidGains};
+
+/// Anything with a continuous frequency response G(jω).
+pub trait FrequencyResponse {
+    /// G(jω) at `w_rad_s` (rad/s, ≥ 0).
+    fn freq_response(&self, w_rad_s: f64) -> Complex<f64>;
+}
+
+impl<T: FrequencyResponse + ?Sized> FrequencyResponse for &T {
+    fn freq_response(&self, w_rad_s: f64) -> Complex<f64> {
+        T::freq_response(self, w_rad_s)
+    }
+}
+
+/// Errors of the model constructors and the simulator.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ModelError {
+    #[error("invalid model parameter {name} = {value} ({why})")]
+    InvalidParameter {
+        name: &'static str,
+        value: f64,
+        why: &'static str,
+    },
+    #[error(
+        "loop delay {delay_s} s is {samples:.2} samples; the simulator supports {min}..{max} \
+         samples (the delay includes the half-sample D/A hold)"
+    )]
+    DelayOutOfRange {
+        delay_s: f64,
+        samples: f64,
+        min: f64,
+        max: f64,
+    },
+    #[error(
+        "the step response has no usable final value ({final_value}); the loop is not settling"
+    )]
+    NoFinalValue { final_value: f64 },
+    #[error(transparent)]
+    Controller(#[from] PidError),
+}
+
+fn check(name: &'static str, value: f64, ok: bool, why: &'static str) -> Result<(), ModelError> {
+    if value.is_finite() && ok {
+        Ok(())
+    } else {
+        Err(ModelError::InvalidParameter { name, value, why })
+    }
+}
+
+/// The identified model α/(s+β)·e^(−sL) (3.10): `alpha` in (rad/s²)/V, `beta` in 1/s
+/// (may be 0: a pure integrator), `delay_s` the effective loop delay.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FirstOrderDelay {
+    pub alpha: f64,
+    pub beta: f64,
+    pub delay_s: f64,
+}
+
+impl FirstOrderDelay {
+    /// Validated constructor: α > 0, β ≥ 0, L ≥ 0, all finite.
+    pub fn new(alpha: f64, beta: f64, delay_s: f64) -> Result<Self, ModelError> {
+        let m = FirstOrderDelay {
+            alpha,
+            beta,
+            delay_s,
+        };
+        m.validate()?;
+        Ok(m)
+    }
+
+    /// Check the invariants of [`new`](Self::new) on a value built as a literal.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        check("alpha", self.alpha, self.alpha > 0.0, "must be > 0")?;
+        check("beta", self.beta, self.beta >= 0.0, "must be >= 0")?;
+        check("delay_s", self.delay_s, self.delay_s >= 0.0, "must be >= 0")
+    }
+
+    /// |G(jω)| = α/√(ω²+β²).
+    pub fn gain(&self, w_rad_s: f64) -> f64 {
+        self.alpha / w_rad_s.hypot(self.beta)
+    }
+
+    /// Continuous (unwrapped) phase of G(jω) in rad: −atan2(ω, β) − ωL.
+    pub fn phase_rad(&self, w_rad_s: f64) -> f64 {
+        -w_rad_s.atan2(self.beta) - w_rad_s * self.delay_s
+    }
+
+    /// The frequency where the phase lag is 180°: atan(ω/β) + ωL = π (the frequency a relay
+    /// test oscillates at, (3.9)). For β = 0 this is π/(2L). Needs L > 0.
+    pub fn w180(&self) -> Result<f64, ModelError> {
+        self.validate()?;
+        check(
+            "delay_s",
+            self.delay_s,
+            self.delay_s > 0.0,
+            "must be > 0 for a -180 deg frequency",
+        )?;
+        // h(ω) = atan2(ω, β) + ωL − π is strictly increasing, h(0) < 0 and h(π/L) > 0.
+        let h = |w: f64| w.atan2(self.beta) + w * self.delay_s - std::f64::consts::PI;
+        Ok(bisect_increasing(
+            h,
+            0.0,
+            std::f64::consts::PI / self.delay_s,
+        ))
+    }
+
+    /// f180 in Hz.
+    pub fn f180_hz(&self) -> Result<f64, ModelError> {
+        Ok(self.w180()? / (2.0 * std::f64::consts::PI))
+    }
+
+    /// K180 = |G(jω180)|, what a relay test measures (3.9).
+    pub fn k180(&self) -> Result<f64, ModelError> {
+        Ok(self.gain(self.w180()?))
+    }
+}
+
+impl FrequencyResponse for FirstOrderDelay {
+    fn freq_response(&self, w_rad_s: f64) -> Complex<f64> {
+        Complex::from_polar(self.gain(w_rad_s), self.phase_rad(w_rad_s))
+    }
+}
+
+/// Root of a continuous increasing function on [lo, hi] with f(lo) ≤ 0 ≤ f(hi), to machine
+/// precision (at most 200 halvings).
+pub(crate) fn bisect_increasing(f: impl Fn(f64) -> f64, mut lo: f64, mut hi: f64) -> f64 {
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if mid <= lo || mid >= hi {
+            break;
+        }
+        if f(mid) < 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Motor, drive and pedestal parameters of one axis (App. A, (2.13), (2.17), MODEL.md §2).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MotorParams {
+    pub r_ohm: f64,
+    pub l_henry: f64,
+    pub kb_v_per_rad_s: f64,
+    pub kt_nm_per_a: f64,
+    pub j_kg_m2: f64,
+    pub ka: f64,
+    pub kj: f64,
+    pub umax_v: f64,
+}
+
+impl MotorParams {
+    /// Nominal azimuth axis (App. A).
+    pub const AZIMUTH: MotorParams = MotorParams {
+        r_ohm: 5.25,
+        l_henry: 14e-3,
+        kb_v_per_rad_s: 7.6,
+        kt_nm_per_a: 6.6,
+        j_kg_m2: 3.0,
+        ka: 60.0,
+        kj: 1.6,
+        umax_v: 80.0,
+    };
+    /// Nominal elevation axis (App. A).
+    pub const ELEVATION: MotorParams = MotorParams {
+        r_ohm: 32.0,
+        l_henry: 66e-3,
+        kb_v_per_rad_s: 13.0,
+        kt_nm_per_a: 13.0,
+        j_kg_m2: 2.0,
+        ka: 60.0,
+        kj: 1.6,
+        umax_v: 80.0,
+    };
+}
+
+/// The full linear model (2.18): ω/u = num/(a2·s² + a1·s + a0)·e^(−sL).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SecondOrderDelay {
+    pub num: f64,
+    pub a2: f64,
+    pub a1: f64,
+    pub a0: f64,
+    pub delay_s: f64,
+}
+
+impl SecondOrderDelay {
+    /// (2.18): num = Ka·Umax/20, a2 = J·L/Kt, a1 = J·R/Kt + Ka·Kj·J·Umax/(20·Kt), a0 = Kb.
+    pub fn from_motor(p: &MotorParams, delay_s: f64) -> Result<Self, ModelError> {
+        for (name, v) in [
+            ("r_ohm", p.r_ohm),
+            ("l_henry", p.l_henry),
+            ("kt_nm_per_a", p.kt_nm_per_a),
+            ("j_kg_m2", p.j_kg_m2),
+            ("ka", p.ka),
+            ("umax_v", p.umax_v),
+        ] {
+            check(name, v, v > 0.0, "must be > 0")?;
+        }
+        check("kj", p.kj, p.kj >= 0.0, "must be >= 0")?;
+        check(
+            "kb_v_per_rad_s",
+            p.kb_v_per_rad_s,
+            p.kb_v_per_rad_s >= 0.0,
+            "must be >= 0",
+        )?;
+        check("delay_s", delay_s, delay_s >= 0.0, "must be >= 0")?;
+        let num = p.ka * p.umax_v / 20.0;
+        let a2 = p.j_kg_m2 * p.l_henry / p.kt_nm_per_a;
+        let a1 = p.j_kg_m2 * p.r_ohm / p.kt_nm_per_a
+            + p.ka * p.kj * p.j_kg_m2 * p.umax_v / (20.0 * p.kt_nm_per_a);
+        Ok(SecondOrderDelay {
+            num,
+            a2,
+            a1,
+            a0: p.kb_v_per_rad_s,
+            delay_s,
+        })
+    }
+
+    /// The first-order approximation of the stiff model (MODEL.md §2): α = num/a1, β = a0/a1
+    /// (azimuth ≈ 1.36/(s+0.043), elevation ≈ 3.75/(s+0.20)).
+    pub fn first_order(&self) -> FirstOrderDelay {
+        FirstOrderDelay {
+            alpha: self.num / self.a1,
+            beta: self.a0 / self.a1,
+            delay_s: self.delay_s,
+        }
+    }
+}
+
+impl FrequencyResponse for SecondOrderDelay {
+    fn freq_response(&self, w_rad_s: f64) -> Complex<f64> {
+        let s = Complex::new(0.0, w_rad_s);
+        let den = s * s * self.a2 + s * self.a1 + self.a0;
+        Complex::from_polar(1.0, -w_rad_s * self.delay_s) * self.num / den
+    }
+}
+
+/// Longest input delay the simulator's fixed delay line holds, in samples.
+pub const MAX_DELAY_SAMPLES: usize = 62;
+
+/// Exact sampling of α/(s+β)·e^(−sL) with a zero-order hold: the input u(n) computed from
+/// y(n) acts on the plant from n·T + D to (n+1)·T + D with D = L − T/2 (the hold supplies the
+/// remaining half sample, MODEL.md §3), so D = (d + φ)·T and
+/// `x(n+1) = a·x(n) + b1·u(n−d−1) + b2·u(n−d)`, a = e^(−βT).
+/// Fixed-size state, no allocation; inputs are clamped to ±`u_limit`.
+#[derive(Debug, Clone, Copy)]
+pub struct DiscreteFotd {
+    a: f64,
+    b1: f64,
+    b2: f64,
+    d: usize,
+    x: f64,
+    /// u(n−1), u(n−2), … ring buffer; `hist[head]` is the most recent input.
+    hist: [f64; MAX_DELAY_SAMPLES + 2],
+    head: usize,
+    u_limit: f64,
+}
+
+impl DiscreteFotd {
+    /// Sample `model` at `ts_s`. The delay must lie in [T/2, (MAX_DELAY_SAMPLES + 0.5)·T].
+    pub fn new(model: &FirstOrderDelay, ts_s: f64) -> Result<Self, ModelError> {
+        model.validate()?;
+        check("ts_s", ts_s, ts_s > 0.0, "must be > 0")?;
+        let samples = model.delay_s / ts_s;
+        let (min, max) = (0.5, MAX_DELAY_SAMPLES as f64 + 0.5);
+        if !(min - 1e-9..=max).contains(&samples) {
+            return Err(ModelError::DelayOutOfRange {
+                delay_s: model.delay_s,
+                samples,
+                min,
+                max,
+            });
+        }
+        let dd = (samples - 0.5).max(0.0);
+        let mut d = dd.floor() as usize;
+        let mut phi = dd - d as f64;
+        if phi > 1.0 - 1e-12 {
+            d += 1;
+            phi = 0.0;
+        }
+        // g(τ) = α∫0^τ e^(−βs) ds = α·τ·(1 − e^(−βτ))/(βτ), continuous at β = 0.
+        let g = |tau: f64| {
+            let x = model.beta * tau;
+            if x.abs() < 1e-12 {
+                model.alpha * tau
+            } else {
+                -model.alpha * (-x).exp_m1() / model.beta
+            }
+        };
+        let b2 = g((1.0 - phi) * ts_s);
+        let b1 = g(ts_s) - b2;
+        Ok(DiscreteFotd {
+            a: (-model.beta * ts_s).exp(),
+            b1,
+            b2,
+            d,
+            x: 0.0,
+            hist: [0.0; MAX_DELAY_SAMPLES + 2],
+            head: 0,
+            u_limit: f64::INFINITY,
+        })
+    }
+
+    /// Clamp the plant input to ±`u_limit` (the D/A range and the PWM level us, (5.8)).
+    pub fn with_input_limit(mut self, u_limit: f64) -> Self {
+        self.u_limit = if u_limit.is_nan() {
+            f64::INFINITY
+        } else {
+            u_limit.abs()
+        };
+        self
+    }
+
+    /// y(n), the sample the controller reads at this tick.
+    pub fn output(&self) -> f64 {
+        self.x
+    }
+
+    /// Apply u(n) and move to tick n+1; returns y(n+1). A non-finite input counts as 0.
+    pub fn advance(&mut self, u_volts: f64) -> f64 {
+        let u = if u_volts.is_finite() {
+            u_volts.clamp(-self.u_limit, self.u_limit)
+        } else {
+            0.0
+        };
+        let len = self.hist.len();
+        self.head = (self.head + 1) % len;
+        self.hist[self.head] = u;
+        let u_d = self.hist[(self.head + len - self.d) % len];
+        let u_d1 = self.hist[(self.head + len - self.d - 1) % len];
+        self.x = self.a * self.x + self.b1 * u_d1 + self.b2 * u_d;
+        self.x
+    }
+
+    /// Back to rest.
+    pub fn reset(&mut self) {
+        self.x = 0.0;
+        self.hist = [0.0; MAX_DELAY_SAMPLES + 2];
+    }
+
+    /// The exact frequency response of the sampled system from u(n) to y(n) at ω (rad/s):
+    /// (b1·z^(−d−1) + b2·z^(−d))/(z − a), z = e^(jωT).
+    pub fn freq_response(&self, w_rad_s: f64, ts_s: f64) -> Complex<f64> {
+        let z = Complex::from_polar(1.0, w_rad_s * ts_s);
+        let zi = z.inv();
+        let num = (zi * self.b1 + self.b2) * zi.powi(self.d as i32);
+        num / (z - self.a)
+    }
+}
+
+/// Figures of a simulated or measured reference step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepMetrics {
+    /// (peak − final)/|final|·100, 0 when the response never exceeds its final value.
+    pub overshoot_pct: f64,
+    /// 10 % → 90 % of the final value, interpolated between samples.
+    pub rise_time_s: f64,
+    /// Last time the response is outside ±2 % of the final value (0 if never).
+    pub settling_time_s: f64,
+    pub peak: f64,
+    #[serde(rename = "final")]
+    pub final_value: f64,
+}
+
+/// Closed-loop step of the identified model under the discrete controller (5.3–5.9):
+/// reference `step_rad_s` from t = 0, plant input clamped to ±min(`u_max_volts`, |us|)
+/// (what the observer (5.8) assumes), ZOH and fractional delay as in [`DiscreteFotd`].
+/// Writes y(n) into `trajectory` as far as it reaches (pass `&mut []` for none) and returns
+/// the metrics over the whole `duration_s`.
+pub fn predict_step(
+    model: &FirstOrderDelay,
+    gains: &PidGains,
+    config: &PidConfig,
+    step_rad_s: f64,
+    duration_s: f64,
+    trajectory: &mut [f64],
+) -> Result<StepMetrics, ModelError> {
+    check(
+        "step_rad_s",
+        step_rad_s,
+        step_rad_s != 0.0,
+        "must be non-zero",
+    )?;
+    check("duration_s", duration_s, duration_s > 0.0, "must be > 0")?;
+    let mut pid = Pid::new(*gains, *config)?;
+    let limit = config
+        .u_max_volts
+        .abs()
+        .min(if config.us_volts.is_finite() {
+            config.us_volts.abs()
+        } else {
+            f64::INFINITY
+        });
+    let plant0 = DiscreteFotd::new(model, config.ts_s)?.with_input_limit(limit);
+    let n = (duration_s / config.ts_s).round().max(2.0) as usize;
+    let ts = config.ts_s;
+
+    // Pass 1: the final value (mean of the last 2 % of the run, at least one sample).
+    let mut plant = plant0;
+    let tail = (n / 50).max(1);
+    let mut tail_sum = 0.0;
+    for i in 0..n {
+        let y = plant.output();
+        if let Some(slot) = trajectory.get_mut(i) {
+            *slot = y;
+        }
+        if i >= n - tail {
+            tail_sum += y;
+        }
+        plant.advance(pid.update(step_rad_s, y));
+    }
+    let final_value = tail_sum / tail as f64;
+    if !final_value.is_finite() || final_value * step_rad_s.signum() <= 0.0 {
+        return Err(ModelError::NoFinalValue { final_value });
+    }
+
+    // Pass 2: metrics on the normalised response y/final (rising towards 1).
+    pid.reset();
+    let mut plant = plant0;
+    let (mut peak_n, mut t10, mut t90, mut t_settle) = (f64::NEG_INFINITY, None, None, 0.0);
+    let mut prev = 0.0;
+    for i in 0..n {
+        let yn = plant.output() / final_value;
+        let t = i as f64 * ts;
+        let cross = |level: f64| t - ts + ts * (level - prev) / (yn - prev);
+        if t10.is_none() && yn >= 0.1 && i > 0 {
+            t10 = Some(cross(0.1));
+        }
+        if t90.is_none() && yn >= 0.9 && i > 0 {
+            t90 = Some(cross(0.9));
+        }
+        if (yn - 1.0).abs() > 0.02 {
+            t_settle = t + ts;
+        }
+        peak_n = peak_n.max(yn);
+        prev = yn;
+        plant.advance(pid.update(step_rad_s, plant.output()));
+    }
+    let rise_time_s = match (t10, t90) {
+        (Some(a), Some(b)) => b - a,
+        _ => f64::INFINITY,
+    };
+    Ok(StepMetrics {
+        overshoot_pct: ((peak_n - 1.0) * 100.0).max(0.0),
+        rise_time_s,
+        settling_time_s: t_settle.min(n as f64 * ts),
+        peak: peak_n * final_value,
+        final_value,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// MODEL.md §2: azimuth ≈ 1.36/(s+0.043), elevation ≈ 3.75/(s+0.20) from (2.18).
+    #[test]
+    fn full_model_first_order_numbers() {
+        let az = SecondOrderDelay::from_motor(&MotorParams::AZIMUTH, 3.0 / 512.0).unwrap();
+        let f = az.first_order();
+        assert!((f.alpha - 1.3565).abs() < 1e-3, "{}", f.alpha);
+        assert!((f.beta - 0.04295).abs() < 1e-4, "{}", f.beta);
+        assert!((az.num - 240.0).abs() < 1e-9);
+        let el = SecondOrderDelay::from_motor(&MotorParams::ELEVATION, 3.0 / 512.0).unwrap();
+        let f = el.first_order();
+        assert!((f.alpha - 3.75).abs() < 1e-3, "{}", f.alpha);
+        assert!((f.beta - 0.203).abs() < 1e-3, "{}", f.beta);
+    }
+
+    /// β = 0: ω180 = π/(2L) exactly (integrator + delay), 256/6 Hz for L = 3/512 s (§4.2.1).
+    #[test]
+    fn w180_integrator_and_lag() {
+        let m = FirstOrderDelay::new(1.37, 0.0, 3.0 / 512.0).unwrap();
+        assert!((m.f180_hz().unwrap() - 256.0 / 6.0).abs() < 1e-9);
+        let m = FirstOrderDelay::new(1.37, 0.043, 3.0 / 512.0).unwrap();
+        let w = m.w180().unwrap();
+        assert!(((w / 0.043).atan() + w * m.delay_s - std::f64::consts::PI).abs() < 1e-12);
+        assert!(FirstOrderDelay::new(1.0, 0.0, 0.0).unwrap().w180().is_err());
+        assert!(FirstOrderDelay::new(f64::NAN, 0.0, 0.01).is_err());
+    }
+
+    /// The sampled model's phase is exactly −90° − ωL for β = 0 and φ = 1/2 (analytic).
+    #[test]
+    fn discrete_model_matches_analytic_integrator() {
+        let ts = 1.0 / 512.0;
+        let m = FirstOrderDelay::new(1.37, 0.0, 3.0 * ts).unwrap();
+        let p = DiscreteFotd::new(&m, ts).unwrap();
+        for w in [1.0, 30.0, 200.0] {
+            let g = p.freq_response(w, ts);
+            let expect = -std::f64::consts::FRAC_PI_2 - w * m.delay_s;
+            let dphi = (g.arg() - expect + std::f64::consts::PI)
+                .rem_euclid(2.0 * std::f64::consts::PI)
+                - std::f64::consts::PI;
+            assert!(dphi.abs() < 1e-9, "w {w} dphi {dphi}");
+            let x = w * ts / 2.0;
+            assert!((g.norm() - m.alpha / w * x / x.tan()).abs() < 1e-9 * g.norm());
+        }
+        // Step in u: slope α after the delay.
+        let mut p = p;
+        for _ in 0..3 {
+            p.advance(1.0);
+        }
+        let y3 = p.output();
+        let y4 = p.advance(1.0);
+        assert!((y4 - y3 - m.alpha * ts).abs() < 1e-12);
+    }
+}

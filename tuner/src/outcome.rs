@@ -1,0 +1,122 @@
+//! What a tune produces, per axis: the identified model, every design with its loop
+//! properties, the verification, and bounded traces for the report. Plain data (serde).
+
+use serde::Serialize;
+
+/// Everything identified about one axis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct Identified {
+    /// α of α/(s+β) (rad/s² per volt of u).
+    pub alpha: f64,
+    /// β of α/(s+β) (1/s).
+    pub beta: f64,
+    /// Estimated loop delay L, s.
+    pub delay_s: f64,
+    /// Gain at the −180° frequency, from the relay (3.9).
+    pub k180: f64,
+    /// −180° frequency, Hz, from the relay (zero-crossing interpolated).
+    pub f180_hz: f64,
+    /// α̂ = K180·ω180 from the relay alone (3.13).
+    pub alpha_relay: f64,
+    /// Coulomb friction in volts of u, from RLS (4.33).
+    pub uf_volts: f64,
+    /// Control level that saturates the PWM (§4.2.4), capped at 10 V.
+    pub us_volts: f64,
+    /// Whether the relay ramp saw the gain fall (i.e. `us_volts` was measured, not capped).
+    pub us_found: bool,
+    pub noise_var_fine: f64,
+    pub noise_var_coarse: f64,
+    /// Gyro offset at rest (fused), rad/s.
+    pub gyro_offset_rad_s: f64,
+}
+
+/// One controller design and its open-loop properties on the identified model.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DesignOutcome {
+    #[serde(rename = "K")]
+    pub k: f64,
+    #[serde(rename = "Ti")]
+    pub ti_s: f64,
+    #[serde(rename = "Td")]
+    pub td_s: f64,
+    /// Gain margin, dB (`None` when infinite).
+    pub gm_db: Option<f64>,
+    pub pm_deg: f64,
+    /// Gain-crossover frequency, Hz.
+    pub fc_hz: f64,
+    /// Peak sensitivity max |1/(1+L)|.
+    pub ms: f64,
+}
+
+/// The closed-loop verification step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct Verification {
+    pub passed: bool,
+    pub step_rad_s: f64,
+    pub overshoot_pct: f64,
+    pub rise_time_s: f64,
+    pub settling_time_s: f64,
+    pub predicted_overshoot_pct: f64,
+    pub predicted_rise_time_s: f64,
+    pub predicted_settling_time_s: f64,
+    /// RMS difference between measured and predicted response over the step, rad/s.
+    pub rms_error_rad_s: f64,
+}
+
+/// Time series kept for the report (decimated where long).
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct Traces {
+    /// Relay phase: t (s), fused rate (rad/s), u (V), amplitude estimate, frequency estimate (Hz).
+    pub relay_t_s: Vec<f64>,
+    pub relay_y_rad_s: Vec<f64>,
+    pub relay_u_volts: Vec<f64>,
+    pub relay_amp_est: Vec<f64>,
+    pub relay_freq_est_hz: Vec<f64>,
+    /// RLS phase: t (s), α estimate, β estimate, u_f estimate (V).
+    pub rls_t_s: Vec<f64>,
+    pub rls_alpha: Vec<f64>,
+    pub rls_beta: Vec<f64>,
+    pub rls_uf: Vec<f64>,
+    /// Verification: t (s) from the step, reference, measured, predicted (rad/s), u (V).
+    pub verify_t_s: Vec<f64>,
+    pub verify_ref_rad_s: Vec<f64>,
+    pub verify_y_rad_s: Vec<f64>,
+    pub verify_pred_rad_s: Vec<f64>,
+    pub verify_u_volts: Vec<f64>,
+    /// Bode of the chosen open loop on the identified model: f (Hz), |L| (dB), arg L (deg).
+    pub bode_f_hz: Vec<f64>,
+    pub bode_mag_db: Vec<f64>,
+    pub bode_phase_deg: Vec<f64>,
+}
+
+/// The chosen controller, as saved in a gains file.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ChosenGains {
+    pub k: f64,
+    pub ti_s: f64,
+    pub td_s: f64,
+    /// Derivative filter N.
+    pub n: f64,
+    /// PWM saturation level for the anti-windup observer (5.8), V.
+    pub us_volts: f64,
+}
+
+/// The result of tuning one axis.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AxisOutcome {
+    pub identified: Identified,
+    /// Every design by name: `zn_pi`, `amigo_pi`, `margin_pi`, `zn_pid`, `amigo_pid`.
+    pub designs: std::collections::BTreeMap<String, DesignOutcome>,
+    /// The name of the design that was verified and saved.
+    pub chosen: String,
+    pub gains: ChosenGains,
+    pub verification: Verification,
+    /// Warnings (e.g. relay and RLS disagree) — the tune still passed.
+    pub warnings: Vec<String>,
+    /// Plant time the axis took, s (ticks / 512).
+    pub plant_time_s: f64,
+    /// Wall time the axis took, s.
+    pub wall_time_s: f64,
+    #[serde(skip)]
+    pub traces: Traces,
+}
