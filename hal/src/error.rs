@@ -64,7 +64,10 @@ pub enum HalError {
 impl HalError {
     /// Wrap an `std::io::Error` with a short description of what was being done.
     pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
-        HalError::Io { context: context.into(), source }
+        HalError::Io {
+            context: context.into(),
+            source,
+        }
     }
 }
 

@@ -17,7 +17,9 @@ impl CanFrame {
     /// A frame with a standard ID (≤ 0x7FF) and at most 8 bytes.
     pub fn new(id: u16, data: &[u8]) -> Result<Self, HalError> {
         if id > MAX_STD_ID {
-            return Err(HalError::InvalidInput(format!("CAN ID {id:#x} is not an 11-bit ID")));
+            return Err(HalError::InvalidInput(format!(
+                "CAN ID {id:#x} is not an 11-bit ID"
+            )));
         }
         if data.len() > 8 {
             return Err(HalError::InvalidInput(format!(
@@ -27,7 +29,11 @@ impl CanFrame {
         }
         let mut buf = [0u8; 8];
         buf[..data.len()].copy_from_slice(data);
-        Ok(CanFrame { id, len: data.len() as u8, data: buf })
+        Ok(CanFrame {
+            id,
+            len: data.len() as u8,
+            data: buf,
+        })
     }
 
     /// The 11-bit identifier.

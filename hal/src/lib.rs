@@ -35,4 +35,4 @@ pub mod socketcan;
 pub use error::{Error, ErrorKind, ErrorType, HalError};
 pub use frame::CanFrame;
 pub use io::{FrameIo, RxFrame};
-pub use types::{Axis, AxisSample, Hal, HalStats, NodeStatus, PhaseRefs, TickSample, FS_HZ, TS_S};
+pub use types::{Axis, AxisSample, FS_HZ, Hal, HalStats, NodeStatus, PhaseRefs, TS_S, TickSample};

@@ -95,7 +95,11 @@ pub struct PhaseRefs {
 
 impl PhaseRefs {
     /// Zero current, drive disabled.
-    pub const ZERO: PhaseRefs = PhaseRefs { i_r_ref_volts: 0.0, i_s_ref_volts: 0.0, enable: false };
+    pub const ZERO: PhaseRefs = PhaseRefs {
+        i_r_ref_volts: 0.0,
+        i_s_ref_volts: 0.0,
+        enable: false,
+    };
 }
 
 /// The I/O node's last status frame, decoded.
