@@ -1,1 +1,21 @@
-//! vcan-sim (to be written)
+//! # vcan-sim — the eodtune plant emulator
+//!
+//! Stands in for the TR-Driv cards, the BLDC motors and the two-axis pedestal of the director
+//! (MODEL.md §1–6, thesis ch. 2–3), so the tuner can run with no hardware.
+//!
+//! ```text
+//!   PlantConfig (TOML) ──▶ Plant::new(cfg, seed)
+//!   commands (PhaseRefs per axis, answering tick n) ──▶ Plant::step ──▶ samples of tick n+1
+//! ```
+//!
+//! * [`config`]: the plant file, every key with its unit and thesis source.
+//! * [`plant`]: the sans-IO core — no clock, no I/O, seeded randomness; one call per 512 Hz tick.
+
+pub mod config;
+pub mod node;
+pub mod plant;
+pub mod pty;
+pub mod server;
+
+pub use config::{ConfigError, DEFAULT_PLANT_TOML, PlantConfig};
+pub use plant::{AxisTruth, LinearModel, Plant, commutate};
