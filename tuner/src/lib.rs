@@ -1,1 +1,30 @@
-//! tuner (to be written)
+//! # tuner — automatic tuning of the director's gyro loops
+//!
+//! Every algorithm is a sans-IO state machine fed one sample per 512 Hz tick
+//! (`handle_sample(tick, …)`), answering with a command and events: no I/O, no clock, no
+//! allocation per tick, bounded memory (MODEL.md §7, thesis ch. 4–5). The [`driver`] runs
+//! them against any [`hal::Hal`] backend and owns the safety guards.
+//!
+//! ```text
+//!   AxisSample ─▶ fusion ─▶ procedure: rest → relay → rls → design → verify ─▶ u_volts
+//!                                                                        │
+//!   driver: guards (soft limits, gaps, NaN, Ctrl-C) ─ commutation ─▶ Hal::write_axis
+//! ```
+
+pub mod analysis;
+pub mod commutation;
+pub mod design;
+pub mod driver;
+pub mod excitation;
+pub mod experiment;
+pub mod experiments;
+pub mod fra;
+pub mod fusion;
+pub mod model;
+pub mod outcome;
+pub mod pid;
+pub mod procedure;
+pub mod relay;
+pub mod rls;
+#[doc(hidden)]
+pub mod testplant;

@@ -1,0 +1,103 @@
+//! Per-tick cost of the identification state machines (target ≤ 1 µs per tick, issue 4).
+//!
+//! `cargo bench -p tuner --bench identification -- --warm-up-time 1 --measurement-time 3`
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use hal::AxisSample;
+use tuner::excitation::{Excitation, ExcitationConfig};
+use tuner::fusion::Fusion;
+use tuner::relay::{RelayConfig, RelayExperiment, RelayResult};
+use tuner::rls::{RlsConfig, RlsExperiment};
+use tuner::testplant::{TestPlant, TestPlantConfig};
+
+/// One relay experiment on the azimuth test plant (never finishing: d_max = d_start and a
+/// level limit high enough), stepping plant + relay per iteration.
+fn bench_relay(c: &mut Criterion) {
+    let cfg = RelayConfig {
+        d_start_volts: 2.0,
+        d_max_volts: 2.0,
+        min_periods: u32::MAX / 2,
+        max_periods: u32::MAX,
+        ..RelayConfig::default()
+    };
+    let mut plant = TestPlant::new(TestPlantConfig::azimuth());
+    let mut relay = RelayExperiment::new(cfg).expect("valid");
+    relay.set_angle_hold(true);
+    let mut tick: u16 = 0;
+    let mut u = 0.0;
+    c.bench_function("relay_handle_sample", |b| {
+        b.iter(|| {
+            plant.step(u);
+            let y = plant.measure_rad_s();
+            tick = tick.wrapping_add(1);
+            u = relay.handle_sample(tick, black_box(y), plant.angle_rad());
+            while relay.poll_event().is_some() {}
+            u
+        })
+    });
+    let mut plant = TestPlant::new(TestPlantConfig::azimuth());
+    c.bench_function("testplant_step", |b| {
+        b.iter(|| {
+            plant.step(black_box(1.0));
+            plant.measure_rad_s()
+        })
+    });
+}
+
+fn bench_rls(c: &mut Criterion) {
+    let plant_cfg = TestPlantConfig {
+        coulomb_volts: 1.0,
+        ..TestPlantConfig::azimuth()
+    };
+    let level = tuner::relay::RelayLevel {
+        d_volts: 10.0,
+        amplitude_rad_s: 0.065,
+        f_osc_hz: 512.0 / 12.0,
+        f_corr_hz: 512.0 / 12.0,
+        k180_osc: std::f64::consts::PI * 0.065 / 40.0,
+        alpha_hat: 1.36,
+        detect_lag_s: 0.5 / 512.0,
+        periods: 8,
+        ticks: 128,
+        snr: f64::INFINITY,
+        reliable: true,
+        delay_s: 3.0 / 512.0,
+        used: true,
+    };
+    let mut relay = RelayResult::from_level(&level, 0.0);
+    relay.us_volts = 10.0;
+    let mut cfg = RlsConfig::from_relay(&relay, ExcitationConfig::default());
+    cfg.max_ticks = u64::MAX;
+    cfg.min_ticks = u64::MAX;
+    let mut plant = TestPlant::new(plant_cfg);
+    let mut exp = RlsExperiment::new(cfg).expect("valid");
+    let mut tick: u16 = 0;
+    let mut u = 0.0;
+    c.bench_function("rls_handle_sample", |b| {
+        b.iter(|| {
+            plant.step(u);
+            let y = plant.measure_rad_s();
+            tick = tick.wrapping_add(1);
+            u = exp.handle_sample(tick, black_box(y));
+            while exp.poll_event().is_some() {}
+            u
+        })
+    });
+}
+
+fn bench_fusion_and_excitation(c: &mut Criterion) {
+    let f = Fusion::new(1.71e-6, 1.51e-6).expect("valid");
+    let s = AxisSample {
+        gyro_fine_rad_s: 0.1,
+        gyro_coarse_rad_s: 0.1001,
+        resolver_rad: 0.0,
+    };
+    c.bench_function("fusion_fuse", |b| b.iter(|| f.fuse(black_box(&s))));
+    let mut exc = Excitation::new(ExcitationConfig::default()).expect("valid");
+    c.bench_function("excitation_next", |b| b.iter(|| exc.next_rad_s()));
+}
+
+criterion_group!(benches, bench_relay, bench_rls, bench_fusion_and_excitation);
+criterion_main!(benches);

@@ -1,0 +1,95 @@
+//! What every experiment is to the driver: a sans-IO state machine fed one axis sample per
+//! tick, answering with a command or "done"; and the errors a tune can end with.
+
+use hal::AxisSample;
+
+use crate::fra::FraError;
+use crate::relay::RelayError;
+use crate::rls::RlsError;
+
+/// An experiment's answer to one sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Control {
+    /// Apply this control signal (volts of u, before commutation) for the tick.
+    Command { u_volts: f64 },
+    /// Finished: the driver writes zero and stops.
+    Done,
+}
+
+/// A sans-IO experiment on one axis.
+pub trait Experiment {
+    /// Feed the sample of `tick` (the axis under test); returns the command for that tick.
+    fn handle_sample(&mut self, tick: u16, sample: &AxisSample) -> Result<Control, TuneError>;
+
+    /// The soft limit is near: reduce the excitation if this experiment can. Returns false
+    /// when it cannot (the driver then aborts at the limit).
+    fn reduce_excitation(&mut self) -> bool {
+        false
+    }
+
+    /// A short name of the current phase, for progress output.
+    fn phase_name(&self) -> &'static str;
+}
+
+impl<E: Experiment + ?Sized> Experiment for &mut E {
+    fn handle_sample(&mut self, tick: u16, sample: &AxisSample) -> Result<Control, TuneError> {
+        E::handle_sample(self, tick, sample)
+    }
+    fn reduce_excitation(&mut self) -> bool {
+        E::reduce_excitation(self)
+    }
+    fn phase_name(&self) -> &'static str {
+        E::phase_name(self)
+    }
+}
+
+/// Why a tune or experiment stopped early. Every one of these leaves zero current.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TuneError {
+    #[error("bad configuration: {0}")]
+    Config(String),
+    #[error("sensor check failed: {0}")]
+    Sensor(String),
+    #[error("no sensor data for {0:?} (limit {1:?}): link lost or I/O node stopped")]
+    SensorLoss(std::time::Duration, std::time::Duration),
+    #[error("ticks missing: tick {got} after {last} (more than {max} ticks lost)")]
+    TickGap { last: u16, got: u16, max: u16 },
+    #[error("non-finite sensor value on the axis under test")]
+    NonFinite,
+    #[error(
+        "soft limit: elevation at {angle_deg:.2}° left the allowed band [{lo_deg:.2}°, {hi_deg:.2}°]"
+    )]
+    SoftLimit {
+        angle_deg: f64,
+        lo_deg: f64,
+        hi_deg: f64,
+    },
+    #[error(
+        "start angle {angle_deg:.2}° is within the end-stop margin: allowed start range is \
+         [{lo_deg:.2}°, {hi_deg:.2}°]; move the axis away from the end stop first"
+    )]
+    StartNearEndStop {
+        angle_deg: f64,
+        lo_deg: f64,
+        hi_deg: f64,
+    },
+    #[error("relay experiment: {0}")]
+    Relay(RelayError),
+    #[error("RLS identification: {0}")]
+    Rls(RlsError),
+    #[error("frequency response analyser: {0}")]
+    Fra(FraError),
+    #[error("design: {0}")]
+    Design(String),
+    #[error("verification failed: {0}")]
+    VerificationFailed(String),
+    #[error("interrupted (Ctrl-C)")]
+    Interrupted,
+    #[error("experiment exceeded its time budget of {0} s of plant time")]
+    TimeBudget(f64),
+    #[error("HAL: {0}")]
+    Hal(#[from] hal::HalError),
+    #[error("internal error: {0}")]
+    Internal(&'static str),
+}

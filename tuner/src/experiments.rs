@@ -1,0 +1,441 @@
+//! The single experiments behind `eodtune step`, `triangle`, `relay`, `run` and `fra`, as
+//! sans-IO [`Experiment`]s. Each starts with a short rest to measure the gyro noise and
+//! offset (for the channel fusion, App. B) and records a bounded trace.
+
+use hal::{AxisSample, TS_S};
+
+use crate::experiment::{Control, Experiment, TuneError};
+use crate::fra::{Fra, FraConfig, FraPoint};
+use crate::fusion::{Fusion, NoiseEstimator, NoiseStats};
+use crate::pid::{Pid, PidConfig, PidGains};
+use crate::relay::{RelayConfig, RelayEvent, RelayExperiment, RelayLevel};
+
+/// Default rest before an experiment, s.
+pub const REST_S: f64 = 0.25;
+
+/// A recorded experiment: one row per tick after the rest.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct Trace {
+    pub t_s: Vec<f64>,
+    /// Control signal before commutation, V.
+    pub u_volts: Vec<f64>,
+    /// Fused gyro rate, rad/s.
+    pub gyro_rad_s: Vec<f64>,
+    pub resolver_rad: Vec<f64>,
+    /// Reference (closed-loop experiments), rad/s.
+    pub ref_rad_s: Vec<f64>,
+}
+
+impl Trace {
+    fn with_capacity(n: usize) -> Self {
+        Trace {
+            t_s: Vec::with_capacity(n),
+            u_volts: Vec::with_capacity(n),
+            gyro_rad_s: Vec::with_capacity(n),
+            resolver_rad: Vec::with_capacity(n),
+            ref_rad_s: Vec::with_capacity(n),
+        }
+    }
+
+    fn push(&mut self, t: f64, u: f64, y: f64, phi: f64, r: f64) {
+        if self.t_s.len() < self.t_s.capacity() {
+            self.t_s.push(t);
+            self.u_volts.push(u);
+            self.gyro_rad_s.push(y);
+            self.resolver_rad.push(phi);
+            self.ref_rad_s.push(r);
+        }
+    }
+
+    /// CSV with the header `t_s,u_v,gyro_rad_s,resolver_rad,ref_rad_s`.
+    pub fn to_csv(&self) -> String {
+        let mut s = String::with_capacity(self.t_s.len() * 64 + 64);
+        s.push_str("t_s,u_v,gyro_rad_s,resolver_rad,ref_rad_s\n");
+        for i in 0..self.t_s.len() {
+            s.push_str(&format!(
+                "{:.6},{:.6},{:.8},{:.8},{:.6}\n",
+                self.t_s[i],
+                self.u_volts[i],
+                self.gyro_rad_s[i],
+                self.resolver_rad[i],
+                self.ref_rad_s[i]
+            ));
+        }
+        s
+    }
+}
+
+fn ticks_for(seconds: f64) -> Result<u64, TuneError> {
+    if !(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0) {
+        return Err(TuneError::Config(format!(
+            "duration {seconds} s must be within (0, 3600]"
+        )));
+    }
+    Ok((seconds / TS_S).round().max(1.0) as u64)
+}
+
+/// Zero command while measuring the gyro noise and offset; then the fusion.
+#[derive(Debug, Clone)]
+struct Rest {
+    est: NoiseEstimator,
+    ticks: u64,
+    need: u64,
+    fusion: Option<Fusion>,
+    stats: Option<NoiseStats>,
+}
+
+impl Rest {
+    fn new() -> Self {
+        Rest {
+            est: NoiseEstimator::new(),
+            ticks: 0,
+            need: (REST_S / TS_S) as u64,
+            fusion: None,
+            stats: None,
+        }
+    }
+
+    /// `Some(fused rate)` once the rest is over.
+    fn fuse(&mut self, s: &AxisSample) -> Result<Option<f64>, TuneError> {
+        if let Some(f) = &self.fusion {
+            return Ok(Some(f.fuse(s)));
+        }
+        self.est.handle_sample(s);
+        self.ticks += 1;
+        if self.ticks >= self.need {
+            let stats = self
+                .est
+                .finish()
+                .map_err(|e| TuneError::Sensor(e.to_string()))?;
+            self.fusion =
+                Some(Fusion::from_stats(&stats).map_err(|e| TuneError::Sensor(e.to_string()))?);
+            self.stats = Some(stats);
+        }
+        Ok(None)
+    }
+}
+
+/// Open-loop waveform on u (thesis §3.1 triangle, §3.3 steps).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Waveform {
+    Step { amplitude_volts: f64 },
+    Triangle { amplitude_volts: f64, period_s: f64 },
+}
+
+impl Waveform {
+    fn at(&self, t: f64) -> f64 {
+        match *self {
+            Waveform::Step { amplitude_volts } => amplitude_volts,
+            Waveform::Triangle {
+                amplitude_volts,
+                period_s,
+            } => {
+                // 0 → +A (T/4) → −A (3T/4) → 0 (T)
+                let x = (t / period_s).rem_euclid(1.0);
+                let tri = if x < 0.25 {
+                    4.0 * x
+                } else if x < 0.75 {
+                    2.0 - 4.0 * x
+                } else {
+                    4.0 * x - 4.0
+                };
+                amplitude_volts * tri
+            }
+        }
+    }
+}
+
+/// `eodtune step` / `eodtune triangle`.
+#[derive(Debug, Clone)]
+pub struct OpenLoop {
+    rest: Rest,
+    wave: Waveform,
+    k: u64,
+    n: u64,
+    pub trace: Trace,
+}
+
+impl OpenLoop {
+    pub fn new(wave: Waveform, duration_s: f64) -> Result<Self, TuneError> {
+        let (a, ok) = match wave {
+            Waveform::Step { amplitude_volts } => (amplitude_volts, true),
+            Waveform::Triangle {
+                amplitude_volts,
+                period_s,
+            } => (
+                amplitude_volts,
+                period_s.is_finite() && period_s > 4.0 * TS_S,
+            ),
+        };
+        if !(a.is_finite() && a.abs() <= 10.0 && ok) {
+            return Err(TuneError::Config(format!(
+                "amplitude {a} V must be within ±10 V (and a triangle period longer than 4 ticks)"
+            )));
+        }
+        let n = ticks_for(duration_s)?;
+        Ok(OpenLoop {
+            rest: Rest::new(),
+            wave,
+            k: 0,
+            n,
+            trace: Trace::with_capacity(n as usize),
+        })
+    }
+}
+
+impl Experiment for OpenLoop {
+    fn handle_sample(&mut self, _tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+        let Some(y) = self.rest.fuse(s)? else {
+            return Ok(Control::Command { u_volts: 0.0 });
+        };
+        if self.k >= self.n {
+            return Ok(Control::Done);
+        }
+        let t = self.k as f64 * TS_S;
+        let u = self.wave.at(t);
+        self.trace.push(t, u, y, s.resolver_rad, 0.0);
+        self.k += 1;
+        Ok(Control::Command { u_volts: u })
+    }
+
+    fn phase_name(&self) -> &'static str {
+        if self.rest.fusion.is_none() {
+            "rest"
+        } else {
+            "open loop"
+        }
+    }
+}
+
+/// `eodtune relay`: a relay at one fixed amplitude for a duration (no ramp).
+#[derive(Debug, Clone)]
+pub struct RelayOnly {
+    rest: Rest,
+    d: f64,
+    relay: Option<RelayExperiment>,
+    k: u64,
+    n: u64,
+    pub levels: Vec<RelayLevel>,
+    pub trace: Trace,
+    pub amp_est: Vec<f64>,
+    pub freq_est_hz: Vec<f64>,
+}
+
+impl RelayOnly {
+    pub fn new(amplitude_volts: f64, duration_s: f64) -> Result<Self, TuneError> {
+        if !(amplitude_volts.is_finite() && amplitude_volts > 0.0 && amplitude_volts <= 10.0) {
+            return Err(TuneError::Config(format!(
+                "relay amplitude {amplitude_volts} V must be within (0, 10]"
+            )));
+        }
+        let n = ticks_for(duration_s)?;
+        Ok(RelayOnly {
+            rest: Rest::new(),
+            d: amplitude_volts,
+            relay: None,
+            k: 0,
+            n,
+            levels: Vec::new(),
+            trace: Trace::with_capacity(n as usize),
+            amp_est: Vec::with_capacity(n as usize),
+            freq_est_hz: Vec::with_capacity(n as usize),
+        })
+    }
+
+    /// The relay's result (the one level) if it converged.
+    pub fn result(&self) -> Option<&crate::relay::RelayResult> {
+        self.relay.as_ref().and_then(|r| r.result())
+    }
+}
+
+impl Experiment for RelayOnly {
+    fn handle_sample(&mut self, tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+        let Some(y) = self.rest.fuse(s)? else {
+            return Ok(Control::Command { u_volts: 0.0 });
+        };
+        if self.relay.is_none() {
+            let var = self.rest.fusion.map_or(0.0, |f| f.fused_variance());
+            let cfg = RelayConfig {
+                d_start_volts: self.d,
+                d_max_volts: self.d,
+                noise_var: var,
+                min_snr: 0.0,
+                max_periods: u32::MAX / 2,
+                min_periods: 8,
+                ..RelayConfig::default()
+            };
+            let mut r = RelayExperiment::new(cfg).map_err(TuneError::Relay)?;
+            r.set_angle_hold(true);
+            self.relay = Some(r);
+        }
+        let relay = self.relay.as_mut().ok_or(TuneError::Internal("relay"))?;
+        if self.k >= self.n || relay.is_done() {
+            return Ok(Control::Done);
+        }
+        let u = relay.handle_sample(tick, y, s.resolver_rad);
+        while let Some(ev) = relay.poll_event() {
+            match ev {
+                RelayEvent::Failed(e) => return Err(TuneError::Relay(e)),
+                RelayEvent::LevelDone(l) => self.levels.push(l),
+                RelayEvent::Converged => {}
+            }
+        }
+        let (a, f) = relay.estimates();
+        let t = self.k as f64 * TS_S;
+        self.trace.push(t, u, y, s.resolver_rad, 0.0);
+        self.amp_est.push(a);
+        self.freq_est_hz.push(f);
+        self.k += 1;
+        Ok(Control::Command { u_volts: u })
+    }
+
+    fn reduce_excitation(&mut self) -> bool {
+        if let Some(r) = self.relay.as_mut() {
+            let d = r.amplitude_volts();
+            if d > 0.2 {
+                r.set_max_amplitude(d / 2.0);
+                return true;
+            }
+        }
+        false
+    }
+
+    fn phase_name(&self) -> &'static str {
+        if self.rest.fusion.is_none() {
+            "rest"
+        } else {
+            "relay"
+        }
+    }
+}
+
+/// `eodtune run`: the gyro loop closed with saved gains, following a rate reference step.
+#[derive(Debug, Clone)]
+pub struct ClosedLoop {
+    rest: Rest,
+    pid: Pid,
+    reference: Reference,
+    k: u64,
+    n: u64,
+    pub trace: Trace,
+}
+
+/// The rate reference of a closed-loop run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Reference {
+    /// A step to this rate at t = 0, rad/s.
+    Step(f64),
+    /// Zero reference (disturbance rejection tests).
+    Zero,
+}
+
+impl ClosedLoop {
+    pub fn new(
+        gains: PidGains,
+        cfg: PidConfig,
+        reference: Reference,
+        duration_s: f64,
+    ) -> Result<Self, TuneError> {
+        if let Reference::Step(r) = reference {
+            if !(r.is_finite() && r.abs() <= 2.5) {
+                return Err(TuneError::Config(format!(
+                    "reference {r} rad/s must be within ±2.5 rad/s (gyro range)"
+                )));
+            }
+        }
+        let pid = Pid::new(gains, cfg).map_err(|e| TuneError::Config(e.to_string()))?;
+        let n = ticks_for(duration_s)?;
+        Ok(ClosedLoop {
+            rest: Rest::new(),
+            pid,
+            reference,
+            k: 0,
+            n,
+            trace: Trace::with_capacity(n as usize),
+        })
+    }
+}
+
+impl Experiment for ClosedLoop {
+    fn handle_sample(&mut self, _tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+        let Some(y) = self.rest.fuse(s)? else {
+            return Ok(Control::Command { u_volts: 0.0 });
+        };
+        if self.k >= self.n {
+            return Ok(Control::Done);
+        }
+        let r = match self.reference {
+            Reference::Step(r) => r,
+            Reference::Zero => 0.0,
+        };
+        let u = self.pid.update(r, y);
+        let t = self.k as f64 * TS_S;
+        self.trace.push(t, u, y, s.resolver_rad, r);
+        self.k += 1;
+        Ok(Control::Command { u_volts: u })
+    }
+
+    fn phase_name(&self) -> &'static str {
+        if self.rest.fusion.is_none() {
+            "rest"
+        } else {
+            "closed loop"
+        }
+    }
+}
+
+/// `eodtune fra`: sine injection into the control signal with the loop closed (thesis
+/// §4.1, Fig. 4.1): u = C(r − y) + injection; the analyser correlates y and the applied u.
+#[derive(Debug, Clone)]
+pub struct FraRun {
+    rest: Rest,
+    pid: Pid,
+    fra: Fra,
+    u_prev: f64,
+}
+
+impl FraRun {
+    pub fn new(
+        gains: PidGains,
+        cfg: PidConfig,
+        fra: FraConfig,
+        freqs_hz: &[f64],
+    ) -> Result<Self, TuneError> {
+        let pid = Pid::new(gains, cfg).map_err(|e| TuneError::Config(e.to_string()))?;
+        let fra = Fra::with_frequencies(fra, freqs_hz).map_err(TuneError::Fra)?;
+        Ok(FraRun {
+            rest: Rest::new(),
+            pid,
+            fra,
+            u_prev: 0.0,
+        })
+    }
+
+    /// Measured points (G from the control signal to the gyro rate).
+    pub fn results(&self) -> &[FraPoint] {
+        self.fra.results()
+    }
+}
+
+impl Experiment for FraRun {
+    fn handle_sample(&mut self, tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+        let Some(y) = self.rest.fuse(s)? else {
+            return Ok(Control::Command { u_volts: 0.0 });
+        };
+        if self.fra.is_done() {
+            return Ok(Control::Done);
+        }
+        let inj = self.fra.handle_sample(tick, y, self.u_prev);
+        let u = (self.pid.update(0.0, y) + inj).clamp(-10.0, 10.0);
+        self.u_prev = u;
+        Ok(Control::Command { u_volts: u })
+    }
+
+    fn phase_name(&self) -> &'static str {
+        if self.rest.fusion.is_none() {
+            "rest"
+        } else {
+            "fra"
+        }
+    }
+}

@@ -1,0 +1,871 @@
+//! The tuning procedure for one axis as one sans-IO state machine (MODEL.md §7):
+//!
+//! ```text
+//!   rest (noise, offset, sanity) → relay ramp (K180, f180, L, us) → RLS under P (α, β, uf)
+//!        → design (ZN / AMIGO / margin PI, loop analysis) → verification doublet → done
+//! ```
+//!
+//! One [`AxisSample`] in per tick, one command (`u_volts`) out; the driver commutates it and
+//! writes it. No I/O, no clock; the traces for the report are preallocated and bounded.
+
+use std::collections::BTreeMap;
+
+use hal::{AxisSample, TS_S};
+
+use crate::analysis::{self, ControllerForm, LoopProps};
+use crate::design::{self, MarginOptions, Rule};
+use crate::excitation::ExcitationConfig;
+use crate::experiment::{Control, Experiment, TuneError};
+use crate::fusion::{Fusion, NoiseEstimator, NoiseStats};
+use crate::model::{FirstOrderDelay, StepMetrics};
+use crate::outcome::{AxisOutcome, ChosenGains, DesignOutcome, Identified, Traces, Verification};
+use crate::pid::{Pid, PidConfig, PidGains};
+use crate::relay::{RelayConfig, RelayEvent, RelayExperiment, RelayResult};
+use crate::rls::{RlsConfig, RlsEvent, RlsExperiment, RlsResult};
+
+/// Pass criteria of the verification step, against the prediction on the identified model.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VerifyCriteria {
+    /// Measured overshoot may exceed the predicted one by this many percentage points.
+    pub max_overshoot_excess_pct: f64,
+    /// Measured rise time within [pred/ratio, pred·ratio] (plus two samples).
+    pub max_rise_time_ratio: f64,
+    /// RMS of (measured − predicted) over the step, as a fraction of the step.
+    pub max_rms_error_fraction: f64,
+    /// Mean over the last 20 % of the step within this fraction of the step.
+    pub max_final_error_fraction: f64,
+}
+
+impl Default for VerifyCriteria {
+    fn default() -> Self {
+        VerifyCriteria {
+            max_overshoot_excess_pct: 15.0,
+            max_rise_time_ratio: 2.0,
+            max_rms_error_fraction: 0.25,
+            max_final_error_fraction: 0.10,
+        }
+    }
+}
+
+/// Everything the procedure needs to know.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TuneConfig {
+    /// The design that is verified and saved.
+    pub rule: Rule,
+    pub margin: MarginOptions,
+    /// Time at rest for noise, offset and sanity checks, s.
+    pub rest_s: f64,
+    pub relay: RelayConfig,
+    pub excitation: ExcitationConfig,
+    /// Verification step size, rad/s (MODEL.md §8: 0.1 rad/s).
+    pub verify_step_rad_s: f64,
+    /// Length of each half of the verification doublet (+step, −step, then 0), s.
+    pub verify_hold_s: f64,
+    pub verify: VerifyCriteria,
+    /// Stop after the design (identification only: `eodtune identify`).
+    pub skip_verification: bool,
+    /// Derivative filter factor for PID designs.
+    pub pid_n: f64,
+    /// Sanity bounds at rest.
+    pub max_gyro_offset_rad_s: f64,
+    pub max_noise_std_rad_s: f64,
+    /// Warn when relay α̂ and RLS α differ by more than this fraction.
+    pub alpha_warn_fraction: f64,
+}
+
+impl Default for TuneConfig {
+    fn default() -> Self {
+        TuneConfig {
+            rule: Rule::MarginPi,
+            margin: MarginOptions::default(),
+            rest_s: 0.25,
+            relay: RelayConfig {
+                d_start_volts: 0.5,
+                d_factor: 2.0,
+                ..RelayConfig::default()
+            },
+            excitation: ExcitationConfig::default(),
+            verify_step_rad_s: 0.1,
+            verify_hold_s: 0.4,
+            verify: VerifyCriteria::default(),
+            skip_verification: false,
+            pid_n: PidGains::DEFAULT_N,
+            max_gyro_offset_rad_s: 0.05,
+            max_noise_std_rad_s: 0.02,
+            alpha_warn_fraction: 0.15,
+        }
+    }
+}
+
+/// The rules every tune designs (and reports), with their JSON names.
+pub const ALL_RULES: [Rule; 5] = [
+    Rule::ZnPi,
+    Rule::AmigoPi,
+    Rule::MarginPi,
+    Rule::ZnPid,
+    Rule::AmigoPid,
+];
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Rest,
+    Relay,
+    Rls,
+    Verify,
+    Done,
+}
+
+/// The verification doublet and its prediction.
+#[derive(Debug, Clone)]
+struct VerifyState {
+    pid: Pid,
+    offset_rad_s: f64,
+    n_hold: usize,
+    /// Ticks of zero reference under the new controller before the doublet, so the step
+    /// starts from rest (the RLS excitation leaves the axis moving).
+    settle_ticks: usize,
+    k: usize,
+    measured: Vec<f64>,
+    predicted: Vec<f64>,
+}
+
+/// One axis' whole tune. See the module docs.
+#[derive(Debug, Clone)]
+pub struct AxisTuning {
+    cfg: TuneConfig,
+    phase: Phase,
+    ticks: u64,
+    phase_ticks: u64,
+    rest_ticks: u64,
+    noise: NoiseEstimator,
+    stats: Option<NoiseStats>,
+    fusion: Option<Fusion>,
+    relay: Option<RelayExperiment>,
+    relay_result: Option<RelayResult>,
+    rls: Option<RlsExperiment>,
+    rls_result: Option<RlsResult>,
+    identified: Identified,
+    designs: BTreeMap<String, DesignOutcome>,
+    chosen: Option<(PidGains, PidConfig)>,
+    verify: Option<VerifyState>,
+    verification: Verification,
+    warnings: Vec<String>,
+    traces: Traces,
+    outcome: Option<AxisOutcome>,
+}
+
+const TRACE_CAP: usize = 8 * 512;
+/// Settling before the verification doublet: at least 0.25 s, at most 1 s.
+const SETTLE_MIN_TICKS: usize = 128;
+const SETTLE_MAX_TICKS: usize = 512;
+
+fn vec_cap(n: usize) -> Vec<f64> {
+    Vec::with_capacity(n)
+}
+
+impl AxisTuning {
+    pub fn new(cfg: TuneConfig) -> Result<Self, TuneError> {
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        if !pos(cfg.rest_s) || !pos(cfg.verify_step_rad_s) || !pos(cfg.verify_hold_s) {
+            return Err(TuneError::Config(
+                "rest_s, verify_step_rad_s and verify_hold_s must be positive".into(),
+            ));
+        }
+        if cfg.verify_hold_s > 4.0 {
+            return Err(TuneError::Config(
+                "verify_hold_s must be at most 4 s".into(),
+            ));
+        }
+        RelayExperiment::new(cfg.relay).map_err(TuneError::Relay)?;
+        let traces = Traces {
+            relay_t_s: vec_cap(TRACE_CAP),
+            relay_y_rad_s: vec_cap(TRACE_CAP),
+            relay_u_volts: vec_cap(TRACE_CAP),
+            relay_amp_est: vec_cap(TRACE_CAP),
+            relay_freq_est_hz: vec_cap(TRACE_CAP),
+            rls_t_s: vec_cap(1024),
+            rls_alpha: vec_cap(1024),
+            rls_beta: vec_cap(1024),
+            rls_uf: vec_cap(1024),
+            ..Traces::default()
+        };
+        Ok(AxisTuning {
+            rest_ticks: (cfg.rest_s / TS_S).ceil() as u64,
+            cfg,
+            phase: Phase::Rest,
+            ticks: 0,
+            phase_ticks: 0,
+            noise: NoiseEstimator::new(),
+            stats: None,
+            fusion: None,
+            relay: None,
+            relay_result: None,
+            rls: None,
+            rls_result: None,
+            identified: Identified::default(),
+            designs: BTreeMap::new(),
+            chosen: None,
+            verify: None,
+            verification: Verification::default(),
+            warnings: Vec::new(),
+            traces,
+            outcome: None,
+        })
+    }
+
+    /// The result, once [`Control::Done`] was returned.
+    pub fn outcome(&self) -> Option<&AxisOutcome> {
+        self.outcome.as_ref()
+    }
+
+    /// Take the result out (leaves `None`).
+    pub fn take_outcome(&mut self) -> Option<AxisOutcome> {
+        self.outcome.take()
+    }
+
+    fn t_s(&self) -> f64 {
+        self.ticks as f64 * TS_S
+    }
+
+    fn enter(&mut self, phase: Phase) {
+        tracing::debug!(from = ?self.phase, to = ?phase, ticks = self.ticks, "tune phase");
+        self.phase = phase;
+        self.phase_ticks = 0;
+    }
+
+    fn fused(&self, s: &AxisSample) -> f64 {
+        match &self.fusion {
+            Some(f) => f.fuse(s),
+            None => s.gyro_coarse_rad_s,
+        }
+    }
+
+    fn step_rest(&mut self, s: &AxisSample) -> Result<Control, TuneError> {
+        self.noise.handle_sample(s);
+        if self.phase_ticks < self.rest_ticks {
+            return Ok(Control::Command { u_volts: 0.0 });
+        }
+        let stats = self
+            .noise
+            .finish()
+            .map_err(|e| TuneError::Sensor(e.to_string()))?;
+        if stats.mean_fine.abs().max(stats.mean_coarse.abs()) > self.cfg.max_gyro_offset_rad_s {
+            return Err(TuneError::Sensor(format!(
+                "gyro offset at rest {:.4}/{:.4} rad/s (fine/coarse) exceeds {} rad/s: is the \
+                 axis moving, or the gyro drift compensation off?",
+                stats.mean_fine, stats.mean_coarse, self.cfg.max_gyro_offset_rad_s
+            )));
+        }
+        let max_var = self.cfg.max_noise_std_rad_s.powi(2);
+        if stats.var_fine > max_var || stats.var_coarse > max_var {
+            return Err(TuneError::Sensor(format!(
+                "gyro noise at rest σ = {:.2e}/{:.2e} rad/s (fine/coarse) exceeds {} rad/s: \
+                 check the gyro wiring and grounding",
+                stats.var_fine.sqrt(),
+                stats.var_coarse.sqrt(),
+                self.cfg.max_noise_std_rad_s
+            )));
+        }
+        if (stats.mean_fine - stats.mean_coarse).abs() > 0.01 {
+            return Err(TuneError::Sensor(format!(
+                "fine and coarse gyro channels disagree at rest ({:.4} vs {:.4} rad/s)",
+                stats.mean_fine, stats.mean_coarse
+            )));
+        }
+        let fusion = Fusion::from_stats(&stats).map_err(|e| TuneError::Sensor(e.to_string()))?;
+        self.identified.noise_var_fine = stats.var_fine;
+        self.identified.noise_var_coarse = stats.var_coarse;
+        self.identified.gyro_offset_rad_s = fusion.weight_fine() * stats.mean_fine
+            + (1.0 - fusion.weight_fine()) * stats.mean_coarse;
+        let relay_cfg = RelayConfig {
+            noise_var: fusion.fused_variance(),
+            ..self.cfg.relay
+        };
+        let mut relay = RelayExperiment::new(relay_cfg).map_err(TuneError::Relay)?;
+        relay.set_angle_hold(true);
+        self.relay = Some(relay);
+        self.fusion = Some(fusion);
+        self.stats = Some(stats);
+        self.enter(Phase::Relay);
+        Ok(Control::Command { u_volts: 0.0 })
+    }
+
+    fn step_relay(&mut self, tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+        let y = self.fused(s);
+        let t = self.t_s();
+        let relay = self
+            .relay
+            .as_mut()
+            .ok_or(TuneError::Internal("relay missing"))?;
+        let u = relay.handle_sample(tick, y, s.resolver_rad);
+        let (a, f) = relay.estimates();
+        if self.traces.relay_t_s.len() < TRACE_CAP {
+            self.traces.relay_t_s.push(t);
+            self.traces.relay_y_rad_s.push(y);
+            self.traces.relay_u_volts.push(u);
+            self.traces.relay_amp_est.push(a);
+            self.traces.relay_freq_est_hz.push(f);
+        }
+        while let Some(ev) = relay.poll_event() {
+            match ev {
+                RelayEvent::Failed(e) => return Err(TuneError::Relay(e)),
+                RelayEvent::LevelDone(l) => tracing::debug!(
+                    d = l.d_volts,
+                    a = l.amplitude_rad_s,
+                    f = l.f_osc_hz,
+                    k180 = l.k180_osc,
+                    "relay level"
+                ),
+                RelayEvent::Converged => {}
+            }
+        }
+        if relay.is_done() {
+            let result = relay
+                .result()
+                .cloned()
+                .ok_or(TuneError::Internal("relay done without result"))?;
+            self.start_rls(&result)?;
+            self.relay_result = Some(result);
+            return Ok(Control::Command { u_volts: 0.0 });
+        }
+        Ok(Control::Command { u_volts: u })
+    }
+
+    fn start_rls(&mut self, relay: &RelayResult) -> Result<(), TuneError> {
+        let mut cfg = RlsConfig::from_relay(relay, self.cfg.excitation);
+        let fused_var = self.fusion.map_or(0.0, |f| f.fused_variance());
+        cfg.rate_deadband_rad_s = 3.0 * fused_var.sqrt();
+        cfg.warn_fraction = self.cfg.alpha_warn_fraction;
+        self.rls = Some(RlsExperiment::new(cfg).map_err(TuneError::Rls)?);
+        self.enter(Phase::Rls);
+        Ok(())
+    }
+
+    fn step_rls(&mut self, tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+        let y = self.fused(s);
+        let t = self.t_s();
+        let rls = self
+            .rls
+            .as_mut()
+            .ok_or(TuneError::Internal("rls missing"))?;
+        let u = rls.handle_sample(tick, y);
+        if self.phase_ticks % 16 == 0 && self.traces.rls_t_s.len() < 1024 {
+            let (alpha, beta, uf) = rls.estimates();
+            self.traces.rls_t_s.push(t);
+            self.traces.rls_alpha.push(alpha);
+            self.traces.rls_beta.push(beta);
+            self.traces.rls_uf.push(uf);
+        }
+        while let Some(ev) = rls.poll_event() {
+            match ev {
+                RlsEvent::Failed(e) => return Err(TuneError::Rls(e)),
+                RlsEvent::Warning(m) => self.warnings.push(format!(
+                    "relay and RLS disagree on α: {:.4} vs {:.4} ({:+.1} %) — the plant may be \
+                     nonlinear at these amplitudes or have a resonance; consider an FRA sweep",
+                    m.relay_alpha,
+                    m.rls_alpha,
+                    100.0 * m.rel_diff
+                )),
+                RlsEvent::Converged => {}
+            }
+        }
+        if rls.is_done() {
+            let result = rls.result();
+            if !result.converged {
+                self.warnings.push(format!(
+                    "RLS did not meet its convergence test in {} ticks; using its last estimate",
+                    result.ticks
+                ));
+            }
+            self.rls_result = Some(result);
+            self.design()?;
+            if self.cfg.skip_verification {
+                self.finish(Vec::new())?;
+                return Ok(Control::Done);
+            }
+            return Ok(Control::Command { u_volts: 0.0 });
+        }
+        Ok(Control::Command { u_volts: u })
+    }
+
+    /// Identified model → every design, loop analysis, prediction; start verification.
+    fn design(&mut self) -> Result<(), TuneError> {
+        let relay0 = self
+            .relay_result
+            .as_ref()
+            .ok_or(TuneError::Internal("no relay result"))?;
+        let rls = self
+            .rls_result
+            .as_ref()
+            .ok_or(TuneError::Internal("no RLS result"))?;
+        let beta = if rls.beta.is_finite() {
+            rls.beta.max(0.0)
+        } else {
+            0.0
+        };
+        // Remap the relay oscillation with the RLS β: refines L and the −180° point.
+        let relay = relay0.with_beta(beta);
+        let alpha = if rls.alpha.is_finite() && rls.alpha > 0.0 {
+            rls.alpha
+        } else {
+            relay.alpha_hat
+        };
+        let id = design::Identified {
+            k180: relay.k180,
+            f180_hz: relay.f180_hz,
+            alpha,
+            beta,
+            delay_s: relay.delay_s,
+        };
+        let model = FirstOrderDelay::new(alpha, beta, relay.delay_s)
+            .map_err(|e| TuneError::Design(e.to_string()))?;
+        self.identified.alpha = alpha;
+        self.identified.beta = beta;
+        self.identified.delay_s = relay.delay_s;
+        self.identified.k180 = relay.k180;
+        self.identified.f180_hz = relay.f180_hz;
+        self.identified.alpha_relay = relay.alpha_hat;
+        self.identified.uf_volts = rls.uf_volts;
+        self.identified.us_volts = relay.us_volts.min(10.0);
+        self.identified.us_found = relay.us_found;
+        self.relay_result = Some(relay);
+
+        let form = ControllerForm::Discrete { ts_s: TS_S };
+        let mut chosen = None;
+        for rule in ALL_RULES {
+            let gains = match design::design_with(rule, &id, &self.cfg.margin) {
+                Ok(g) => PidGains {
+                    n: self.cfg.pid_n,
+                    ..g
+                },
+                Err(e) => {
+                    if rule == self.cfg.rule {
+                        return Err(TuneError::Design(format!("{}: {e}", rule.name())));
+                    }
+                    self.warnings
+                        .push(format!("{} design failed: {e}", rule.name()));
+                    continue;
+                }
+            };
+            let props = analysis::loop_props_with(&model, &gains, form, &Default::default())
+                .map_err(|e| TuneError::Design(format!("{} loop analysis: {e}", rule.name())))?;
+            self.designs
+                .insert(rule.name().to_string(), design_outcome(&gains, &props));
+            if rule == self.cfg.rule {
+                chosen = Some((gains, props));
+            }
+        }
+        let (gains, props) = chosen.ok_or(TuneError::Internal("chosen rule not designed"))?;
+        self.record_bode(&model, &gains, form);
+        tracing::info!(
+            k = gains.k,
+            ti = gains.ti_s,
+            pm = props.pm_deg,
+            "design chosen"
+        );
+        let pid_cfg = PidConfig {
+            us_volts: self.identified.us_volts,
+            ..PidConfig::default()
+        };
+        self.start_verify(&model, gains, pid_cfg)?;
+        Ok(())
+    }
+
+    fn record_bode(&mut self, model: &FirstOrderDelay, gains: &PidGains, form: ControllerForm) {
+        use crate::model::FrequencyResponse;
+        let n = 200;
+        let (lo, hi) = (0.1f64.log10(), (0.5 / TS_S).log10());
+        let mut unwrap = 0.0;
+        let mut prev = f64::NAN;
+        for i in 0..n {
+            let f = 10f64.powf(lo + (hi - lo) * i as f64 / (n - 1) as f64);
+            let w = 2.0 * std::f64::consts::PI * f;
+            let l = model.freq_response(w) * analysis::controller_response(gains, form, w);
+            let mut ph = l.arg().to_degrees() + unwrap;
+            if prev.is_finite() {
+                while ph - prev > 180.0 {
+                    ph -= 360.0;
+                    unwrap -= 360.0;
+                }
+                while ph - prev < -180.0 {
+                    ph += 360.0;
+                    unwrap += 360.0;
+                }
+            }
+            prev = ph;
+            self.traces.bode_f_hz.push(f);
+            self.traces.bode_mag_db.push(20.0 * l.norm().log10());
+            self.traces.bode_phase_deg.push(ph);
+        }
+    }
+
+    fn start_verify(
+        &mut self,
+        model: &FirstOrderDelay,
+        gains: PidGains,
+        pid_cfg: PidConfig,
+    ) -> Result<(), TuneError> {
+        let n_hold = (self.cfg.verify_hold_s / TS_S).round() as usize;
+        let mut predicted = vec![0.0; n_hold];
+        predict_with_friction(
+            model,
+            &gains,
+            &pid_cfg,
+            self.identified.uf_volts.max(0.0),
+            self.cfg.verify_step_rad_s,
+            &mut predicted,
+        )?;
+        let pid = Pid::new(gains, pid_cfg).map_err(|e| TuneError::Design(e.to_string()))?;
+        self.chosen = Some((gains, pid_cfg));
+        self.verify = Some(VerifyState {
+            pid,
+            offset_rad_s: 0.0,
+            n_hold,
+            settle_ticks: 0,
+            k: 0,
+            measured: Vec::with_capacity(n_hold),
+            predicted,
+        });
+        let cap = 3 * n_hold + 8;
+        self.traces.verify_t_s = vec_cap(cap);
+        self.traces.verify_ref_rad_s = vec_cap(cap);
+        self.traces.verify_y_rad_s = vec_cap(cap);
+        self.traces.verify_pred_rad_s = vec_cap(cap);
+        self.traces.verify_u_volts = vec_cap(cap);
+        self.enter(Phase::Verify);
+        Ok(())
+    }
+
+    fn step_verify(&mut self, s: &AxisSample) -> Result<Control, TuneError> {
+        let y = self.fused(s);
+        let step = self.cfg.verify_step_rad_s;
+        let v = self
+            .verify
+            .as_mut()
+            .ok_or(TuneError::Internal("verify missing"))?;
+        let y = y - v.offset_rad_s;
+        if v.k == 0 {
+            // Settle: zero reference until the rate is well below the step (at most 1 s).
+            let settled = v.settle_ticks >= SETTLE_MIN_TICKS && y.abs() < 0.1 * step;
+            if !settled {
+                v.settle_ticks += 1;
+                if v.settle_ticks > SETTLE_MAX_TICKS {
+                    return Err(TuneError::VerificationFailed(format!(
+                        "the axis did not come to rest under the new controller ({y:+.4} rad/s after {:.2} s)",
+                        SETTLE_MAX_TICKS as f64 * TS_S
+                    )));
+                }
+                return Ok(Control::Command {
+                    u_volts: v.pid.update(0.0, y),
+                });
+            }
+        }
+        let (k, n) = (v.k, v.n_hold);
+        // Doublet: +step for n ticks, −step for n ticks (returns the angle), then 0 for n.
+        let r = if k < n {
+            step
+        } else if k < 2 * n {
+            -step
+        } else {
+            0.0
+        };
+        if k < n {
+            v.measured.push(y);
+        }
+        let u = v.pid.update(r, y);
+        let pred = v.predicted.get(k).copied().unwrap_or(f64::NAN);
+        self.traces.verify_t_s.push(k as f64 * TS_S);
+        self.traces.verify_ref_rad_s.push(r);
+        self.traces.verify_y_rad_s.push(y);
+        self.traces.verify_pred_rad_s.push(pred);
+        self.traces.verify_u_volts.push(u);
+        v.k += 1;
+        if v.k >= 3 * n {
+            self.finish_verify()?;
+            return Ok(Control::Done);
+        }
+        Ok(Control::Command { u_volts: u })
+    }
+
+    fn finish_verify(&mut self) -> Result<(), TuneError> {
+        let v = self
+            .verify
+            .as_ref()
+            .ok_or(TuneError::Internal("verify missing"))?;
+        let step = self.cfg.verify_step_rad_s;
+        let meas = measure_step(&v.measured, step, TS_S);
+        let pred = measure_step(&v.predicted, step, TS_S);
+        let rms = (v
+            .measured
+            .iter()
+            .zip(&v.predicted)
+            .map(|(m, p)| (m - p).powi(2))
+            .sum::<f64>()
+            / v.measured.len().max(1) as f64)
+            .sqrt();
+        let tail = &v.measured[v.measured.len() * 4 / 5..];
+        let final_mean = tail.iter().sum::<f64>() / tail.len().max(1) as f64;
+        let c = self.cfg.verify;
+        let mut reasons = Vec::new();
+        if meas.overshoot_pct > pred.overshoot_pct + c.max_overshoot_excess_pct {
+            reasons.push(format!(
+                "overshoot {:.1} % vs {:.1} % predicted",
+                meas.overshoot_pct, pred.overshoot_pct
+            ));
+        }
+        let slack = 2.0 * TS_S;
+        if !(meas.rise_time_s.is_finite()
+            && meas.rise_time_s <= pred.rise_time_s * c.max_rise_time_ratio + slack
+            && meas.rise_time_s + slack >= pred.rise_time_s / c.max_rise_time_ratio)
+        {
+            reasons.push(format!(
+                "rise time {:.4} s vs {:.4} s predicted",
+                meas.rise_time_s, pred.rise_time_s
+            ));
+        }
+        if rms > c.max_rms_error_fraction * step {
+            reasons.push(format!(
+                "response differs from the prediction by {:.4} rad/s RMS (limit {:.4})",
+                rms,
+                c.max_rms_error_fraction * step
+            ));
+        }
+        if (final_mean - step).abs() > c.max_final_error_fraction * step {
+            reasons.push(format!(
+                "did not settle: {final_mean:.4} rad/s against {step} rad/s"
+            ));
+        }
+        self.verification = Verification {
+            passed: reasons.is_empty(),
+            step_rad_s: step,
+            overshoot_pct: meas.overshoot_pct,
+            rise_time_s: meas.rise_time_s,
+            settling_time_s: meas.settling_time_s,
+            predicted_overshoot_pct: pred.overshoot_pct,
+            predicted_rise_time_s: pred.rise_time_s,
+            predicted_settling_time_s: pred.settling_time_s,
+            rms_error_rad_s: rms,
+        };
+        self.finish(reasons)
+    }
+
+    /// Build the outcome; `reasons` non-empty means the verification failed.
+    fn finish(&mut self, reasons: Vec<String>) -> Result<(), TuneError> {
+        let (gains, pid_cfg) = self.chosen.ok_or(TuneError::Internal("no chosen gains"))?;
+        let outcome = AxisOutcome {
+            identified: self.identified,
+            designs: std::mem::take(&mut self.designs),
+            chosen: self.cfg.rule.name().to_string(),
+            gains: ChosenGains {
+                k: gains.k,
+                ti_s: gains.ti_s,
+                td_s: gains.td_s,
+                n: gains.n,
+                us_volts: pid_cfg.us_volts,
+            },
+            verification: self.verification,
+            warnings: std::mem::take(&mut self.warnings),
+            plant_time_s: self.t_s(),
+            wall_time_s: 0.0,
+            traces: std::mem::take(&mut self.traces),
+        };
+        self.enter(Phase::Done);
+        if !reasons.is_empty() {
+            let why = reasons.join("; ");
+            self.outcome = Some(outcome);
+            return Err(TuneError::VerificationFailed(why));
+        }
+        self.outcome = Some(outcome);
+        Ok(())
+    }
+}
+
+impl Experiment for AxisTuning {
+    fn handle_sample(&mut self, tick: u16, sample: &AxisSample) -> Result<Control, TuneError> {
+        let r = match self.phase {
+            Phase::Rest => self.step_rest(sample),
+            Phase::Relay => self.step_relay(tick, sample),
+            Phase::Rls => self.step_rls(tick, sample),
+            Phase::Verify => self.step_verify(sample),
+            Phase::Done => Ok(Control::Done),
+        };
+        self.ticks += 1;
+        self.phase_ticks += 1;
+        r
+    }
+
+    fn reduce_excitation(&mut self) -> bool {
+        match (self.phase, self.relay.as_mut()) {
+            (Phase::Relay, Some(relay)) => {
+                let d = relay.amplitude_volts();
+                if d <= 0.2 {
+                    return false;
+                }
+                relay.set_max_amplitude(d / 2.0);
+                true
+            }
+            _ => false,
+        }
+    }
+
+    fn phase_name(&self) -> &'static str {
+        match self.phase {
+            Phase::Rest => "rest",
+            Phase::Relay => "relay",
+            Phase::Rls => "rls",
+            Phase::Verify => "verify",
+            Phase::Done => "done",
+        }
+    }
+}
+
+fn design_outcome(g: &PidGains, p: &LoopProps) -> DesignOutcome {
+    DesignOutcome {
+        k: g.k,
+        ti_s: g.ti_s,
+        td_s: g.td_s,
+        gm_db: p.gm_db.is_finite().then_some(p.gm_db),
+        pm_deg: p.pm_deg,
+        fc_hz: p.fc_hz,
+        ms: p.ms,
+    }
+}
+
+/// Step figures of a measured or simulated response `y` to a reference step `step` from
+/// t = 0. The final value is the mean of the last 20 % (robust to sensor noise); rise time
+/// 10 → 90 % interpolated; settling = last exit from ±5 % of the final value.
+pub fn measure_step(y: &[f64], step: f64, ts_s: f64) -> StepMetrics {
+    let n = y.len();
+    if n < 5 || step == 0.0 {
+        return StepMetrics {
+            overshoot_pct: f64::NAN,
+            rise_time_s: f64::NAN,
+            settling_time_s: f64::NAN,
+            peak: f64::NAN,
+            final_value: f64::NAN,
+        };
+    }
+    let tail = &y[n * 4 / 5..];
+    let fin = tail.iter().sum::<f64>() / tail.len() as f64;
+    let norm = if fin * step > 0.0 { fin } else { step };
+    let (mut t10, mut t90, mut settle, mut peak) = (None, None, 0.0, f64::NEG_INFINITY);
+    let mut prev = 0.0;
+    for (i, &v) in y.iter().enumerate() {
+        let yn = v / norm;
+        let t = i as f64 * ts_s;
+        let cross = |level: f64| t - ts_s + ts_s * (level - prev) / (yn - prev);
+        if t10.is_none() && yn >= 0.1 && i > 0 {
+            t10 = Some(cross(0.1));
+        }
+        if t90.is_none() && yn >= 0.9 && i > 0 {
+            t90 = Some(cross(0.9));
+        }
+        if (yn - 1.0).abs() > 0.05 {
+            settle = t + ts_s;
+        }
+        peak = peak.max(yn);
+        prev = yn;
+    }
+    StepMetrics {
+        overshoot_pct: ((peak - 1.0) * 100.0).max(0.0),
+        rise_time_s: match (t10, t90) {
+            (Some(a), Some(b)) => b - a,
+            _ => f64::INFINITY,
+        },
+        settling_time_s: settle,
+        peak: peak * norm,
+        final_value: fin,
+    }
+}
+
+/// Closed-loop step of the identified model α/(s+β)·e^{−sL} with Coulomb friction `uf`
+/// (in volts of u, model (4.33)) under the discrete controller; writes y(n) into `out`.
+/// ZOH-exact first order; the delay L − Ts/2 split into whole and fractional samples as the
+/// emulator and (MODEL.md §3) the real loop do.
+pub fn predict_with_friction(
+    model: &FirstOrderDelay,
+    gains: &PidGains,
+    cfg: &PidConfig,
+    uf_volts: f64,
+    step_rad_s: f64,
+    out: &mut [f64],
+) -> Result<(), TuneError> {
+    let mut pid = Pid::new(*gains, *cfg).map_err(|e| TuneError::Design(e.to_string()))?;
+    let ts = cfg.ts_s;
+    let d = (model.delay_s - ts / 2.0).max(0.0) / ts;
+    let (m, frac) = (d.floor() as usize, d - d.floor());
+    const H: usize = 64;
+    if m + 2 >= H {
+        return Err(TuneError::Design(format!(
+            "delay {} s too long to predict",
+            model.delay_s
+        )));
+    }
+    let gain_b = |h: f64| {
+        if model.beta > 0.0 {
+            model.alpha / model.beta * (1.0 - (-model.beta * h).exp())
+        } else {
+            model.alpha * h
+        }
+    };
+    let limit = cfg.u_max_volts.min(if cfg.us_volts.is_finite() {
+        cfg.us_volts
+    } else {
+        10.0
+    });
+    let mut hist = [0.0f64; H];
+    let mut y = 0.0f64;
+    for (n, slot) in out.iter_mut().enumerate() {
+        *slot = y;
+        let u = pid.update(step_rad_s, y).clamp(-limit, limit);
+        hist[n % H] = u;
+        let at = |k: usize| if n >= k { hist[(n - k) % H] } else { 0.0 };
+        // Within [t_n, t_n+Ts): c_{n−m−1} for frac·Ts, then c_{n−m}.
+        let segs = [(at(m + 1), frac * ts), (at(m), (1.0 - frac) * ts)];
+        for (uc, h) in segs {
+            if h <= 0.0 {
+                continue;
+            }
+            let ah = (-model.beta * h).exp();
+            let drive = |f: f64| ah * y + gain_b(h) * (uc - f);
+            if y == 0.0 && uc.abs() <= uf_volts {
+                continue; // stuck: friction holds
+            }
+            let sgn = if y != 0.0 { y.signum() } else { uc.signum() };
+            let next = drive(uf_volts * sgn);
+            // Friction cannot reverse the motion by itself: stop at zero.
+            y = if y != 0.0
+                && next.signum() != y.signum()
+                && (uc - uf_volts * sgn).signum() != y.signum()
+            {
+                0.0
+            } else {
+                next
+            };
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Without friction the friction-aware prediction equals `model::predict_step`.
+    #[test]
+    fn prediction_matches_model_predict_step_without_friction() {
+        let m = FirstOrderDelay::new(1.3565, 0.043, 3.0 / 512.0).unwrap();
+        let g = PidGains::pi(63.9, 0.0424);
+        let cfg = PidConfig::default();
+        let mut a = vec![0.0; 205];
+        predict_with_friction(&m, &g, &cfg, 0.0, 0.1, &mut a).unwrap();
+        let mut b = vec![0.0; 205];
+        crate::model::predict_step(&m, &g, &cfg, 0.1, 205.0 / 512.0, &mut b).unwrap();
+        for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert!((x - y).abs() < 1e-9, "i {i}: {x} vs {y}");
+        }
+        let ma = measure_step(&a, 0.1, TS_S);
+        assert!(ma.overshoot_pct > 10.0 && ma.overshoot_pct < 40.0, "{ma:?}");
+    }
+}

@@ -1,0 +1,878 @@
+//! Relay feedback identification (thesis §3.3, §4.2; MODEL.md §7.1).
+//!
+//! [`RelayEstimator`] estimates the oscillation's amplitude and frequency recursively from
+//! the lag-1 and lag-2 autocorrelations (4.15)–(4.18). [`RelayExperiment`] runs the sampled
+//! relay `u = −d·sgn(y)` (3.8) on the fused gyro rate with an amplitude ramp (§4.2.4):
+//! each level is held until the estimates converge, `α̂ = K180·ω` (3.9, 3.13) is recorded,
+//! and `d` is raised geometrically until α̂ falls by more than a threshold (the PWM
+//! saturation level `us`, elevation ≈ 2 V) or `d_max` is reached.
+//!
+//! **Delay and f180.** A sampled relay switches up to one sample late; with the step delay
+//! `D` of the loop the oscillation of an integrator-like plant has period `4·(D + δ̄)`, with
+//! `δ̄` the mean lag between the (interpolated, (4.10)) zero crossing and the sample that
+//! detects it. The loop's own effective delay is `L = D + Ts/2` (the D/A hold), so
+//! `L̂ = L_osc − δ̄ + Ts/2` with `L_osc = (π − atan(ω_osc/β))/ω_osc`, and `ω180` solves
+//! `atan(ω/β) + ω·L̂ = π`. This removes the 256/6 Hz vs 256/7 Hz ambiguity (§4.2.1).
+//! `α̂ = K180,osc·√(ω_osc² + β²)` is measured at the oscillation itself; `k180` is reported
+//! at the corrected ω180 (`α̂/√(ω180² + β²)`), the value the ZN rules (Table 5.1) expect.
+//!
+//! **Angle hold** (`set_angle_hold(true)`): a relay on the rate alone lets the angle random-
+//! walk (gyro offset error, friction asymmetry). With the hold on, the relay switches on
+//! `y_b = y + k_φ·Δφ` (Δφ: unwrapped resolver angle since the start), the bias clamped to
+//! ±¼ of the current amplitude estimate so the oscillation stays symmetric enough to
+//! measure. A bias shifts the switching instants, so the duty cycle — the mean of u — turns
+//! against the drift: an integral (angle) loop of bandwidth k_φ around the limit cycle. A
+//! rate offset ε then leaves a bounded angle error ε/k_φ instead of ε·t.
+
+use crate::rls::EventQueue;
+use hal::{FS_HZ, TS_S};
+use std::f64::consts::{FRAC_PI_2, PI};
+
+/// Errors of the relay experiment.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum RelayError {
+    #[error("no sustained oscillation at relay amplitude {d_volts} V (axis stuck or sensor dead?)")]
+    NoOscillation { d_volts: f64 },
+    #[error("relay estimates did not converge within {periods} periods at {d_volts} V")]
+    NotConverged { d_volts: f64, periods: u32 },
+    #[error("non-finite value in the relay experiment (sensor NaN or estimator domain)")]
+    NonFinite,
+    #[error("invalid relay amplitude limit {0} V (must be finite and > 0)")]
+    InvalidAmplitude(f64),
+    #[error("invalid relay configuration: {0}")]
+    InvalidConfig(&'static str),
+}
+
+/// Recursive amplitude/frequency estimator of a sinusoid in white noise, (4.15)–(4.18).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RelayEstimator {
+    y1: Option<f64>,
+    y2: Option<f64>,
+    c0: u64,
+    c1: u64,
+    c2: u64,
+    mean: f64,
+    r1: f64,
+    r2: f64,
+}
+
+impl RelayEstimator {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Forget everything (new relay level).
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+
+    /// Forget the lag memory only (a tick gap): the running means are kept.
+    pub fn break_lags(&mut self) {
+        self.y1 = None;
+        self.y2 = None;
+    }
+
+    /// Add one sample.
+    pub fn handle_sample(&mut self, y: f64) {
+        // (4.18): r̂(k)_n = (1 − 1/(N−k))·r̂(k)_{n−1} + y(n)·y(n−k)/(N−k)
+        self.c0 += 1;
+        self.mean += (y - self.mean) / self.c0 as f64;
+        if let Some(y1) = self.y1 {
+            self.c1 += 1;
+            self.r1 += (y * y1 - self.r1) / self.c1 as f64;
+        }
+        if let Some(y2) = self.y2 {
+            self.c2 += 1;
+            self.r2 += (y * y2 - self.r2) / self.c2 as f64;
+        }
+        self.y2 = self.y1;
+        self.y1 = Some(y);
+    }
+
+    /// Lag-1 and lag-2 autocorrelation estimates (4.17) of the signal about its running
+    /// mean. (4.11) assumes a zero-mean signal; a relay limit cycle of an integrator-like
+    /// plant carries a slowly decaying offset after every amplitude change, and m² added to
+    /// r1 and r2 would inflate A (up to +5 % per level on the test plant without this).
+    pub fn correlations(&self) -> (f64, f64) {
+        let m2 = self.mean * self.mean;
+        (self.r1 - m2, self.r2 - m2)
+    }
+
+    /// Amplitude, `A = sqrt(sqrt(r2² + 8·r1²) − r2)` (4.15); 0 before two lags exist.
+    pub fn amplitude(&self) -> f64 {
+        // (4.15)
+        if self.c2 == 0 {
+            return 0.0;
+        }
+        let (r1, r2) = self.correlations();
+        let a2 = (r2 * r2 + 8.0 * r1 * r1).sqrt() - r2;
+        a2.max(0.0).sqrt()
+    }
+
+    /// Frequency, `f = fs/(2π)·acos(2·r1/A²)` (4.16). `None` outside the acos domain
+    /// (|2r1/A²| > 1 happens when r2 > |r1|, i.e. no oscillation near fs/4 or below) or
+    /// before any estimate.
+    pub fn frequency_hz(&self) -> Option<f64> {
+        // (4.16)
+        let a = self.amplitude();
+        if a <= 0.0 {
+            return None;
+        }
+        let c = 2.0 * self.correlations().0 / (a * a);
+        if !c.is_finite() || c.abs() > 1.0 + 1e-12 {
+            return None;
+        }
+        Some(FS_HZ / (2.0 * PI) * c.clamp(-1.0, 1.0).acos())
+    }
+}
+
+/// Configuration of the relay experiment. All amplitudes in volts of u.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RelayConfig {
+    /// First relay amplitude.
+    pub d_start_volts: f64,
+    /// Geometric factor between levels (> 1).
+    pub d_factor: f64,
+    /// Largest relay amplitude (D/A range by default).
+    pub d_max_volts: f64,
+    /// A level whose α̂ (∝ A·f/d) is this fraction below the best level found so far marks
+    /// the PWM saturation.
+    pub drop_fraction: f64,
+    /// Gyro offset subtracted from the rate, rad/s.
+    pub offset_rad_s: f64,
+    /// β used to map the oscillation to α̂, L̂ and ω180 (0 until RLS supplies it).
+    pub beta_rad_s: f64,
+    /// Periods skipped after each level change before estimating.
+    pub settle_periods: u32,
+    /// Least periods averaged per level.
+    pub min_periods: u32,
+    /// Most periods per level before giving up.
+    pub max_periods: u32,
+    /// Relative change of A and of the period between two periods counted as converged.
+    pub tol: f64,
+    /// No accepted zero crossing for this many ticks: no oscillation.
+    pub no_oscillation_ticks: u32,
+    /// Amplitudes below this are noise, not an oscillation, rad/s.
+    pub min_amplitude_rad_s: f64,
+    /// Gain k_φ of the angle hold, 1/s.
+    pub angle_hold_gain_per_s: f64,
+    /// White-noise variance of the rate at rest (from [`crate::fusion`]), (rad/s)²; 0: none.
+    pub noise_var: f64,
+    /// Levels with a signal-to-noise ratio A²/(2σ²) below this are recorded but neither
+    /// used as the gain reference nor for the result (low SNR biases α̂ by several percent:
+    /// +9 % at SNR 8 on the azimuth test plant).
+    pub min_snr: f64,
+}
+
+impl Default for RelayConfig {
+    fn default() -> Self {
+        RelayConfig {
+            d_start_volts: 0.5,
+            d_factor: 1.6,
+            d_max_volts: 10.0,
+            drop_fraction: 0.10,
+            offset_rad_s: 0.0,
+            beta_rad_s: 0.0,
+            settle_periods: 3,
+            min_periods: 8,
+            max_periods: 80,
+            tol: 0.005,
+            no_oscillation_ticks: 512,
+            min_amplitude_rad_s: 2e-4,
+            angle_hold_gain_per_s: 1.0,
+            noise_var: 0.0,
+            min_snr: 100.0,
+        }
+    }
+}
+
+/// The result of one relay level.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct RelayLevel {
+    pub d_volts: f64,
+    /// Oscillation amplitude (4.15), rad/s.
+    pub amplitude_rad_s: f64,
+    /// Oscillation frequency from the interpolated zero crossings (4.10), Hz.
+    pub f_osc_hz: f64,
+    /// Oscillation frequency from the correlations (4.16), Hz (NaN if out of domain).
+    pub f_corr_hz: f64,
+    /// π·A/(4d) at the oscillation frequency (3.9).
+    pub k180_osc: f64,
+    /// α̂ of this level, `K180,osc·ω_osc` (β = 0) (3.13).
+    pub alpha_hat: f64,
+    /// Mean lag between the interpolated crossing and the detecting sample, s.
+    pub detect_lag_s: f64,
+    pub periods: u32,
+    pub ticks: u32,
+    /// Signal-to-noise ratio A²/(2σ²) (infinite without a noise variance).
+    pub snr: f64,
+    /// SNR ≥ min_snr: used for the gain reference and the result.
+    pub reliable: bool,
+    /// Effective delay L̂ from this level alone (β = config β), s.
+    pub delay_s: f64,
+    /// Part of the result (reliable, and within the linear range).
+    pub used: bool,
+}
+
+/// The relay experiment's result.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RelayResult {
+    /// Ultimate gain at the corrected −180° frequency.
+    pub k180: f64,
+    pub f180_hz: f64,
+    pub w180_rad_s: f64,
+    /// α̂ (3.13), (rad/s²)/V.
+    pub alpha_hat: f64,
+    /// Estimated effective loop delay L, s.
+    pub delay_s: f64,
+    /// Control level at which the PWM saturates (d_max if not reached), V.
+    pub us_volts: f64,
+    pub us_found: bool,
+    /// Every level run, in order.
+    pub levels: Vec<RelayLevel>,
+    /// Amplitude of the level the result comes from, rad/s.
+    pub amplitude_rad_s: f64,
+    /// Relay amplitude of that level, V.
+    pub d_volts: f64,
+    pub periods: u32,
+    pub converged: bool,
+    /// β used for the mapping, 1/s.
+    pub beta_rad_s: f64,
+    /// ω_osc and δ̄ of the largest level used.
+    pub w_osc_rad_s: f64,
+    pub detect_lag_s: f64,
+    /// Growth of the effective delay with relay amplitude, s/V (see `from_levels`).
+    pub delay_slope_s_per_volt: f64,
+}
+
+impl RelayResult {
+    /// The result of a single level (see [`from_levels`](Self::from_levels)).
+    pub fn from_level(level: &RelayLevel, beta_rad_s: f64) -> RelayResult {
+        let one = [RelayLevel {
+            used: true,
+            ..*level
+        }];
+        Self::from_levels(&one, beta_rad_s).unwrap_or_else(|| unreachable!("one used level"))
+    }
+
+    /// Combine the levels marked `used` (the reliable levels of the linear range) for a
+    /// given β (β ≤ 0: integrator). `None` if no level is marked.
+    ///
+    /// α̂ is the mean of the levels' `K180,osc·√(ω_osc² + β²)` (3.13). The delay is the
+    /// intercept at d → 0 of a least-squares line through the levels' L̂(d) (slope ≥ 0; one
+    /// level: its own L̂): the current loop is slew-rate limited by the PWM voltage (thesis
+    /// Fig. 4.10), so the torque of a relay step of 2d ramps instead of stepping and the
+    /// effective delay grows linearly with d. On the noise-free emulator: azimuth 3.06
+    /// samples at 0.5 V to 3.98 at 10 V (slope ≈ 0.1 sample/V, intercept 3.01); elevation
+    /// 3.23 at 0.5 V, 3.55 at 1.28 V (intercept 3.03). The small-amplitude limit is the delay
+    /// of the linear loop. (Pure Coulomb friction, −u_f·sgn ω, acts the other way — a
+    /// second relay in phase with the rate that shortens the apparent delay, 2.26 instead of
+    /// 3 samples with u_f = 1 V on the test plant — but the thesis found friction nearly
+    /// absent from small relay oscillations (§3.1), which the emulator reproduces.)
+    pub fn from_levels(levels: &[RelayLevel], beta_rad_s: f64) -> Option<RelayResult> {
+        let beta = if beta_rad_s.is_finite() {
+            beta_rad_s.max(0.0)
+        } else {
+            0.0
+        };
+        let mut pts = [(0.0, 0.0); 64];
+        let (mut n, mut sa) = (0usize, 0.0);
+        let mut top: Option<&RelayLevel> = None;
+        for l in levels.iter().filter(|l| l.used).take(pts.len()) {
+            let (alpha, delay) = level_map(l, beta);
+            pts[n] = (l.d_volts, delay);
+            n += 1;
+            sa += alpha;
+            if top.is_none_or(|t| l.d_volts > t.d_volts) {
+                top = Some(l);
+            }
+        }
+        let top = top?;
+        let alpha_hat = sa / n as f64;
+        let (delay_fit, slope) = fit_delay(&pts[..n]);
+        let delay_s = delay_fit.max(TS_S / 2.0);
+        let w180 = solve_w180(beta, delay_s);
+        Some(RelayResult {
+            k180: alpha_hat / (w180 * w180 + beta * beta).sqrt(),
+            f180_hz: w180 / (2.0 * PI),
+            w180_rad_s: w180,
+            alpha_hat,
+            delay_s,
+            us_volts: 0.0,
+            us_found: false,
+            levels: Vec::new(),
+            amplitude_rad_s: top.amplitude_rad_s,
+            d_volts: top.d_volts,
+            periods: top.periods,
+            converged: true,
+            beta_rad_s: beta,
+            w_osc_rad_s: 2.0 * PI * top.f_osc_hz,
+            detect_lag_s: top.detect_lag_s,
+            delay_slope_s_per_volt: slope,
+        })
+    }
+
+    /// The same result remapped with a β from RLS (keeps levels and us).
+    pub fn with_beta(&self, beta_rad_s: f64) -> RelayResult {
+        match Self::from_levels(&self.levels, beta_rad_s) {
+            Some(r) => RelayResult {
+                us_volts: self.us_volts,
+                us_found: self.us_found,
+                levels: self.levels.clone(),
+                converged: self.converged,
+                ..r
+            },
+            None => self.clone(),
+        }
+    }
+}
+
+/// Least squares `L(d) = c0 + a·d` with a ≥ 0 (see `from_levels`); returns (c0, a).
+/// One point (or equal amplitudes): the mean, a = 0.
+fn fit_delay(pts: &[(f64, f64)]) -> (f64, f64) {
+    let n = pts.len().max(1) as f64;
+    let md = pts.iter().map(|p| p.0).sum::<f64>() / n;
+    let ml = pts.iter().map(|p| p.1).sum::<f64>() / n;
+    let sdd: f64 = pts.iter().map(|p| (p.0 - md).powi(2)).sum();
+    let sdl: f64 = pts.iter().map(|p| (p.0 - md) * (p.1 - ml)).sum();
+    let a = if pts.len() >= 2 && sdd > 1e-12 {
+        (sdl / sdd).max(0.0)
+    } else {
+        0.0
+    };
+    (ml - a * md, a)
+}
+
+/// One level's (α̂, L̂) for a given β: `α̂ = K180,osc·√(ω_osc² + β²)`,
+/// `L̂ = (π − atan(ω_osc/β))/ω_osc − δ̄ + Ts/2` (module docs).
+fn level_map(level: &RelayLevel, beta: f64) -> (f64, f64) {
+    let w_osc = 2.0 * PI * level.f_osc_hz;
+    let alpha = level.k180_osc * (w_osc * w_osc + beta * beta).sqrt();
+    let phase_lag = if beta > 0.0 {
+        (w_osc / beta).atan()
+    } else {
+        FRAC_PI_2
+    };
+    let l_osc = (PI - phase_lag) / w_osc;
+    (alpha, l_osc - level.detect_lag_s + TS_S / 2.0)
+}
+
+/// The continuous −180° frequency of α/(s+β)·e^{−sL}: `atan(ω/β) + ω·L = π`.
+pub fn solve_w180(beta_rad_s: f64, delay_s: f64) -> f64 {
+    if beta_rad_s <= 0.0 {
+        return FRAC_PI_2 / delay_s;
+    }
+    // f(ω) increases from −π (ω→0) to > 0 at ω = π/L: bisection.
+    let (mut lo, mut hi) = (0.0, PI / delay_s);
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if (mid / beta_rad_s).atan() + mid * delay_s > PI {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Events of the relay experiment.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RelayEvent {
+    LevelDone(RelayLevel),
+    /// The ramp finished; [`RelayExperiment::result`] holds the result.
+    Converged,
+    Failed(RelayError),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Running,
+    Done,
+    Failed,
+}
+
+/// The sampled relay with amplitude ramp, one sample per tick.
+#[derive(Debug, Clone)]
+pub struct RelayExperiment {
+    cfg: RelayConfig,
+    d_max: f64,
+    d: f64,
+    est: RelayEstimator,
+    // zero-crossing tracking (on the relay input y_b)
+    k: u64,
+    y_prev: Option<f64>,
+    last_cross_dir: i8,
+    last_cross_t: f64,
+    last_up_t: Option<f64>,
+    // per level
+    level_start_k: u64,
+    up_crossings: u32,
+    accumulating: bool,
+    period_sum: f64,
+    period_n: u32,
+    lag_sum: f64,
+    lag_n: u32,
+    last_check: Option<(f64, f64)>,
+    stable: u32,
+    // angle hold
+    hold: bool,
+    phi0: Option<f64>,
+    phi_prev: f64,
+    dphi: f64,
+    amp_ref: f64,
+    // ramp
+    levels: Vec<RelayLevel>,
+    best_alpha: f64,
+    last_tick: Option<u16>,
+    phase: Phase,
+    result: Option<RelayResult>,
+    events: EventQueue<RelayEvent>,
+}
+
+impl RelayExperiment {
+    pub fn new(cfg: RelayConfig) -> Result<Self, RelayError> {
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        if !pos(cfg.d_start_volts) || !pos(cfg.d_max_volts) || cfg.d_start_volts > cfg.d_max_volts {
+            return Err(RelayError::InvalidConfig("need 0 < d_start ≤ d_max"));
+        }
+        if !(cfg.d_factor.is_finite() && cfg.d_factor > 1.0) {
+            return Err(RelayError::InvalidConfig("d_factor must be > 1"));
+        }
+        let drop_ok = pos(cfg.drop_fraction) && cfg.drop_fraction < 1.0;
+        if !drop_ok || !pos(cfg.tol) {
+            return Err(RelayError::InvalidConfig(
+                "drop_fraction in (0,1) and tol > 0",
+            ));
+        }
+        if cfg.min_periods == 0 || cfg.max_periods < cfg.min_periods {
+            return Err(RelayError::InvalidConfig(
+                "need 0 < min_periods ≤ max_periods",
+            ));
+        }
+        let n_levels = ((cfg.d_max_volts / cfg.d_start_volts).ln() / cfg.d_factor.ln()).ceil();
+        let cap = (n_levels.max(0.0) as usize).min(64) + 2;
+        Ok(RelayExperiment {
+            cfg,
+            d_max: cfg.d_max_volts,
+            d: cfg.d_start_volts,
+            est: RelayEstimator::new(),
+            k: 0,
+            y_prev: None,
+            last_cross_dir: 0,
+            last_cross_t: f64::NEG_INFINITY,
+            last_up_t: None,
+            level_start_k: 0,
+            up_crossings: 0,
+            accumulating: false,
+            period_sum: 0.0,
+            period_n: 0,
+            lag_sum: 0.0,
+            lag_n: 0,
+            last_check: None,
+            stable: 0,
+            hold: false,
+            phi0: None,
+            phi_prev: 0.0,
+            dphi: 0.0,
+            amp_ref: 0.0,
+            levels: Vec::with_capacity(cap),
+            best_alpha: 0.0,
+            last_tick: None,
+            phase: Phase::Running,
+            result: None,
+            events: EventQueue::new(),
+        })
+    }
+
+    /// Bias the relay on the angle since the start (see the module docs).
+    pub fn set_angle_hold(&mut self, on: bool) {
+        self.hold = on;
+    }
+
+    /// Limit the relay amplitude from now on (e.g. elevation soft limits). A lower limit than
+    /// the current level restarts that level at the limit, and it becomes the last level.
+    pub fn set_max_amplitude(&mut self, d_volts: f64) {
+        if !(d_volts.is_finite() && d_volts > 0.0) {
+            self.fail(RelayError::InvalidAmplitude(d_volts));
+            return;
+        }
+        self.d_max = self.d_max.min(d_volts);
+        if self.d > self.d_max {
+            self.d = self.d_max;
+            self.start_level();
+        }
+    }
+
+    /// The relay amplitude now in use, V.
+    pub fn amplitude_volts(&self) -> f64 {
+        self.d
+    }
+
+    /// The current level's (A rad/s, f Hz) estimates (4.15)–(4.16), for traces (0 if none).
+    pub fn estimates(&self) -> (f64, f64) {
+        (self.est.amplitude(), self.est.frequency_hz().unwrap_or(0.0))
+    }
+
+    pub fn poll_event(&mut self) -> Option<RelayEvent> {
+        self.events.pop()
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.phase != Phase::Running
+    }
+
+    /// The result once [`RelayEvent::Converged`] has been emitted.
+    pub fn result(&self) -> Option<&RelayResult> {
+        self.result.as_ref()
+    }
+
+    /// The levels completed so far.
+    pub fn levels(&self) -> &[RelayLevel] {
+        &self.levels
+    }
+
+    /// Feed the fused gyro rate and resolver angle of `tick`; returns the command, V.
+    pub fn handle_sample(&mut self, tick: u16, rate_rad_s: f64, angle_rad: f64) -> f64 {
+        // (3.8) u = −d·sgn(y_b), zero crossings (4.10), estimator (4.15)–(4.18)
+        if self.phase != Phase::Running {
+            return 0.0;
+        }
+        if !rate_rad_s.is_finite() || (self.hold && !angle_rad.is_finite()) {
+            self.fail(RelayError::NonFinite);
+            return 0.0;
+        }
+        if self.last_tick.is_some_and(|t| tick != t.wrapping_add(1)) {
+            self.est.break_lags();
+            self.y_prev = None;
+        }
+        self.last_tick = Some(tick);
+        let y = rate_rad_s - self.cfg.offset_rad_s + self.angle_bias(angle_rad);
+        self.k += 1;
+        let k = self.k as f64;
+        if let Some(yp) = self.y_prev {
+            let up = yp < 0.0 && y >= 0.0;
+            let down = yp >= 0.0 && y < 0.0;
+            if up || down {
+                // (4.10): the crossing lies |y(n−1)|/|y(n) − y(n−1)| samples after n−1
+                let frac = yp.abs() / (y - yp).abs();
+                let t_c = k - 1.0 + frac;
+                self.on_crossing(if up { 1 } else { -1 }, t_c, 1.0 - frac);
+            }
+        }
+        self.y_prev = Some(y);
+        if self.accumulating {
+            self.est.handle_sample(y);
+        }
+        if self.phase == Phase::Running
+            && k - self.last_cross_t.max(self.level_start_k as f64)
+                > self.cfg.no_oscillation_ticks as f64
+        {
+            self.no_oscillation();
+        }
+        if self.phase != Phase::Running {
+            return 0.0;
+        }
+        if y >= 0.0 { -self.d } else { self.d }
+    }
+
+    fn angle_bias(&mut self, angle_rad: f64) -> f64 {
+        if !self.hold {
+            return 0.0;
+        }
+        match self.phi0 {
+            None => {
+                self.phi0 = Some(angle_rad);
+                self.phi_prev = angle_rad;
+            }
+            Some(_) => {
+                let mut step = angle_rad - self.phi_prev;
+                step -= (step / (2.0 * PI)).round() * 2.0 * PI;
+                self.dphi += step;
+                self.phi_prev = angle_rad;
+            }
+        }
+        let a = self.est.amplitude().max(self.amp_ref);
+        let lim = 0.25 * a;
+        (self.cfg.angle_hold_gain_per_s * self.dphi).clamp(-lim, lim)
+    }
+
+    fn on_crossing(&mut self, dir: i8, t_c: f64, lag: f64) {
+        let half = if self.period_n > 0 {
+            0.5 * self.period_sum / self.period_n as f64
+        } else {
+            4.0
+        };
+        let min_gap = (0.3 * half).max(2.0);
+        if dir == self.last_cross_dir || t_c - self.last_cross_t < min_gap {
+            return; // noise chatter around a crossing
+        }
+        self.last_cross_dir = dir;
+        self.last_cross_t = t_c;
+        if self.accumulating {
+            self.lag_sum += lag;
+            self.lag_n += 1;
+        }
+        if dir < 0 {
+            return;
+        }
+        if let (true, Some(t0)) = (self.accumulating, self.last_up_t) {
+            self.period_sum += t_c - t0;
+            self.period_n += 1;
+        }
+        self.last_up_t = Some(t_c);
+        self.up_crossings += 1;
+        if !self.accumulating {
+            if self.up_crossings >= self.cfg.settle_periods {
+                self.accumulating = true;
+                self.est.reset();
+            }
+            return;
+        }
+        self.check_level();
+    }
+
+    fn check_level(&mut self) {
+        if self.period_n == 0 {
+            return;
+        }
+        let a = self.est.amplitude();
+        let t = self.period_sum / self.period_n as f64;
+        let small = match self.last_check {
+            Some((a0, t0)) => {
+                (a - a0).abs() <= self.cfg.tol * a && (t - t0).abs() <= self.cfg.tol * t
+            }
+            None => false,
+        };
+        self.last_check = Some((a, t));
+        self.stable = if small { self.stable + 1 } else { 0 };
+        if self.period_n >= self.cfg.min_periods && self.stable >= 2 {
+            self.level_done(a, t);
+        } else if self.period_n >= self.cfg.max_periods {
+            let snr = if self.cfg.noise_var > 0.0 {
+                a * a / (2.0 * self.cfg.noise_var)
+            } else {
+                f64::INFINITY
+            };
+            if snr < self.cfg.min_snr || a < self.cfg.min_amplitude_rad_s {
+                // noise crossings of an axis that does not move (yet): raise d
+                self.no_oscillation();
+            } else {
+                self.fail(RelayError::NotConverged {
+                    d_volts: self.d,
+                    periods: self.period_n,
+                });
+            }
+        }
+    }
+
+    /// No oscillation at this level (e.g. held by static friction): try the next level.
+    fn no_oscillation(&mut self) {
+        if self.d >= self.d_max {
+            self.finish_or_fail();
+            return;
+        }
+        tracing::debug!(d = self.d, "no oscillation at this relay level; raising d");
+        self.next_level();
+    }
+
+    fn next_level(&mut self) {
+        self.d = (self.d * self.cfg.d_factor).min(self.d_max);
+        self.start_level();
+    }
+
+    /// The ramp ended at d_max: a result if any level oscillated, else NoOscillation.
+    fn finish_or_fail(&mut self) {
+        if self.levels.is_empty() {
+            self.fail(RelayError::NoOscillation { d_volts: self.d });
+        } else {
+            self.finish(self.d_max, false);
+        }
+    }
+
+    fn level_done(&mut self, a: f64, period_samples: f64) {
+        let snr = if self.cfg.noise_var > 0.0 {
+            a * a / (2.0 * self.cfg.noise_var)
+        } else {
+            f64::INFINITY
+        };
+        if a < self.cfg.min_amplitude_rad_s || snr < 2.0 {
+            self.no_oscillation();
+            return;
+        }
+        let f_osc = FS_HZ / period_samples;
+        let k180_osc = PI * a / (4.0 * self.d);
+        let level = RelayLevel {
+            d_volts: self.d,
+            amplitude_rad_s: a,
+            f_osc_hz: f_osc,
+            f_corr_hz: self.est.frequency_hz().unwrap_or(f64::NAN),
+            k180_osc,
+            alpha_hat: k180_osc * 2.0 * PI * f_osc,
+            detect_lag_s: self.lag_sum / self.lag_n.max(1) as f64 * TS_S,
+            periods: self.period_n,
+            ticks: (self.k - self.level_start_k) as u32,
+            snr,
+            reliable: snr >= self.cfg.min_snr,
+            delay_s: 0.0,
+            used: false,
+        };
+        let level = RelayLevel {
+            delay_s: level_map(&level, self.cfg.beta_rad_s).1,
+            ..level
+        };
+        if !(level.alpha_hat.is_finite() && level.detect_lag_s.is_finite()) {
+            self.fail(RelayError::NonFinite);
+            return;
+        }
+        tracing::debug!(
+            d = level.d_volts,
+            a = level.amplitude_rad_s,
+            f = level.f_osc_hz,
+            alpha = level.alpha_hat,
+            "relay level done"
+        );
+        if self.levels.len() < self.levels.capacity() {
+            self.levels.push(level);
+        }
+        self.events.push(RelayEvent::LevelDone(level));
+        // §4.2.4: a gain drop marks the PWM saturation; for u_eff = clamp(u, ±us) the
+        // oscillation is that of d = us, so us ≈ d·α̂(d)/α̂_linear.
+        if level.reliable {
+            if self.best_alpha > 0.0
+                && level.alpha_hat < (1.0 - self.cfg.drop_fraction) * self.best_alpha
+            {
+                let us = self.d * level.alpha_hat / self.best_alpha;
+                self.finish(us, true);
+                return;
+            }
+            self.best_alpha = self.best_alpha.max(level.alpha_hat);
+        }
+        if self.d >= self.d_max {
+            self.finish(self.d_max, false);
+            return;
+        }
+        self.amp_ref = a * self.cfg.d_factor;
+        self.next_level();
+    }
+
+    fn start_level(&mut self) {
+        self.est.reset();
+        self.level_start_k = self.k;
+        self.up_crossings = 0;
+        self.accumulating = false;
+        self.period_sum = 0.0;
+        self.period_n = 0;
+        self.lag_sum = 0.0;
+        self.lag_n = 0;
+        self.last_check = None;
+        self.stable = 0;
+        self.last_up_t = None;
+    }
+
+    fn finish(&mut self, us_volts: f64, us_found: bool) {
+        // Every reliable level of the linear range (below the drop and us, gain within
+        // drop_fraction of the best); without one, the level with the highest SNR.
+        let n_lin = if us_found {
+            self.levels.len().saturating_sub(1)
+        } else {
+            self.levels.len()
+        };
+        // Linear range also means a gain within drop_fraction of the best (levels held back
+        // by friction at small d, or saturating, are left out).
+        let floor = (1.0 - self.cfg.drop_fraction) * self.best_alpha;
+        let mut any = false;
+        for l in &mut self.levels[..n_lin] {
+            l.used = l.reliable && (!us_found || l.d_volts <= us_volts) && l.alpha_hat >= floor;
+            any |= l.used;
+        }
+        if !any {
+            if let Some(best) = self
+                .levels
+                .iter_mut()
+                .max_by(|a, b| a.snr.total_cmp(&b.snr))
+            {
+                best.used = true;
+            }
+        }
+        let Some(mut r) = RelayResult::from_levels(&self.levels, self.cfg.beta_rad_s) else {
+            self.fail(RelayError::NoOscillation { d_volts: self.d });
+            return;
+        };
+        r.us_volts = us_volts;
+        r.us_found = us_found;
+        r.levels = std::mem::take(&mut self.levels);
+        self.result = Some(r);
+        self.phase = Phase::Done;
+        self.events.push(RelayEvent::Converged);
+    }
+
+    fn fail(&mut self, e: RelayError) {
+        if self.phase == Phase::Running {
+            tracing::warn!(error = %e, "relay experiment failed");
+            self.phase = Phase::Failed;
+            self.events.push(RelayEvent::Failed(e));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A pure sampled sinusoid: (4.15)–(4.16) return its amplitude and frequency (4.12–4.14).
+    #[test]
+    fn estimator_recovers_a_sinusoid() {
+        let mut e = RelayEstimator::new();
+        let (a, f) = (0.02, 40.0);
+        for n in 0..5120 {
+            e.handle_sample(a * (2.0 * PI * f / FS_HZ * n as f64 + 0.3).sin());
+        }
+        assert!((e.amplitude() - a).abs() < 1e-3 * a);
+        let fh = e.frequency_hz().expect("in domain");
+        assert!((fh - f).abs() < 0.05, "{fh}"); // finite-N bias of (4.17): 0.013 Hz measured
+    }
+
+    #[test]
+    fn estimator_domain_is_guarded() {
+        let mut e = RelayEstimator::new();
+        assert_eq!(e.frequency_hz(), None);
+        // fs/2 tone plus a slow one: r2 > |r1| → acos argument outside [−1, 1] → None
+        for n in 0..2000 {
+            let y = if n % 2 == 0 { 1.0 } else { -1.0 } + 0.3 * (n as f64 * 0.03).sin();
+            e.handle_sample(y);
+        }
+        let (r1, r2) = e.correlations();
+        assert!(r2 > r1.abs(), "r1 {r1} r2 {r2}");
+        assert_eq!(e.frequency_hz(), None);
+        // DC: r1 = r2, acos(1) = 0 Hz; never outside [0, fs/2]
+        e.reset();
+        for _ in 0..100 {
+            e.handle_sample(1.0);
+        }
+        assert!(e.frequency_hz().is_none_or(|f| (0.0..1e-3).contains(&f)));
+    }
+
+    /// Integrator: ω180 = π/(2L); with β, atan(ω/β) + ωL = π holds at the root.
+    #[test]
+    fn w180_solves_the_phase_equation() {
+        let l = 3.0 / 512.0;
+        assert!((solve_w180(0.0, l) - FRAC_PI_2 / l).abs() < 1e-9);
+        let w = solve_w180(0.2, l);
+        assert!(((w / 0.2).atan() + w * l - PI).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bad_config_is_rejected() {
+        let bad = RelayConfig {
+            d_factor: 1.0,
+            ..RelayConfig::default()
+        };
+        assert!(RelayExperiment::new(bad).is_err());
+        let bad = RelayConfig {
+            d_start_volts: 20.0,
+            ..RelayConfig::default()
+        };
+        assert!(RelayExperiment::new(bad).is_err());
+    }
+}
