@@ -1,0 +1,284 @@
+//! `eodtune step | triangle | relay | run | fra | identify`: single experiments through the
+//! same driver (and guards) as `tune`.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use hal::Axis;
+use tuner::driver::{self, TickInfo};
+use tuner::experiment::Experiment;
+use tuner::experiments::{ClosedLoop, FraRun, OpenLoop, Reference, RelayOnly, Trace, Waveform};
+use tuner::fra::FraConfig;
+use tuner::procedure::TuneConfig;
+
+use crate::cli::{
+    AxisArg, FraArgs, IdentifyArgs, IfaceArgs, RelayArgs, RunArgs, StepArgs, TriangleArgs,
+};
+use crate::commands::tune::{TunerFile, axes_of, driver_config};
+use crate::connect::{self, Connection};
+use crate::gains::GainsFile;
+
+pub fn axis_of(a: AxisArg) -> Axis {
+    match a {
+        AxisArg::Az => Axis::Az,
+        AxisArg::El => Axis::El,
+    }
+}
+
+fn open_moving(iface: &IfaceArgs, what: &str) -> Result<Connection> {
+    let conn = connect::open(iface)?;
+    if !conn.is_sim() && !iface.arm {
+        bail!(
+            "{what} moves the axes: pass --arm to enable the drive on {}",
+            conn.iface
+        );
+    }
+    Ok(conn)
+}
+
+/// Run one experiment on `axis`; the connection is closed (zero current) whatever happens.
+fn run_exp<E: Experiment>(
+    mut conn: Connection,
+    axis: Axis,
+    exp: &mut E,
+) -> Result<tuner::driver::RunStats> {
+    let drv = driver_config(conn.is_sim(), &TunerFile::default())?;
+    let r = driver::run_experiment(&mut conn.hal, axis, exp, &drv, &mut |_: &TickInfo<'_>| {});
+    let _ = conn.close();
+    Ok(r?)
+}
+
+fn write_csv(path: &Path, trace: &Trace) -> Result<()> {
+    std::fs::write(path, trace.to_csv()).with_context(|| format!("writing {}", path.display()))
+}
+
+pub fn step(args: &StepArgs) -> Result<()> {
+    let mut exp = OpenLoop::new(
+        Waveform::Step {
+            amplitude_volts: args.amplitude,
+        },
+        args.duration,
+    )?;
+    let conn = open_moving(&args.iface, "step")?;
+    let res = run_exp(conn, axis_of(args.axis), &mut exp);
+    write_csv(&args.csv, &exp.trace)?;
+    res.map(|s| {
+        eprintln!(
+            "step: {} samples to {} ({:.2} s plant time)",
+            exp.trace.t_s.len(),
+            args.csv.display(),
+            s.plant_time_s
+        )
+    })
+}
+
+pub fn triangle(args: &TriangleArgs) -> Result<()> {
+    let wave = Waveform::Triangle {
+        amplitude_volts: args.amplitude,
+        period_s: args.period,
+    };
+    let mut exp = OpenLoop::new(wave, args.duration)?;
+    let conn = open_moving(&args.iface, "triangle")?;
+    let res = run_exp(conn, axis_of(args.axis), &mut exp);
+    write_csv(&args.csv, &exp.trace)?;
+    res.map(|s| {
+        eprintln!(
+            "triangle: {} samples to {} ({:.2} s plant time)",
+            exp.trace.t_s.len(),
+            args.csv.display(),
+            s.plant_time_s
+        )
+    })
+}
+
+pub fn relay(args: &RelayArgs) -> Result<()> {
+    let mut exp = RelayOnly::new(args.amplitude, args.duration)?;
+    let conn = open_moving(&args.iface, "relay")?;
+    let res = run_exp(conn, axis_of(args.axis), &mut exp);
+    if let Some(csv) = &args.csv {
+        write_csv(csv, &exp.trace)?;
+    }
+    res?;
+    let level = exp.levels.last();
+    let result = exp.result();
+    let amplitude = level.map_or(f64::NAN, |l| l.amplitude_rad_s);
+    let f_osc = level.map_or(f64::NAN, |l| l.f_osc_hz);
+    let k180 = level.map_or(f64::NAN, |l| l.k180_osc);
+    if args.json {
+        let v = serde_json::json!({
+            "axis": axis_of(args.axis).name(),
+            "d_volts": args.amplitude,
+            "amplitude_rad_s": amplitude,
+            "f_osc_hz": f_osc,
+            "k180": k180,
+            "alpha_hat": level.map(|l| l.alpha_hat),
+            "delay_s": result.map(|r| r.delay_s),
+            "f180_hz": result.map(|r| r.f180_hz),
+            "levels": exp.levels,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        match level {
+            Some(l) => println!(
+                "relay d = {} V: oscillation {:.5} rad/s at {:.3} Hz, K180 = {:.4e}, α̂ = {:.4}{}",
+                args.amplitude,
+                l.amplitude_rad_s,
+                l.f_osc_hz,
+                l.k180_osc,
+                l.alpha_hat,
+                result.map_or(String::new(), |r| format!(
+                    ", L̂ = {:.2} ms",
+                    r.delay_s * 1e3
+                ))
+            ),
+            None => println!(
+                "relay d = {} V: no converged oscillation in {} s",
+                args.amplitude, args.duration
+            ),
+        }
+    }
+    Ok(())
+}
+
+pub fn run(args: &RunArgs) -> Result<()> {
+    let axis = axis_of(args.axis);
+    let gains = GainsFile::load(&args.gains)?;
+    let Some(g) = gains.axis(axis) else {
+        bail!(
+            "controller file {} has no [{}] section",
+            args.gains.display(),
+            axis.name()
+        );
+    };
+    let mut exp = ClosedLoop::new(
+        g.pid(),
+        g.pid_config(!args.no_anti_windup),
+        Reference::Step(args.reference),
+        args.duration,
+    )?;
+    let conn = open_moving(&args.iface, "run")?;
+    let res = run_exp(conn, axis, &mut exp);
+    write_csv(&args.csv, &exp.trace)?;
+    res.map(|s| {
+        eprintln!(
+            "run: {} samples to {} ({:.2} s plant time)",
+            exp.trace.t_s.len(),
+            args.csv.display(),
+            s.plant_time_s
+        )
+    })
+}
+
+pub fn fra(args: &FraArgs) -> Result<()> {
+    let axis = axis_of(args.axis);
+    let (pid, pid_cfg) = match &args.gains {
+        Some(p) => {
+            let g = GainsFile::load(p)?;
+            let a = g.axis(axis).with_context(|| {
+                format!(
+                    "controller file {} has no [{}] section",
+                    p.display(),
+                    axis.name()
+                )
+            })?;
+            (a.pid(), a.pid_config(true))
+        }
+        None => bail!(
+            "fra closes the loop during the measurement: pass --gains FILE (from `eodtune tune --gains-out`)"
+        ),
+    };
+    if !(args.f_min > 0.0
+        && args.f_max > args.f_min
+        && args.f_max < hal::FS_HZ / 2.0
+        && args.points >= 2
+        && args.points <= 200)
+    {
+        bail!("fra: need 0 < f_min < f_max < 256 Hz and 2..=200 points");
+    }
+    let freqs: Vec<f64> = (0..args.points)
+        .map(|i| args.f_min * (args.f_max / args.f_min).powf(i as f64 / (args.points - 1) as f64))
+        .collect();
+    let cfg = FraConfig {
+        amplitude_volts: args.amplitude,
+        ..FraConfig::default()
+    };
+    let mut exp = FraRun::new(pid, pid_cfg, cfg, &freqs)?;
+    let conn = open_moving(&args.iface, "fra")?;
+    run_exp(conn, axis, &mut exp)?;
+    let pts = exp.results();
+    if let Some(csv) = &args.csv {
+        let mut s = String::from("freq_hz,gain_db,phase_deg,coherence\n");
+        for p in pts {
+            s.push_str(&format!(
+                "{:.4},{:.4},{:.3},{:.4}\n",
+                p.freq_hz, p.gain_db, p.phase_deg, p.coherence
+            ));
+        }
+        std::fs::write(csv, s).with_context(|| format!("writing {}", csv.display()))?;
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &serde_json::json!({ "axis": axis.name(), "points": pts })
+            )?
+        );
+    } else {
+        println!(
+            "{:>10} {:>10} {:>10} {:>9}",
+            "f (Hz)", "|G| (dB)", "arg G (°)", "coherence"
+        );
+        for p in pts {
+            println!(
+                "{:10.3} {:10.3} {:10.2} {:9.4}",
+                p.freq_hz, p.gain_db, p.phase_deg, p.coherence
+            );
+        }
+    }
+    Ok(())
+}
+
+pub fn identify(args: &IdentifyArgs) -> Result<()> {
+    let mut conn = open_moving(&args.iface, "identify")?;
+    let tune = TuneConfig {
+        skip_verification: true,
+        ..TuneConfig::default()
+    };
+    let drv = driver_config(conn.is_sim(), &TunerFile::default())?;
+    let mut out = serde_json::Map::new();
+    let mut failed = Vec::new();
+    for axis in axes_of(args.axis) {
+        let run = driver::tune_axis(&mut conn.hal, axis, &tune, &drv, &mut |_: &TickInfo<'_>| {});
+        if let Err(e) = run.result {
+            failed.push(format!("{axis}: {e}"));
+        }
+        if let Some(o) = run.outcome {
+            if !args.json {
+                let id = &o.identified;
+                println!(
+                    "{axis}: α = {:.4} (relay {:.4}), β = {:.4} 1/s, L = {:.2} ms, K180 = {:.4e}, f180 = {:.2} Hz, uf = {:.2} V, us = {:.2} V",
+                    id.alpha,
+                    id.alpha_relay,
+                    id.beta,
+                    id.delay_s * 1e3,
+                    id.k180,
+                    id.f180_hz,
+                    id.uf_volts,
+                    id.us_volts
+                );
+            }
+            out.insert(axis.name().into(), serde_json::to_value(o.identified)?);
+        }
+    }
+    let _ = conn.close();
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({ "axes": out }))?
+        );
+    }
+    if !failed.is_empty() {
+        bail!("identify failed: {}", failed.join("; "));
+    }
+    Ok(())
+}

@@ -1,0 +1,150 @@
+//! `eodtune monitor` and `eodtune record`: raw frames on an interface.
+
+use std::io::Write;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result};
+use hal::iface::Iface;
+use hal::protocol::{self, Message};
+use hal::recorder::Recorder;
+use hal::{CanFrame, FrameIo};
+use vcan_sim::node::{IoNode, NodeConfig};
+use vcan_sim::plant::Plant;
+use vcan_sim::server::{self, Mode};
+
+use crate::cli::{MonitorArgs, RecordArgs};
+use crate::connect::{self, DynIo};
+use crate::signals::stop_flag;
+
+/// Open an interface for listening. `sim` is a demo: the emulator free-running in real time.
+fn open_listen(
+    iface: &Iface,
+) -> Result<(DynIo, Option<std::thread::JoinHandle<server::ServeSummary>>)> {
+    match iface {
+        Iface::Sim => {
+            let plant = Plant::new(&vcan_sim::config::PlantConfig::default(), 1)?;
+            let node = IoNode::new(plant, NodeConfig::default());
+            let (io, h) = server::spawn_in_process(node, Mode::Realtime, None)?;
+            Ok((Box::new(io), Some(h)))
+        }
+        hw => Ok((connect::open_hw_io_listen(hw)?, None)),
+    }
+}
+
+/// One decoded frame, candump style with the DBC applied.
+pub fn describe(frame: &CanFrame) -> String {
+    let raw = format!("{frame:?}");
+    match protocol::decode(frame) {
+        Ok(Message::Sensor(s)) => {
+            let v = s.to_sample();
+            format!(
+                "{raw:<22} SENS_{} tick={} gyro_fine={:+.6} rad/s gyro_coarse={:+.6} rad/s resolver={:.5} rad",
+                s.axis.name().to_uppercase(),
+                s.tick,
+                v.gyro_fine_rad_s,
+                v.gyro_coarse_rad_s,
+                v.resolver_rad
+            )
+        }
+        Ok(Message::Command(c)) => {
+            let r = c.to_refs();
+            format!(
+                "{raw:<22} CMD_{} tick={} i_r_ref={:+.4} V i_s_ref={:+.4} V enable={} alive={}",
+                c.axis.name().to_uppercase(),
+                c.tick,
+                r.i_r_ref_volts,
+                r.i_s_ref_volts,
+                u8::from(r.enable),
+                c.alive
+            )
+        }
+        Ok(Message::Status(s)) => format!(
+            "{raw:<22} NODE_STATUS state={} watchdog={} end_stop={} overrun={} rejected={} overruns={} rejects={} watchdog_trips={}",
+            s.state,
+            u8::from(s.fault_watchdog),
+            u8::from(s.fault_end_stop),
+            u8::from(s.fault_overrun),
+            u8::from(s.fault_cmd_rejected),
+            s.overrun_count,
+            s.rejected_count,
+            s.watchdog_count
+        ),
+        Ok(Message::Stats(s)) => format!(
+            "{raw:<22} NODE_STATS sensor_drops={} garbage_bytes={} lockstep_timeouts={} commands_received={}",
+            s.sensor_drops, s.garbage_bytes, s.lockstep_timeouts, s.commands_received
+        ),
+        Err(e) => format!("{raw:<22} ?? {e}"),
+    }
+}
+
+fn deadline(duration: Option<f64>) -> Result<Option<Instant>> {
+    match duration {
+        None => Ok(None),
+        Some(d) if d.is_finite() && d > 0.0 => {
+            Ok(Some(Instant::now() + Duration::from_secs_f64(d)))
+        }
+        Some(d) => anyhow::bail!("--duration {d}: must be a positive number of seconds"),
+    }
+}
+
+pub fn monitor(args: &MonitorArgs) -> Result<()> {
+    let iface: Iface = args.iface.parse()?;
+    let end = deadline(args.duration)?;
+    let (mut io, sim) = open_listen(&iface)?;
+    let stop = stop_flag();
+    let t0 = SystemTime::now();
+    let mut out = std::io::stdout().lock();
+    let mut n = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        if end.is_some_and(|e| Instant::now() >= e) || args.count.is_some_and(|c| n >= c) {
+            break;
+        }
+        if let Some(rx) = io.recv(Duration::from_millis(50))? {
+            n += 1;
+            let t = rx.timestamp.unwrap_or_else(SystemTime::now);
+            let rel = t.duration_since(t0).unwrap_or_default().as_secs_f64();
+            if writeln!(out, "({rel:10.6}) {}", describe(&rx.frame)).is_err() {
+                break; // stdout closed (e.g. piped into head)
+            }
+        }
+    }
+    drop(io);
+    if let Some(h) = sim {
+        let _ = h.join();
+    }
+    Ok(())
+}
+
+pub fn record(args: &RecordArgs) -> Result<()> {
+    let iface: Iface = args.iface.parse()?;
+    let end = deadline(args.duration)?;
+    let (io, sim) = open_listen(&iface)?;
+    let mut rec = Recorder::create(io, &connect::log_name(&iface), &args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let stop = stop_flag();
+    let mut frames = 0u64;
+    while !stop.load(Ordering::Relaxed) && !end.is_some_and(|e| Instant::now() >= e) {
+        if rec.recv(Duration::from_millis(50))?.is_some() {
+            frames += 1;
+        }
+    }
+    let dropped = rec.dropped_lines();
+    drop(rec); // joins the writer: everything is on disk
+    if let Some(h) = sim {
+        let _ = h.join();
+    }
+    let secs = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    tracing::info!(frames, dropped, secs, "record finished");
+    eprintln!(
+        "recorded {frames} frames to {} ({dropped} dropped)",
+        args.out.display()
+    );
+    if dropped > 0 {
+        anyhow::bail!("{dropped} log lines were dropped (disk too slow?)");
+    }
+    Ok(())
+}

@@ -1,0 +1,6 @@
+//! One module per subcommand group; each returns `anyhow::Result`.
+
+pub mod experiments;
+pub mod frames;
+pub mod sim;
+pub mod tune;

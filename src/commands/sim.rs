@@ -1,0 +1,112 @@
+//! `eodtune sim`: the plant emulator on SocketCAN or an SLCAN pty.
+
+use std::io::Write;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use hal::iface::Iface;
+use vcan_sim::config::DEFAULT_PLANT_TOML;
+use vcan_sim::node::{Faults, IoNode, NodeConfig, watchdog_ticks_for};
+use vcan_sim::plant::Plant;
+use vcan_sim::pty::SlcanPty;
+use vcan_sim::server::{self, Mode, ServeConfig};
+
+use crate::cli::{ModeArg, SimArgs};
+use crate::connect::load_plant;
+use crate::signals::stop_flag;
+
+pub fn run(args: &SimArgs) -> Result<()> {
+    if args.print_config {
+        print!("{DEFAULT_PLANT_TOML}");
+        return Ok(());
+    }
+    let mut faults = Faults::default();
+    for f in &args.faults {
+        faults.apply_arg(f).map_err(anyhow::Error::msg)?;
+    }
+    if !(args.watchdog_ms.is_finite() && args.watchdog_ms > 0.0) {
+        bail!(
+            "--watchdog-ms {}: must be a positive number of milliseconds",
+            args.watchdog_ms
+        );
+    }
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            bail!("--duration {d}: must be a positive number of seconds");
+        }
+    }
+    let plant_cfg = load_plant(args.plant.as_deref())?;
+    let plant = Plant::new(&plant_cfg, args.seed).context("building the emulated plant")?;
+    let node_cfg = NodeConfig {
+        watchdog_ticks: watchdog_ticks_for(args.watchdog_ms / 1000.0),
+        faults,
+        seed: args.seed,
+        ..NodeConfig::default()
+    };
+    let mut node = IoNode::new(plant, node_cfg);
+    let mode = match args.mode {
+        ModeArg::Realtime => Mode::Realtime,
+        ModeArg::Lockstep => {
+            if args.lockstep_timeout_ms == 0 {
+                bail!("--lockstep-timeout-ms must be at least 1");
+            }
+            Mode::Lockstep {
+                timeout: Duration::from_millis(args.lockstep_timeout_ms),
+            }
+        }
+    };
+    let mut cfg = ServeConfig::new(mode);
+    cfg.duration_s = args.duration;
+    cfg.stop = stop_flag();
+
+    let summary = if args.serial {
+        let mut pty = SlcanPty::open(faults.garbage_probability, args.seed)?;
+        cfg.garbage = Some(pty.garbage_counter());
+        {
+            let mut stdout = std::io::stdout().lock();
+            writeln!(stdout, "SLCAN {}", pty.path())?;
+            stdout.flush()?;
+        }
+        server::serve(&mut node, &mut pty, &cfg)?
+    } else {
+        let Some(iface) = &args.iface else {
+            bail!(
+                "sim needs a transport: --iface can:IFNAME (e.g. can:vcan0) or --serial \
+                 (every other command reaches the built-in emulator in-process with --iface sim)"
+            );
+        };
+        let ifname = match iface.parse::<Iface>()? {
+            Iface::Can { ifname } => ifname,
+            other => bail!(
+                "sim --iface {other}: the emulator serves SocketCAN (can:IFNAME) or, with --serial, a pty"
+            ),
+        };
+        if faults.garbage_probability > 0.0 {
+            bail!("--fault garbage=P applies to the serial line (--serial) only");
+        }
+        let mut io = hal::socketcan::SocketCanIo::open_with_filters(
+            &ifname,
+            &hal::socketcan::node_filters(),
+        )
+        .with_context(|| format!("opening SocketCAN interface {ifname}"))?;
+        server::serve(&mut node, &mut io, &cfg)?
+    };
+    let c = summary.counters;
+    eprintln!(
+        "sim: stopped ({:?}) after {} ticks ({:.2} s plant, {:.2} s wall); commands {} rejected {} \
+         malformed {} watchdog trips {} sensor drops {} lockstep timeouts {} overruns {} garbage bytes {}",
+        summary.reason,
+        summary.ticks,
+        summary.ticks as f64 / hal::FS_HZ,
+        summary.wall_s,
+        c.commands_received,
+        c.rejected,
+        c.malformed,
+        c.watchdog_trips,
+        c.sensor_drops,
+        c.lockstep_timeouts,
+        c.overruns,
+        c.garbage_bytes
+    );
+    Ok(())
+}

@@ -1,0 +1,366 @@
+//! `eodtune tune` (and `identify`): the main job.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use hal::Axis;
+use serde::Deserialize;
+use tuner::commutation::Commutation;
+use tuner::design::Rule;
+use tuner::driver::{self, DriverConfig, SoftLimits, TickInfo};
+use tuner::outcome::AxisOutcome;
+use tuner::procedure::{TuneConfig, VerifyCriteria};
+
+use crate::cli::{AxesArg, RuleArg, TuneArgs};
+use crate::connect;
+use crate::gains::{AxisGains, GainsFile};
+use crate::report;
+use crate::signals::stop_flag;
+
+/// Optional tuner configuration file (`--config`).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TunerFile {
+    pub soft_limits: SoftLimits,
+    pub verify: VerifyCriteria,
+    pub relay: RelayFile,
+    pub excitation: ExcitationFile,
+    pub commutation: CommutationFile,
+    /// Sensor-loss bound on hardware interfaces, ms (issue: 10 ms).
+    pub sensor_timeout_ms: Option<f64>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RelayFile {
+    pub d_start_volts: f64,
+    pub d_factor: f64,
+    pub d_max_volts: f64,
+}
+
+impl Default for RelayFile {
+    fn default() -> Self {
+        let r = TuneConfig::default().relay;
+        RelayFile {
+            d_start_volts: r.d_start_volts,
+            d_factor: r.d_factor,
+            d_max_volts: r.d_max_volts,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExcitationFile {
+    /// RMS of the band-pass reference during RLS, rad/s.
+    pub rms_rad_s: f64,
+    pub seed: u64,
+}
+
+impl Default for ExcitationFile {
+    fn default() -> Self {
+        let e = TuneConfig::default().excitation;
+        ExcitationFile {
+            rms_rad_s: e.rms_rad_s,
+            seed: e.seed,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CommutationFile {
+    pub pole_pairs: u32,
+    pub offset_rad: f64,
+}
+
+impl Default for CommutationFile {
+    fn default() -> Self {
+        let c = Commutation::default();
+        CommutationFile {
+            pole_pairs: c.pole_pairs,
+            offset_rad: c.offset_rad,
+        }
+    }
+}
+
+impl TunerFile {
+    pub fn load(path: Option<&Path>) -> Result<Self> {
+        let Some(path) = path else {
+            return Ok(TunerFile::default());
+        };
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading tuner config {}", path.display()))?;
+        toml::from_str(&text).with_context(|| format!("tuner config {}", path.display()))
+    }
+}
+
+pub fn rule_of(r: RuleArg) -> Rule {
+    match r {
+        RuleArg::Margin => Rule::MarginPi,
+        RuleArg::Zn => Rule::ZnPi,
+        RuleArg::Amigo => Rule::AmigoPi,
+    }
+}
+
+pub fn axes_of(a: AxesArg) -> Vec<Axis> {
+    match a {
+        AxesArg::Az => vec![Axis::Az],
+        AxesArg::El => vec![Axis::El],
+        AxesArg::Both => vec![Axis::Az, Axis::El],
+    }
+}
+
+/// The driver configuration for an interface.
+pub fn driver_config(is_sim: bool, file: &TunerFile) -> Result<DriverConfig> {
+    let mut cfg = DriverConfig {
+        stop: stop_flag(),
+        ..DriverConfig::default()
+    };
+    cfg.soft_limits = file.soft_limits;
+    if file.commutation.pole_pairs == 0 || !file.commutation.offset_rad.is_finite() {
+        bail!("tuner config: commutation pole_pairs must be ≥ 1 and offset_rad finite");
+    }
+    cfg.commutation = Commutation {
+        pole_pairs: file.commutation.pole_pairs,
+        offset_rad: file.commutation.offset_rad,
+    };
+    cfg.read_timeout = if is_sim {
+        // The in-process emulator runs in virtual time: a wall-clock bound only catches a
+        // dead emulator thread. Tick gaps are still checked in plant time.
+        Duration::from_secs(2)
+    } else {
+        let ms = file.sensor_timeout_ms.unwrap_or(10.0);
+        if !(ms.is_finite() && ms > 0.0) {
+            bail!("tuner config: sensor_timeout_ms must be > 0");
+        }
+        Duration::from_secs_f64(ms / 1000.0)
+    };
+    Ok(cfg)
+}
+
+pub fn tune_config(args: &TuneArgs, file: &TunerFile) -> Result<TuneConfig> {
+    let mut t = TuneConfig {
+        rule: rule_of(args.rule),
+        ..TuneConfig::default()
+    };
+    if !(args.pm.is_finite() && args.pm > 0.0 && args.pm < 90.0) {
+        bail!(
+            "--pm {}: the requested phase margin must be within (0, 90) degrees",
+            args.pm
+        );
+    }
+    t.margin.pm_deg = args.pm;
+    t.verify = file.verify;
+    t.relay.d_start_volts = file.relay.d_start_volts;
+    t.relay.d_factor = file.relay.d_factor;
+    t.relay.d_max_volts = file.relay.d_max_volts;
+    t.excitation.rms_rad_s = file.excitation.rms_rad_s;
+    t.excitation.seed = file.excitation.seed;
+    Ok(t)
+}
+
+/// Progress on stderr: one line per phase, and a spinner on a terminal.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    last_phase: &'static str,
+}
+
+impl Progress {
+    fn new(quiet: bool) -> Self {
+        let bar = (!quiet).then(|| {
+            let b = indicatif::ProgressBar::new_spinner();
+            b.set_style(
+                indicatif::ProgressStyle::with_template("{spinner} {msg}")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+            );
+            b
+        });
+        Progress {
+            bar,
+            last_phase: "",
+        }
+    }
+
+    fn tick(&mut self, axis: Axis, info: &TickInfo<'_>) {
+        let Some(bar) = &self.bar else { return };
+        if info.phase != self.last_phase {
+            self.last_phase = info.phase;
+            bar.println(format!(
+                "{axis}: {} (t = {:.2} s plant time)",
+                info.phase, info.plant_time_s
+            ));
+        }
+        if info.ticks % 64 == 0 {
+            bar.set_message(format!(
+                "{axis}: {} — {:.2} s plant time, gyro {:+.4} rad/s, u {:+.2} V",
+                info.phase, info.plant_time_s, info.sample.gyro_coarse_rad_s, info.u_volts
+            ));
+            bar.tick();
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+fn print_summary(axis: Axis, o: &AxisOutcome) {
+    let id = &o.identified;
+    eprintln!(
+        "{axis}: α = {:.4} (relay {:.4}), β = {:.4} 1/s, L = {:.2} ms ({:.2} samples), K180 = {:.4e}, \
+         f180 = {:.2} Hz, uf = {:.2} V, us = {:.2} V{}",
+        id.alpha,
+        id.alpha_relay,
+        id.beta,
+        id.delay_s * 1e3,
+        id.delay_s * hal::FS_HZ,
+        id.k180,
+        id.f180_hz,
+        id.uf_volts,
+        id.us_volts,
+        if id.us_found {
+            ""
+        } else {
+            " (not reached: capped)"
+        }
+    );
+    for (name, d) in &o.designs {
+        let mark = if *name == o.chosen { " ← chosen" } else { "" };
+        eprintln!(
+            "  {name:<10} K {:8.3}  Ti {:9.4e}  Td {:9.3e}  GM {:>6} dB  PM {:5.1}°  fc {:5.2} Hz  Ms {:.2}{mark}",
+            d.k,
+            d.ti_s,
+            d.td_s,
+            d.gm_db.map_or("∞".to_string(), |g| format!("{g:.2}")),
+            d.pm_deg,
+            d.fc_hz,
+            d.ms
+        );
+    }
+    let v = &o.verification;
+    eprintln!(
+        "  verification {}: 0.1 rad/s step overshoot {:.1} % (predicted {:.1} %), rise {:.1} ms \
+         (predicted {:.1} ms), settling {:.1} ms, rms error {:.4} rad/s",
+        if v.passed { "PASSED" } else { "FAILED" },
+        v.overshoot_pct,
+        v.predicted_overshoot_pct,
+        v.rise_time_s * 1e3,
+        v.predicted_rise_time_s * 1e3,
+        v.settling_time_s * 1e3,
+        v.rms_error_rad_s
+    );
+    for w in &o.warnings {
+        eprintln!("  warning: {w}");
+    }
+    eprintln!(
+        "  {:.2} s plant time, {:.3} s wall time",
+        o.plant_time_s, o.wall_time_s
+    );
+}
+
+pub fn run(args: &TuneArgs) -> Result<()> {
+    let file = TunerFile::load(args.config.as_deref())?;
+    let tune = tune_config(args, &file)?;
+    let mut conn = connect::open(&args.iface)?;
+    if !conn.is_sim() && !args.iface.arm {
+        bail!(
+            "tune moves the axes: pass --arm to enable the drive on {}",
+            conn.iface
+        );
+    }
+    let drv = driver_config(conn.is_sim(), &file)?;
+    let quiet = args.json;
+    if !quiet && conn.is_sim() {
+        eprintln!(
+            "eodtune: no hardware interface given: tuning the built-in emulator (--iface sim)"
+        );
+    }
+    let started = Instant::now();
+    let mut results: Vec<(Axis, AxisOutcome)> = Vec::new();
+    let mut errors: BTreeMap<String, String> = BTreeMap::new();
+    let mut progress = Progress::new(quiet);
+    for axis in axes_of(args.axis) {
+        let run = driver::tune_axis(&mut conn.hal, axis, &tune, &drv, &mut |i| {
+            progress.tick(axis, i)
+        });
+        if let Err(e) = &run.result {
+            errors.insert(axis.name().into(), e.to_string());
+        }
+        if let Some(o) = run.outcome {
+            if !quiet {
+                progress.finish();
+                print_summary(axis, &o);
+            }
+            results.push((axis, o));
+        }
+        if matches!(run.result, Err(tuner::experiment::TuneError::Interrupted)) {
+            break;
+        }
+    }
+    progress.finish();
+    let iface_name = conn.iface.to_string();
+    let stats = {
+        use hal::Hal as _;
+        conn.hal.stats()
+    };
+    let _ = conn.close();
+
+    if let Some(dir) = &args.report {
+        let path = report::write_report(dir, "eodtune tune report", &iface_name, &results)?;
+        if !quiet {
+            eprintln!("report: {}", path.display());
+        }
+    }
+    if let Some(path) = &args.gains_out {
+        let mut g = GainsFile::default();
+        for (axis, o) in &results {
+            if !o.verification.passed || errors.contains_key(axis.name()) {
+                continue; // never save gains that failed verification
+            }
+            let a = AxisGains {
+                k: o.gains.k,
+                ti_s: o.gains.ti_s,
+                td_s: o.gains.td_s,
+                n: o.gains.n,
+                us_volts: o.gains.us_volts,
+            };
+            match axis {
+                Axis::Az => g.az = Some(a),
+                Axis::El => g.el = Some(a),
+            }
+        }
+        if g.az.is_some() || g.el.is_some() {
+            g.save(path)?;
+            if !quiet {
+                eprintln!("gains: {}", path.display());
+            }
+        }
+    }
+    if args.json {
+        let mut axes = serde_json::Map::new();
+        for (axis, o) in &results {
+            axes.insert(axis.name().into(), serde_json::to_value(o)?);
+        }
+        let v = serde_json::json!({
+            "iface": iface_name,
+            "axes": axes,
+            "errors": errors,
+            "clamped_refs": stats.clamped_refs,
+            "wall_time_s": started.elapsed().as_secs_f64(),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    }
+    if !errors.is_empty() {
+        let list: Vec<String> = errors.iter().map(|(a, e)| format!("{a}: {e}")).collect();
+        bail!(
+            "tune failed (the axes were left at zero current): {}",
+            list.join("; ")
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,160 @@
+//! Opening an interface string as a HAL: `sim` starts the built-in emulator on a thread.
+
+use std::path::Path;
+use std::thread::JoinHandle;
+
+use anyhow::{Context, Result, bail};
+use hal::gateway::{Gateway, GatewayConfig};
+use hal::iface::Iface;
+use hal::recorder::{Recorder, RecorderHandle};
+use hal::{FrameIo, HalError};
+use vcan_sim::config::PlantConfig;
+use vcan_sim::node::{IoNode, NodeConfig};
+use vcan_sim::plant::Plant;
+use vcan_sim::server::{self, ServeSummary};
+
+use crate::cli::IfaceArgs;
+
+/// Any raw-frame backend, boxed so the interface can be chosen at run time.
+pub type DynIo = Box<dyn FrameIo<Error = HalError> + Send>;
+
+/// An open interface. Dropping it zeroes the references (the gateway does) and then stops
+/// the built-in emulator, if one was started.
+pub struct Connection {
+    pub hal: Gateway<DynIo>,
+    pub iface: Iface,
+    pub recorder: Option<RecorderHandle>,
+    sim: Option<JoinHandle<ServeSummary>>,
+}
+
+impl std::fmt::Debug for Connection {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Connection")
+            .field("iface", &self.iface)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Connection {
+    pub fn is_sim(&self) -> bool {
+        self.iface == Iface::Sim
+    }
+
+    /// Close: zero both axes (gateway drop), then wait for the emulator thread.
+    pub fn close(self) -> Option<ServeSummary> {
+        let Connection {
+            hal, sim, recorder, ..
+        } = self;
+        drop(hal);
+        if let Some(r) = recorder {
+            if r.dropped_lines() > 0 {
+                eprintln!(
+                    "warning: the frame log dropped {} lines (disk too slow?)",
+                    r.dropped_lines()
+                );
+            }
+        }
+        sim.and_then(|h| h.join().ok())
+    }
+}
+
+/// Load the plant file for the built-in emulator (defaults when none is given).
+pub fn load_plant(path: Option<&Path>) -> Result<PlantConfig> {
+    match path {
+        None => Ok(PlantConfig::default()),
+        Some(p) => PlantConfig::from_file(p).with_context(|| format!("plant file {}", p.display())),
+    }
+}
+
+/// Open the raw-frame backend of a hardware interface (`can:`, `slcan:`) for the controller.
+pub fn open_hw_io(iface: &Iface) -> Result<DynIo> {
+    Ok(match iface {
+        Iface::Sim => bail!("`sim` is not a hardware interface"),
+        Iface::Can { ifname } => Box::new(
+            hal::socketcan::SocketCanIo::open_with_filters(
+                ifname,
+                &hal::socketcan::controller_filters(),
+            )
+            .with_context(|| format!("opening SocketCAN interface {ifname}"))?,
+        ),
+        Iface::Slcan { path, baud } => Box::new(
+            hal::slcan::SlcanIo::open(
+                path.to_str()
+                    .with_context(|| format!("serial path {} is not UTF-8", path.display()))?,
+                *baud,
+                hal::slcan::SlcanConfig::default(),
+            )
+            .with_context(|| format!("opening SLCAN adapter {}", path.display()))?,
+        ),
+    })
+}
+
+/// Open a hardware interface to listen to everything on it (monitor, record): no filters.
+pub fn open_hw_io_listen(iface: &Iface) -> Result<DynIo> {
+    Ok(match iface {
+        Iface::Can { ifname } => Box::new(
+            hal::socketcan::SocketCanIo::open(ifname)
+                .with_context(|| format!("opening SocketCAN interface {ifname}"))?,
+        ),
+        other => open_hw_io(other)?,
+    })
+}
+
+/// The name a candump log uses for this interface.
+pub fn log_name(iface: &Iface) -> String {
+    match iface {
+        Iface::Sim => "sim0".into(),
+        Iface::Can { ifname } => ifname.clone(),
+        Iface::Slcan { .. } => "slcan0".into(),
+    }
+}
+
+/// Open `args.iface` as a HAL; `sim` starts the emulator with `args.plant` and `args.seed`.
+pub fn open(args: &IfaceArgs) -> Result<Connection> {
+    let iface: Iface = args.iface.parse()?;
+    if iface != Iface::Sim && (args.plant.is_some()) {
+        bail!("--plant only applies to --iface sim (the built-in emulator)");
+    }
+    let (io, sim): (DynIo, _) = match &iface {
+        Iface::Sim => {
+            let cfg = load_plant(args.plant.as_deref())?;
+            let plant = Plant::new(&cfg, args.seed).context("building the emulated plant")?;
+            let node = IoNode::new(
+                plant,
+                NodeConfig {
+                    seed: args.seed,
+                    ..NodeConfig::default()
+                },
+            );
+            let (io, handle) = server::spawn_in_process(node, server::IN_PROCESS_LOCKSTEP, None)?;
+            (Box::new(io), Some(handle))
+        }
+        hw => (open_hw_io(hw)?, None),
+    };
+    let mut recorder = None;
+    let io: DynIo = match &args.log_frames {
+        None => io,
+        Some(path) => {
+            let rec = Recorder::create(io, &log_name(&iface), path)
+                .with_context(|| format!("frame log {}", path.display()))?;
+            recorder = Some(rec.handle());
+            Box::new(rec)
+        }
+    };
+    let mut hal = Gateway::new(
+        io,
+        GatewayConfig {
+            require_arm: iface.requires_arm(),
+        },
+    );
+    if args.arm || iface == Iface::Sim {
+        use hal::Hal as _;
+        hal.arm()?;
+    }
+    Ok(Connection {
+        hal,
+        iface,
+        recorder,
+        sim,
+    })
+}
