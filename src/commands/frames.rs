@@ -124,7 +124,7 @@ pub fn record(args: &RecordArgs) -> Result<()> {
         .with_context(|| format!("creating {}", args.out.display()))?;
     let stop = stop_flag();
     let mut frames = 0u64;
-    while !stop.load(Ordering::Relaxed) && !end.is_some_and(|e| Instant::now() >= e) {
+    while !stop.load(Ordering::Relaxed) && end.is_none_or(|e| Instant::now() < e) {
         if rec.recv(Duration::from_millis(50))?.is_some() {
             frames += 1;
         }
