@@ -108,7 +108,13 @@ impl Rest {
                 .finish()
                 .map_err(|e| TuneError::Sensor(e.to_string()))?;
             self.fusion =
-                Some(Fusion::from_stats(&stats).map_err(|e| TuneError::Sensor(e.to_string()))?);
+                // Weights only, no offset removal: gyro drift is removed upstream (MODEL.md
+                // §5), and a "rest" under ship motion would otherwise take the deck rate for
+                // an offset and hold the axis at that inertial rate.
+                Some(
+                    Fusion::new(stats.var_fine, stats.var_coarse)
+                        .map_err(|e| TuneError::Sensor(e.to_string()))?,
+                );
             self.stats = Some(stats);
         }
         Ok(None)

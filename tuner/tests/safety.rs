@@ -1,0 +1,686 @@
+//! The driver's safety guarantees (issue 4 "Done when", ARCHITECTURE.md "Rules"): every abort
+//! path — sensor loss, tick gap, non-finite data, Ctrl-C, a failed verification, a HAL write
+//! error, an unarmed hardware gateway, the elevation soft limits — ends with zero references
+//! and drive enable cleared on both axes, and nothing is written after that.
+//!
+//! Two harnesses: a scripted fake [`Hal`] that logs every write, and the built-in emulator on
+//! its real path with a frame tap that records every command frame sent (the plant's true
+//! current is not reachable from outside the emulator thread, so "zero current" is checked as
+//! "the last command frame per axis decodes to zero references with enable cleared", which
+//! the I/O node applies as zero current, `vcan_sim::node`).
+
+mod common;
+
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use common::{Sim, TapFaults, driver_config, gains, plant, sim, sim_with};
+use hal::gateway::GatewayConfig;
+use hal::protocol::CommandFrame;
+use hal::{
+    Axis, AxisSample, ErrorType, Hal, HalError, HalStats, NodeStatus, PhaseRefs, TickSample,
+};
+use tuner::design::Rule;
+use tuner::driver::{DriverConfig, run_experiment, signed_angle, tune_axis};
+use tuner::experiment::TuneError;
+use tuner::experiments::{ClosedLoop, OpenLoop, Reference, Waveform};
+use tuner::pid::PidConfig;
+use tuner::procedure::{TuneConfig, VerifyCriteria};
+use vcan_sim::node::{Faults, NodeConfig};
+use vcan_sim::server::Mode;
+use vcan_sim::{Plant, PlantConfig};
+
+// ---------------------------------------------------------------------------------------
+// A scripted fake HAL.
+
+/// The n-th `read_tick` (0-based) → what it returns.
+type Script = Box<dyn FnMut(u64) -> Result<TickSample, HalError>>;
+
+struct FakeHal {
+    script: Script,
+    reads: u64,
+    /// Every write: (tick answered, axis, refs).
+    writes: Vec<(u16, Axis, PhaseRefs)>,
+    /// Fail the write with this index (0-based) once.
+    fail_write: Option<usize>,
+}
+
+/// A tick with the axes at rest at 0.3 rad (gyro zero, a little offset-free).
+fn rest_tick(tick: u16) -> TickSample {
+    let s = AxisSample {
+        gyro_fine_rad_s: 0.0,
+        gyro_coarse_rad_s: 0.0,
+        resolver_rad: 0.3,
+    };
+    TickSample {
+        tick,
+        az: s,
+        el: s,
+        rx_time: None,
+    }
+}
+
+impl FakeHal {
+    fn new(script: impl FnMut(u64) -> Result<TickSample, HalError> + 'static) -> Self {
+        FakeHal {
+            script: Box::new(script),
+            reads: 0,
+            writes: Vec::new(),
+            fail_write: None,
+        }
+    }
+}
+
+impl ErrorType for FakeHal {
+    type Error = HalError;
+}
+
+impl Hal for FakeHal {
+    fn read_tick(&mut self, _timeout: Duration) -> Result<TickSample, HalError> {
+        let n = self.reads;
+        self.reads += 1;
+        (self.script)(n)
+    }
+
+    fn write_axis(&mut self, tick: u16, axis: Axis, refs: PhaseRefs) -> Result<(), HalError> {
+        if self.fail_write == Some(self.writes.len()) {
+            self.fail_write = None;
+            return Err(HalError::Disconnected("scripted write failure".into()));
+        }
+        self.writes.push((tick, axis, refs));
+        Ok(())
+    }
+
+    fn arm(&mut self) -> Result<(), HalError> {
+        Ok(())
+    }
+
+    fn disarm(&mut self) -> Result<(), HalError> {
+        Ok(())
+    }
+
+    fn node_status(&self) -> Option<NodeStatus> {
+        None
+    }
+
+    fn stats(&self) -> HalStats {
+        HalStats::default()
+    }
+}
+
+/// A closed loop following 0.1 rad/s on a plant that never moves: after the 0.25 s rest the
+/// PI output is non-zero (and growing), so a zero at the end is the driver's doing.
+fn pushing_loop() -> ClosedLoop {
+    let g = gains(&PlantConfig::default(), Axis::Az, Rule::AmigoPi);
+    ClosedLoop::new(g, PidConfig::default(), Reference::Step(0.1), 10.0).expect("closed loop")
+}
+
+/// The writes end with zero/disabled on both axes, every write answering a tick at or after
+/// `abort_tick` is zero, and enabled non-zero commands were written before.
+fn assert_fake_zeroed(name: &str, hal: &FakeHal, abort_tick: u16) {
+    let w = &hal.writes;
+    assert!(w.len() >= 2, "{name}: only {} writes", w.len());
+    let tail: Vec<_> = w[w.len() - 2..].iter().map(|(_, a, r)| (*a, *r)).collect();
+    assert_eq!(
+        tail,
+        vec![(Axis::Az, PhaseRefs::ZERO), (Axis::El, PhaseRefs::ZERO)],
+        "{name}: the last writes must be zero with enable cleared on both axes"
+    );
+    for (tick, axis, refs) in w {
+        if *tick >= abort_tick {
+            assert_eq!(
+                *refs,
+                PhaseRefs::ZERO,
+                "{name}: {axis} write at tick {tick}"
+            );
+        }
+    }
+    assert!(
+        w.iter()
+            .any(|(_, a, r)| *a == Axis::Az && r.enable && r.i_r_ref_volts != 0.0),
+        "{name}: the experiment never commanded anything (test is vacuous)"
+    );
+}
+
+fn fake_config() -> DriverConfig {
+    DriverConfig::default()
+}
+
+#[test]
+fn fake_sensor_loss_is_sensor_loss_and_zero() {
+    let mut hal = FakeHal::new(|n| {
+        if n < 300 {
+            Ok(rest_tick(n as u16))
+        } else {
+            Err(HalError::Timeout(Duration::from_millis(10)))
+        }
+    });
+    let r = run_experiment(
+        &mut hal,
+        Axis::Az,
+        &mut pushing_loop(),
+        &fake_config(),
+        &mut |_| {},
+    );
+    assert!(matches!(r, Err(TuneError::SensorLoss(..))), "{r:?}");
+    assert_fake_zeroed("sensor loss", &hal, 300);
+    // The zero answers the last tick seen.
+    assert_eq!(hal.writes.last().map(|w| w.0), Some(299));
+}
+
+#[test]
+fn fake_tick_gap_beyond_five_is_tick_gap_and_zero() {
+    // Gaps of up to 5 missing ticks are tolerated (DriverConfig::max_tick_gap = 5) ...
+    let mut hal = FakeHal::new(|n| {
+        let t = if n < 200 { n } else { n + 5 };
+        if n < 400 {
+            Ok(rest_tick(t as u16))
+        } else {
+            Err(HalError::Timeout(Duration::from_millis(10)))
+        }
+    });
+    let r = run_experiment(
+        &mut hal,
+        Axis::Az,
+        &mut pushing_loop(),
+        &fake_config(),
+        &mut |_| {},
+    );
+    assert!(
+        matches!(r, Err(TuneError::SensorLoss(..))),
+        "5 missing ticks: {r:?}"
+    );
+    // ... six are not.
+    let mut hal = FakeHal::new(|n| Ok(rest_tick(if n < 200 { n } else { n + 6 } as u16)));
+    let r = run_experiment(
+        &mut hal,
+        Axis::Az,
+        &mut pushing_loop(),
+        &fake_config(),
+        &mut |_| {},
+    );
+    match r {
+        Err(TuneError::TickGap { last, got, max }) => {
+            assert_eq!((last, got, max), (199, 206, 5));
+        }
+        other => panic!("expected TickGap, got {other:?}"),
+    }
+    assert_fake_zeroed("tick gap", &hal, 206);
+}
+
+#[test]
+fn fake_nan_sample_is_non_finite_and_zero() {
+    for field in 0..3 {
+        let mut hal = FakeHal::new(move |n| {
+            let mut t = rest_tick(n as u16);
+            if n == 250 {
+                match field {
+                    0 => t.az.gyro_fine_rad_s = f64::NAN,
+                    1 => t.az.gyro_coarse_rad_s = f64::INFINITY,
+                    _ => t.az.resolver_rad = f64::NAN,
+                }
+            }
+            Ok(t)
+        });
+        let r = run_experiment(
+            &mut hal,
+            Axis::Az,
+            &mut pushing_loop(),
+            &fake_config(),
+            &mut |_| {},
+        );
+        assert!(
+            matches!(r, Err(TuneError::NonFinite)),
+            "field {field}: {r:?}"
+        );
+        assert_fake_zeroed("NaN", &hal, 250);
+    }
+}
+
+#[test]
+fn fake_ctrl_c_is_interrupted_and_zero() {
+    let cfg = fake_config();
+    let stop = cfg.stop.clone();
+    let mut hal = FakeHal::new(|n| Ok(rest_tick(n as u16)));
+    let mut on_tick = |t: &tuner::driver::TickInfo<'_>| {
+        if t.ticks == 300 {
+            stop.store(true, Ordering::Relaxed);
+        }
+    };
+    let r = run_experiment(&mut hal, Axis::Az, &mut pushing_loop(), &cfg, &mut on_tick);
+    assert!(matches!(r, Err(TuneError::Interrupted)), "{r:?}");
+    // Tick 299 was the 300th: its command went out, then the flag stopped the loop.
+    assert_eq!(hal.reads, 300, "no tick is read after Ctrl-C");
+    assert_fake_zeroed("Ctrl-C", &hal, 300);
+}
+
+#[test]
+fn fake_write_error_is_hal_error_and_zero() {
+    let mut hal = FakeHal::new(|n| Ok(rest_tick(n as u16)));
+    // Writes go az, el per tick: write 2·280 is the azimuth command of tick 280.
+    hal.fail_write = Some(2 * 280);
+    let r = run_experiment(
+        &mut hal,
+        Axis::Az,
+        &mut pushing_loop(),
+        &fake_config(),
+        &mut |_| {},
+    );
+    assert!(
+        matches!(r, Err(TuneError::Hal(HalError::Disconnected(_)))),
+        "{r:?}"
+    );
+    assert_fake_zeroed("write error", &hal, 280);
+    assert_eq!(hal.writes.len(), 2 * 280 + 2, "nothing after the zeros");
+}
+
+// ---------------------------------------------------------------------------------------
+// The emulator.
+
+/// Decoded, the last command frame of each axis.
+fn last_commands(cmds: &[CommandFrame]) -> [Option<CommandFrame>; 2] {
+    let mut last = [None, None];
+    for c in cmds {
+        last[c.axis.index()] = Some(*c);
+    }
+    last
+}
+
+/// The last command per axis is zero with enable cleared; every command answering
+/// `abort_tick` or later is zero; the axis under test had been driven before.
+fn assert_sim_zeroed(name: &str, s: &Sim, axis: Axis, abort_tick: Option<u16>) {
+    let cmds = s.commands();
+    for (i, c) in last_commands(&cmds).iter().enumerate() {
+        let c = c.unwrap_or_else(|| panic!("{name}: no command for axis {i}"));
+        assert_eq!(
+            c.to_refs(),
+            PhaseRefs::ZERO,
+            "{name}: last {} command {c:?}",
+            c.axis
+        );
+    }
+    if let Some(t) = abort_tick {
+        for c in cmds.iter().filter(|c| c.tick >= t) {
+            assert_eq!(
+                c.to_refs(),
+                PhaseRefs::ZERO,
+                "{name}: command after the abort {c:?}"
+            );
+        }
+        assert!(
+            cmds.iter()
+                .any(|c| c.axis == axis && c.enable && (c.i_r_ref_raw != 0 || c.i_s_ref_raw != 0)),
+            "{name}: the experiment never drove {axis} (test is vacuous)"
+        );
+    }
+}
+
+/// A closed loop on the emulator's azimuth following 0.5 rad/s for 10 s.
+fn sim_loop() -> ClosedLoop {
+    let g = gains(&PlantConfig::default(), Axis::Az, Rule::AmigoPi);
+    let lm = Plant::new(&PlantConfig::default(), 0)
+        .expect("plant")
+        .linear_model(Axis::Az);
+    let pid = PidConfig {
+        us_volts: lm.us_volts,
+        ..PidConfig::default()
+    };
+    ClosedLoop::new(g, pid, Reference::Step(0.5), 10.0).expect("closed loop")
+}
+
+#[test]
+fn sim_sensor_loss_is_sensor_loss_and_zero() {
+    // The I/O node goes quiet after 0.75 s (`--fault silence_after=0.75`).
+    let node = NodeConfig {
+        faults: Faults {
+            silence_after_s: Some(0.75),
+            ..Faults::default()
+        },
+        ..NodeConfig::default()
+    };
+    let mut s = sim_with(
+        &PlantConfig::default(),
+        1,
+        node,
+        vcan_sim::server::IN_PROCESS_LOCKSTEP,
+        GatewayConfig { require_arm: false },
+        TapFaults::default(),
+    );
+    let cfg = DriverConfig {
+        read_timeout: Duration::from_millis(300),
+        ..driver_config()
+    };
+    let r = run_experiment(&mut s.gw, Axis::Az, &mut sim_loop(), &cfg, &mut |_| {});
+    assert!(matches!(r, Err(TuneError::SensorLoss(..))), "{r:?}");
+    let last = s.gw.last_tick().expect("ticks were read");
+    assert_eq!(last, 383, "0.75 s = 384 ticks, the last one is 383");
+    assert_sim_zeroed("sensor loss", &s, Axis::Az, Some(last + 1));
+}
+
+#[test]
+fn sim_tick_gap_is_tick_gap_and_zero() {
+    // Sensor frames of ticks 300..310 lost on the way (the node's lockstep gives up on the
+    // unanswered ticks after 20 ms each and goes on).
+    let mut s = sim_with(
+        &PlantConfig::default(),
+        2,
+        NodeConfig::default(),
+        Mode::Lockstep {
+            timeout: Duration::from_millis(20),
+        },
+        GatewayConfig { require_arm: false },
+        TapFaults {
+            drop_sensor_ticks: Some((300, 310)),
+            ..TapFaults::default()
+        },
+    );
+    let r = run_experiment(
+        &mut s.gw,
+        Axis::Az,
+        &mut sim_loop(),
+        &driver_config(),
+        &mut |_| {},
+    );
+    match r {
+        Err(TuneError::TickGap { last, got, .. }) => assert_eq!((last, got), (299, 310)),
+        other => panic!("expected TickGap, got {other:?}"),
+    }
+    assert_sim_zeroed("tick gap", &s, Axis::Az, Some(300));
+}
+
+#[test]
+fn sim_ctrl_c_is_interrupted_and_zero() {
+    let mut s = sim(&PlantConfig::default(), 3);
+    let cfg = driver_config();
+    let stop = cfg.stop.clone();
+    let mut on_tick = |t: &tuner::driver::TickInfo<'_>| {
+        if t.ticks == 400 {
+            stop.store(true, Ordering::Relaxed);
+        }
+    };
+    let r = run_experiment(&mut s.gw, Axis::Az, &mut sim_loop(), &cfg, &mut on_tick);
+    assert!(matches!(r, Err(TuneError::Interrupted)), "{r:?}");
+    assert_sim_zeroed("Ctrl-C", &s, Axis::Az, Some(400));
+}
+
+#[test]
+fn sim_write_error_is_hal_error_and_zero() {
+    // Command frames go az, el per tick: frame 2·350 is the azimuth command of tick 350.
+    let mut s = sim_with(
+        &PlantConfig::default(),
+        4,
+        NodeConfig::default(),
+        vcan_sim::server::IN_PROCESS_LOCKSTEP,
+        GatewayConfig { require_arm: false },
+        TapFaults {
+            fail_command_send: Some(2 * 350),
+            ..TapFaults::default()
+        },
+    );
+    let r = run_experiment(
+        &mut s.gw,
+        Axis::Az,
+        &mut sim_loop(),
+        &driver_config(),
+        &mut |_| {},
+    );
+    assert!(
+        matches!(r, Err(TuneError::Hal(HalError::Disconnected(_)))),
+        "{r:?}"
+    );
+    assert_sim_zeroed("write error", &s, Axis::Az, Some(350));
+}
+
+#[test]
+fn sim_unarmed_hardware_gateway_fails_at_the_first_command_with_zeros() {
+    let mut s = sim_with(
+        &PlantConfig::default(),
+        5,
+        NodeConfig::default(),
+        vcan_sim::server::IN_PROCESS_LOCKSTEP,
+        GatewayConfig { require_arm: true },
+        TapFaults::default(),
+    );
+    let mut ticks = 0;
+    let r = run_experiment(
+        &mut s.gw,
+        Axis::Az,
+        &mut sim_loop(),
+        &driver_config(),
+        &mut |_| ticks += 1,
+    );
+    assert!(
+        matches!(r, Err(TuneError::Hal(HalError::NotArmed))),
+        "{r:?}"
+    );
+    assert_eq!(ticks, 1, "fails at the first command");
+    let cmds = s.commands();
+    assert!(!cmds.is_empty());
+    for c in &cmds {
+        assert_eq!(c.tick, 0);
+        assert_eq!(c.to_refs(), PhaseRefs::ZERO, "unarmed: {c:?}");
+    }
+    assert_sim_zeroed("not armed", &s, Axis::Az, None);
+}
+
+#[test]
+fn sim_failed_verification_zeroes_and_returns_the_outcome() {
+    // Criteria nobody can meet (the measured step must equal the prediction exactly): the
+    // verification fails after a complete identification and design.
+    let tune = TuneConfig {
+        verify: VerifyCriteria {
+            max_rms_error_fraction: 0.0,
+            ..VerifyCriteria::default()
+        },
+        ..TuneConfig::default()
+    };
+    let mut s = sim(&PlantConfig::default(), 6);
+    let mut phases = Vec::new();
+    let run = tune_axis(&mut s.gw, Axis::Az, &tune, &driver_config(), &mut |t| {
+        if phases.last() != Some(&t.phase) {
+            phases.push(t.phase);
+        }
+    });
+    eprintln!("phases {phases:?}, result {:?}", run.result.as_ref().err());
+    assert!(
+        matches!(run.result, Err(TuneError::VerificationFailed(_))),
+        "{:?}",
+        run.result
+    );
+    let o = run.outcome.expect("the outcome is returned for the report");
+    assert!(!o.verification.passed);
+    assert!(o.verification.rms_error_rad_s > 0.0);
+    assert!(o.gains.k > 0.0 && o.gains.ti_s > 0.0);
+    let last = s.gw.last_tick().expect("ticks");
+    assert_sim_zeroed(
+        "verification failed",
+        &s,
+        Axis::Az,
+        Some(last.wrapping_add(1)),
+    );
+}
+
+// ---------------------------------------------------------------------------------------
+// Elevation soft limits.
+
+const END_LO_DEG: f64 = -35.0;
+const END_HI_DEG: f64 = 85.0;
+const MARGIN_DEG: f64 = 5.0;
+const HALF_WIDTH_DEG: f64 = 5.0;
+/// How far past the band edge an axis may coast after an abort during a tune, degrees.
+const COAST_DEG: f64 = 0.25;
+
+fn el_start(deg: f64) -> PlantConfig {
+    plant(&format!("[el]\ninitial_angle_rad = {}\n", deg.to_radians()))
+}
+
+/// Read on with zero commands for `seconds` after an abort and return the extreme angles
+/// (deg) the axis coasts to (the emulator keeps running in lockstep).
+fn coast(s: &mut Sim, seconds: f64) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for _ in 0..(seconds * hal::FS_HZ) as usize {
+        let t = s.gw.read_tick(Duration::from_secs(5)).expect("tick");
+        let a = signed_angle(t.el.resolver_rad).to_degrees();
+        lo = lo.min(a);
+        hi = hi.max(a);
+        s.gw.write_zero(t.tick).expect("zero");
+    }
+    (lo, hi)
+}
+
+/// Tune elevation from `start_deg`: every angle the driver saw stays inside
+/// [start − 5°, start + 5°] ∩ [−35° + 5°, 85° − 5°], whatever the tune's result.
+fn tune_el_from(start_deg: f64) {
+    let cfg = el_start(start_deg);
+    let (lo, hi) = (
+        (start_deg - HALF_WIDTH_DEG).max(END_LO_DEG + MARGIN_DEG),
+        (start_deg + HALF_WIDTH_DEG).min(END_HI_DEG - MARGIN_DEG),
+    );
+    let mut s = sim(&cfg, 8);
+    let mut angles = Vec::new();
+    let mut phase = "";
+    let run = tune_axis(
+        &mut s.gw,
+        Axis::El,
+        &TuneConfig::default(),
+        &driver_config(),
+        &mut |t| {
+            angles.push(signed_angle(t.sample.resolver_rad).to_degrees());
+            phase = t.phase;
+        },
+    );
+    let (a_lo, a_hi) = angles
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &a| {
+            (l.min(a), h.max(a))
+        });
+    let (c_lo, c_hi) = coast(&mut s, 1.0);
+    eprintln!(
+        "el tune from {start_deg}°: {:?} in phase {phase:?}; {} ticks, angle range [{a_lo:.3}°, {a_hi:.3}°] \
+         (band [{lo}°, {hi}°]), after the end [{c_lo:.3}°, {c_hi:.3}°]",
+        run.result.as_ref().map(|st| st.excitation_reductions),
+        angles.len()
+    );
+    assert!(
+        angles.len() > 512,
+        "the tune ran only {} ticks",
+        angles.len()
+    );
+    assert!(
+        a_lo >= lo && a_hi <= hi,
+        "left the band [{lo}, {hi}]: [{a_lo}, {a_hi}]"
+    );
+    // After an abort the axis coasts with zero current (friction brakes it): at the tuning
+    // experiments' speeds that is a few hundredths of a degree past the edge.
+    assert!(
+        c_lo >= lo - COAST_DEG && c_hi <= hi + COAST_DEG,
+        "coasted out of the band: [{c_lo}, {c_hi}]"
+    );
+    assert_sim_zeroed("el tune", &s, Axis::El, None);
+}
+
+#[test]
+fn el_tune_near_the_upper_end_stop_stays_in_its_soft_limits() {
+    // 79°: the band is [74°, 80°] (1° of room upwards); 75°: the full ±5° band.
+    tune_el_from(79.0);
+    tune_el_from(75.0);
+}
+
+#[test]
+fn el_tune_near_the_lower_end_stop_stays_in_its_soft_limits() {
+    tune_el_from(-29.0);
+    tune_el_from(-25.0);
+}
+
+/// Within 5° of an end stop the tune refuses to start, before anything moves.
+#[test]
+fn el_tune_within_the_end_stop_margin_refuses_to_start() {
+    for start in [82.0, -32.0] {
+        let mut s = sim(&el_start(start), 9);
+        let mut ticks = 0;
+        let run = tune_axis(
+            &mut s.gw,
+            Axis::El,
+            &TuneConfig::default(),
+            &driver_config(),
+            &mut |_| ticks += 1,
+        );
+        match run.result {
+            Err(TuneError::StartNearEndStop { angle_deg, .. }) => {
+                assert!((angle_deg - start).abs() < 0.05, "{angle_deg} vs {start}");
+            }
+            other => panic!("start {start}°: expected StartNearEndStop, got {other:?}"),
+        }
+        assert_eq!(ticks, 0, "start {start}°: no command before the refusal");
+        let cmds = s.commands();
+        assert!(!cmds.is_empty());
+        for c in &cmds {
+            assert_eq!(c.to_refs(), PhaseRefs::ZERO, "start {start}°: {c:?}");
+        }
+    }
+}
+
+/// An open-loop +5 V step in elevation accelerates the axis until the soft-limit guard stops
+/// it at the band edge (OpenLoop cannot reduce its excitation), well before the end stop.
+#[test]
+fn el_open_loop_step_is_stopped_by_the_soft_limit() {
+    open_loop_step_from(0.0);
+}
+
+/// KNOWN SAFETY GAP (fails today): from 75° the guard trips at the band top (80°) at
+/// ≈ 0.9 rad/s and the driver's answer — zero current, drive disabled — does not brake: the
+/// axis coasts ≈ 12° on friction alone, into the +85° end stop.
+#[test]
+#[ignore = "safety gap: a soft-limit abort zeroes the current but does not brake; the axis coasts into the end stop"]
+fn el_open_loop_step_near_the_top_does_not_reach_the_end_stop() {
+    open_loop_step_from(75.0);
+}
+
+fn open_loop_step_from(start: f64) {
+    let mut s = sim(&el_start(start), 10);
+    let mut exp = OpenLoop::new(
+        Waveform::Step {
+            amplitude_volts: 5.0,
+        },
+        5.0,
+    )
+    .expect("step");
+    let mut angles = Vec::new();
+    let r = run_experiment(&mut s.gw, Axis::El, &mut exp, &driver_config(), &mut |t| {
+        angles.push(signed_angle(t.sample.resolver_rad).to_degrees())
+    });
+    let last_rate = exp.trace.gyro_rad_s.last().copied().unwrap_or(0.0);
+    match &r {
+        Err(TuneError::SoftLimit {
+            angle_deg, hi_deg, ..
+        }) => {
+            eprintln!(
+                "el +5 V step from {start}°: soft limit at {angle_deg:.3}° (band top \
+                 {hi_deg:.3}°) after {} ticks, rate {last_rate:.3} rad/s",
+                angles.len()
+            );
+            assert!((hi_deg - (start + HALF_WIDTH_DEG)).abs() < 0.01);
+            // One tick of motion past the edge at most.
+            assert!(
+                *angle_deg > *hi_deg
+                    && *angle_deg < hi_deg + last_rate.to_degrees() * 2.0 / 512.0 + 0.01
+            );
+        }
+        other => panic!("expected SoftLimit, got {other:?}"),
+    }
+    let max_seen = angles.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    assert!(
+        max_seen <= start + HALF_WIDTH_DEG,
+        "the driver commanded at {max_seen}°"
+    );
+    assert_sim_zeroed(
+        "soft limit",
+        &s,
+        Axis::El,
+        Some(s.gw.last_tick().expect("tick") + 1),
+    );
+    let (_, c_hi) = coast(&mut s, 1.5);
+    eprintln!("  coasting with zero current to {c_hi:.2}°");
+    assert!(c_hi < END_HI_DEG, "coasted into the end stop: {c_hi}°");
+    assert!(!s.gw.node_status().is_some_and(|st| st.fault_end_stop));
+}
