@@ -59,6 +59,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
     cfg.duration_s = args.duration;
     cfg.stop = stop_flag();
 
+    let mut pty_note = String::new();
     let summary = if args.serial {
         let mut pty = SlcanPty::open(faults.garbage_probability, args.seed)?;
         cfg.garbage = Some(pty.garbage_counter());
@@ -67,7 +68,13 @@ pub fn run(args: &SimArgs) -> Result<()> {
             writeln!(stdout, "SLCAN {}", pty.path())?;
             stdout.flush()?;
         }
-        server::serve(&mut node, &mut pty, &cfg)?
+        let summary = server::serve(&mut node, &mut pty, &cfg)?;
+        pty_note = format!(
+            "; pty lines dropped {} backlog discards {}",
+            pty.dropped_lines(),
+            pty.backlog_discards()
+        );
+        summary
     } else {
         let Some(iface) = &args.iface else {
             bail!(
@@ -89,12 +96,15 @@ pub fn run(args: &SimArgs) -> Result<()> {
             &hal::socketcan::node_filters(),
         )
         .with_context(|| format!("opening SocketCAN interface {ifname}"))?;
+        eprintln!("sim: serving can:{ifname} ({})", mode_name(mode));
         server::serve(&mut node, &mut io, &cfg)?
     };
     let c = summary.counters;
+    let current = |a| node.plant().truth(a).current_a;
     eprintln!(
         "sim: stopped ({:?}) after {} ticks ({:.2} s plant, {:.2} s wall); commands {} rejected {} \
-         malformed {} watchdog trips {} sensor drops {} lockstep timeouts {} overruns {} garbage bytes {}",
+         malformed {} watchdog trips {} sensor drops {} lockstep timeouts {} overruns {} garbage bytes {}; \
+         final current az {:+.4} A el {:+.4} A{}",
         summary.reason,
         summary.ticks,
         summary.ticks as f64 / hal::FS_HZ,
@@ -106,7 +116,17 @@ pub fn run(args: &SimArgs) -> Result<()> {
         c.sensor_drops,
         c.lockstep_timeouts,
         c.overruns,
-        c.garbage_bytes
+        c.garbage_bytes,
+        current(hal::Axis::Az),
+        current(hal::Axis::El),
+        pty_note
     );
     Ok(())
+}
+
+fn mode_name(mode: Mode) -> &'static str {
+    match mode {
+        Mode::Realtime => "realtime",
+        Mode::Lockstep { .. } => "lockstep",
+    }
 }

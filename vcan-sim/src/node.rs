@@ -118,6 +118,8 @@ pub struct IoNode {
     /// Last tick at which a valid enabled command arrived, per axis.
     last_enabled_cmd: [Option<u64>; 2],
     watchdog_tripped: [bool; 2],
+    /// Lockstep: the commands of the current tick did not all arrive in time.
+    timed_out: bool,
     counters: NodeCounters,
 }
 
@@ -132,6 +134,7 @@ impl IoNode {
             cmd_tick: [None; 2],
             last_enabled_cmd: [None; 2],
             watchdog_tripped: [false; 2],
+            timed_out: false,
             counters: NodeCounters::default(),
         }
     }
@@ -224,9 +227,11 @@ impl IoNode {
         self.cmd_tick.iter().all(|t| *t == Some(self.tick))
     }
 
-    /// Lockstep: the commands for the current tick did not all arrive in time.
+    /// Lockstep: the commands for the current tick did not all arrive in time. An axis
+    /// whose command for this tick is missing gets zero for it.
     pub fn note_lockstep_timeout(&mut self) {
         self.counters.lockstep_timeouts += 1;
+        self.timed_out = true;
     }
 
     /// The references applied to the plant for the current tick, after the watchdog.
@@ -241,8 +246,12 @@ impl IoNode {
             if !self.watchdog_tripped[i] {
                 self.watchdog_tripped[i] = true;
                 self.counters.watchdog_trips += 1;
+                self.plant.inhibit_drive(axis);
                 tracing::warn!(axis = %axis, tick = self.tick, "drive watchdog tripped: current zeroed");
             }
+            return PhaseRefs::ZERO;
+        }
+        if self.timed_out && self.cmd_tick[i] != Some(self.tick) {
             return PhaseRefs::ZERO;
         }
         // A missing command holds the last one (the D/A holds) until the watchdog trips.
@@ -254,6 +263,24 @@ impl IoNode {
         if self.silenced() {
             return;
         }
+        self.emit_sensors(out);
+        if self.tick % self.cfg.status_period_ticks == 0 {
+            out(protocol::encode(&Message::Status(self.status())));
+            out(protocol::encode(&Message::Stats(self.stats_frame())));
+        }
+    }
+
+    /// Send the current tick's sensor frames again (lockstep, while waiting for a client).
+    /// Loss injection and silence apply as to any sensor frame; status frames are not
+    /// repeated.
+    pub fn resend_sensors(&mut self, out: &mut impl FnMut(CanFrame)) {
+        if self.silenced() {
+            return;
+        }
+        self.emit_sensors(out);
+    }
+
+    fn emit_sensors(&mut self, out: &mut impl FnMut(CanFrame)) {
         let samples = self.plant.sample();
         for axis in Axis::ALL {
             if self.cfg.faults.loss_probability > 0.0
@@ -265,16 +292,13 @@ impl IoNode {
             let f = SensorFrame::from_sample(axis, self.tick as u16, &samples[axis.index()]);
             out(protocol::encode(&Message::Sensor(f)));
         }
-        if self.tick % self.cfg.status_period_ticks == 0 {
-            out(protocol::encode(&Message::Status(self.status())));
-            out(protocol::encode(&Message::Stats(self.stats_frame())));
-        }
     }
 
     /// Step the plant one tick with the commands answering the current tick, then emit the
     /// new tick's frames.
     pub fn advance(&mut self, out: &mut impl FnMut(CanFrame)) {
         let cmds = [self.applied(Axis::Az), self.applied(Axis::El)];
+        self.timed_out = false;
         self.plant.step(&cmds);
         self.tick += 1;
         self.emit(out);

@@ -17,11 +17,15 @@ use serialport::{SerialPort, TTYPort};
 
 /// How long a write to the pty may block before the line is dropped (client not reading).
 const WRITE_TIMEOUT: Duration = Duration::from_millis(20);
+/// Unread bytes in the slave's input queue beyond which the client is taken as gone (killed
+/// without closing the channel) and the backlog is discarded: ~70 ticks of sensor lines.
+/// Without this the queue fills (Linux: 4 KiB) and every write blocks for `WRITE_TIMEOUT`.
+const BACKLOG_LIMIT_BYTES: u32 = 3072;
 
 /// The adapter side of an SLCAN pty, as a [`FrameIo`] for the serve loop.
 pub struct SlcanPty {
     master: TTYPort,
-    _slave: TTYPort,
+    slave: TTYPort,
     path: String,
     device: SlcanDevice,
     rx: VecDeque<CanFrame>,
@@ -32,6 +36,7 @@ pub struct SlcanPty {
     rng: ChaCha8Rng,
     garbage: Arc<AtomicU64>,
     dropped_lines: u64,
+    backlog_discards: u64,
 }
 
 impl std::fmt::Debug for SlcanPty {
@@ -52,7 +57,7 @@ impl SlcanPty {
             .ok_or_else(|| HalError::Other("the pseudo-terminal has no slave path".into()))?;
         Ok(SlcanPty {
             master,
-            _slave: slave,
+            slave,
             path,
             device: SlcanDevice::new(),
             rx: VecDeque::with_capacity(64),
@@ -63,6 +68,7 @@ impl SlcanPty {
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x9a7b_a6e0),
             garbage: Arc::new(AtomicU64::new(0)),
             dropped_lines: 0,
+            backlog_discards: 0,
         })
     }
 
@@ -85,13 +91,36 @@ impl SlcanPty {
         if self.out.is_empty() {
             return;
         }
+        if self
+            .slave
+            .bytes_to_read()
+            .is_ok_and(|n| n > BACKLOG_LIMIT_BYTES)
+        {
+            self.discard_backlog();
+        }
         if self.master.set_timeout(WRITE_TIMEOUT).is_err() {
+            self.out.clear();
             return;
         }
         if self.master.write_all(&self.out).is_err() {
             self.dropped_lines += 1;
+            self.discard_backlog();
         }
         self.out.clear();
+    }
+
+    /// Nobody reads the slave: drop what is queued for it, so the stream does not block and
+    /// the next client does not start on stale ticks.
+    fn discard_backlog(&mut self) {
+        if self.slave.clear(serialport::ClearBuffer::Input).is_ok() {
+            self.backlog_discards += 1;
+            tracing::debug!(path = %self.path, "SLCAN client not reading: backlog discarded");
+        }
+    }
+
+    /// Times the unread backlog was discarded because no client was reading.
+    pub fn backlog_discards(&self) -> u64 {
+        self.backlog_discards
     }
 
     fn drain_device(&mut self) {

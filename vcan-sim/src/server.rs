@@ -16,7 +16,10 @@ pub enum Mode {
     /// Its own 512 Hz clock on absolute deadlines; sensor frames every tick; overruns counted.
     Realtime,
     /// Tick n+1 once the commands for tick n arrived for every axis, or after `timeout` with
-    /// zero applied (counted). Deterministic over any transport.
+    /// zero applied (counted). Deterministic over any transport. Until the first command
+    /// arrives the node holds tick 0 (no client, no plant time), and while it waits it sends
+    /// the current tick's sensor frames again every [`ServeConfig::resend`], so a client that
+    /// connects (or reconnects) late gets a tick at once.
     Lockstep { timeout: Duration },
 }
 
@@ -40,7 +43,13 @@ pub struct ServeConfig {
     pub stop: Arc<AtomicBool>,
     /// The serial transport's garbage-byte total, reported in `NODE_STATS`.
     pub garbage: Option<Arc<AtomicU64>>,
+    /// Lockstep: while waiting for the commands of a tick, send its sensor frames again this
+    /// often (a late client, a lost frame).
+    pub resend: Duration,
 }
+
+/// Default [`ServeConfig::resend`]: well inside the tuner's 10 ms sensor-loss bound.
+pub const DEFAULT_RESEND: Duration = Duration::from_millis(2);
 
 impl ServeConfig {
     pub fn new(mode: Mode) -> Self {
@@ -49,6 +58,7 @@ impl ServeConfig {
             duration_s: None,
             stop: Arc::new(AtomicBool::new(false)),
             garbage: None,
+            resend: DEFAULT_RESEND,
         }
     }
 }
@@ -126,14 +136,33 @@ pub fn serve<F: FrameIo<Error = HalError>>(
         }
         match cfg.mode {
             Mode::Lockstep { timeout } => {
-                let deadline = Instant::now() + timeout;
+                let waiting_since = Instant::now();
+                let deadline = waiting_since + timeout;
+                let resend = cfg.resend.max(Duration::from_micros(100));
+                let mut next_resend = waiting_since + resend;
                 while !node.commands_complete() {
                     let now = Instant::now();
-                    if now >= deadline {
+                    // No client yet: hold tick 0 rather than run the plant for nobody.
+                    let client_seen = node.counters().commands_received > 0;
+                    if client_seen && now >= deadline {
                         node.note_lockstep_timeout();
                         break;
                     }
-                    if pump(node, io, deadline - now).is_err() {
+                    if now >= next_resend {
+                        out.clear();
+                        node.resend_sensors(&mut |f| out.push(f));
+                        if send_all(io, &out).is_err() {
+                            return Ok(finish(node, StopReason::PeerGone));
+                        }
+                        next_resend = now + resend;
+                        continue;
+                    }
+                    let until = if client_seen {
+                        deadline.min(next_resend)
+                    } else {
+                        next_resend
+                    };
+                    if pump(node, io, until - now).is_err() {
                         return Ok(finish(node, StopReason::PeerGone));
                     }
                     if cfg.stop.load(Ordering::Relaxed) {
@@ -199,6 +228,8 @@ pub fn spawn_in_process(
     let (client, mut server_end) = hal::loopback::pair(64);
     let mut cfg = ServeConfig::new(mode);
     cfg.duration_s = duration_s;
+    // The in-process client is there from tick 0 and never misses a frame: no resends.
+    cfg.resend = Duration::from_secs(3600);
     let handle = std::thread::Builder::new()
         .name("eodtune-sim".into())
         .spawn(move || {

@@ -267,6 +267,15 @@ impl Plant {
         self.ext_torque_nm[axis.index()] = if nm.is_finite() { nm } else { 0.0 };
     }
 
+    /// Cut an axis' drive now: the references still travelling through the loop delay are
+    /// replaced by zero with enable cleared, so the current decays from the next tick on
+    /// (the I/O node's watchdog acts at the D/A, downstream of the delay).
+    pub fn inhibit_drive(&mut self, axis: Axis) {
+        for slot in &mut self.ring {
+            slot[axis.index()] = PhaseRefs::ZERO;
+        }
+    }
+
     /// The configuration this plant was built from.
     pub fn config(&self) -> &PlantConfig {
         &self.cfg

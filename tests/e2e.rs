@@ -1,0 +1,16 @@
+//! End-to-end tests of the `eodtune` binary: the emulator and the tune over real transports
+//! (SLCAN pty, vcan0), fault injection, and the command line. One integration-test binary
+//! whose modules live in `tests/e2e/` (ripgrep style).
+//!
+//! Tests named `vcan_*` need a real vcan0 and are `#[ignore]`d: `ci/vcan-tests -p eodtune`
+//! runs them (in a QEMU VM here).
+
+#[path = "e2e/util.rs"]
+mod util;
+
+#[path = "e2e/cli.rs"]
+mod cli;
+#[path = "e2e/serial.rs"]
+mod serial;
+#[path = "e2e/vcan.rs"]
+mod vcan;
