@@ -287,7 +287,12 @@ pub fn tune_axis<H: Hal<Error = HalError>>(
     on_tick: &mut dyn FnMut(&TickInfo<'_>),
 ) -> AxisRun {
     let started = Instant::now();
-    let mut proc = match AxisTuning::new(*tune) {
+    let mut tune = *tune;
+    if axis == Axis::El && tune.soft_limits.is_none() {
+        // Size the RLS excitation for the band the driver enforces.
+        tune.soft_limits = Some(cfg.soft_limits);
+    }
+    let mut proc = match AxisTuning::new(tune) {
         Ok(p) => p,
         Err(e) => {
             return AxisRun {

@@ -15,12 +15,20 @@ use rand_distr::{Distribution, StandardNormal};
 /// Pole of (4.34), rad/s.
 pub const POLE_RAD_S: f64 = 2.0 * std::f64::consts::PI;
 
+/// Angle RMS per reference RMS of (4.34) with the triple pole at `pole_rad_s`: √3/pole, s
+/// (0.2757 s for the thesis' 2π; from ∫ω²/(ω²+a²)³ vs ∫ω⁴/(ω²+a²)³).
+pub fn angle_rms_per_rate_rms_s(pole_rad_s: f64) -> f64 {
+    3f64.sqrt() / pole_rad_s
+}
+
 /// Errors of the excitation generator.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum ExcitationError {
     #[error("reference RMS must be finite and > 0, got {0} rad/s")]
     BadRms(f64),
+    #[error("excitation pole must be finite, > 0 and well below fs, got {0} rad/s")]
+    BadPole(f64),
 }
 
 /// Configuration of the reference signal.
@@ -56,11 +64,21 @@ pub struct Excitation {
 impl Excitation {
     /// The generator at rest (state zero), scaled for the configured stationary RMS.
     pub fn new(cfg: ExcitationConfig) -> Result<Self, ExcitationError> {
-        // (4.34): G(s) = Kt·s/(s+a)³, a = 2π; ZOH-exact: Φ = e^{AT}, Γ = ∫₀ᵀ e^{Aτ}dτ·e1
+        Self::with_pole(cfg, POLE_RAD_S)
+    }
+
+    /// (4.34) with the triple pole at `pole_rad_s` instead of 2π: the same shape, time
+    /// scaled. The angle RMS is `√3/pole·rms` and the acceleration RMS grows with the pole,
+    /// so a faster pole buys excitation (input power) for a given angle budget.
+    pub fn with_pole(cfg: ExcitationConfig, pole_rad_s: f64) -> Result<Self, ExcitationError> {
+        // (4.34): G(s) = Kt·s/(s+a)³; ZOH-exact: Φ = e^{AT}, Γ = ∫₀ᵀ e^{Aτ}dτ·e1
         if !(cfg.rms_rad_s.is_finite() && cfg.rms_rad_s > 0.0) {
             return Err(ExcitationError::BadRms(cfg.rms_rad_s));
         }
-        let (a, t) = (POLE_RAD_S, TS_S);
+        if !(pole_rad_s.is_finite() && pole_rad_s > 0.0 && pole_rad_s * TS_S < 1.0) {
+            return Err(ExcitationError::BadPole(pole_rad_s));
+        }
+        let (a, t) = (pole_rad_s, TS_S);
         let e = (-a * t).exp();
         let phi = [[e, 0.0, 0.0], [t * e, e, 0.0], [0.5 * t * t * e, t * e, e]];
         let at = a * t;

@@ -28,6 +28,13 @@ use crate::rls::EventQueue;
 use hal::{FS_HZ, TS_S};
 use std::f64::consts::{FRAC_PI_2, PI};
 
+/// Periods after which a level whose SNR is below `min_snr` is ended (it is recorded but
+/// never used, so its estimates need not settle).
+const UNRELIABLE_PERIODS: u32 = 6;
+
+/// Relative uncertainty of the us estimate (see `finish`).
+const US_TOLERANCE: f64 = 0.02;
+
 /// Errors of the relay experiment.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
@@ -646,7 +653,15 @@ impl RelayExperiment {
         };
         self.last_check = Some((a, t));
         self.stable = if small { self.stable + 1 } else { 0 };
-        if self.period_n >= self.cfg.min_periods && self.stable >= 2 {
+        let snr = if self.cfg.noise_var > 0.0 {
+            a * a / (2.0 * self.cfg.noise_var)
+        } else {
+            f64::INFINITY
+        };
+        let fast_skip = snr < self.cfg.min_snr && self.period_n >= UNRELIABLE_PERIODS;
+        if (self.period_n >= self.cfg.min_periods && self.stable >= 2) || fast_skip {
+            // A level below min_snr is recorded (unreliable) but never used for the gain
+            // reference or the result: no need to wait for its estimates to settle.
             self.level_done(a, t);
         } else if self.period_n >= self.cfg.max_periods {
             let snr = if self.cfg.noise_var > 0.0 {
@@ -748,7 +763,10 @@ impl RelayExperiment {
             }
             self.best_alpha = self.best_alpha.max(level.alpha_hat);
         }
-        if self.d >= self.d_max {
+        // The last step of the ramp is clipped at d_max; a level less than √factor above this
+        // one adds little (10 V after 8 V) and costs ≈ 0.35 s of plant time.
+        let next = (self.d * self.cfg.d_factor).min(self.d_max);
+        if self.d >= self.d_max || (level.reliable && next < self.d * self.cfg.d_factor.sqrt()) {
             self.finish(self.d_max, false);
             return;
         }
@@ -782,8 +800,13 @@ impl RelayExperiment {
         // by friction at small d, or saturating, are left out).
         let floor = (1.0 - self.cfg.drop_fraction) * self.best_alpha;
         let mut any = false;
+        // us = d·α̂/α̂_best carries the ≈ 2 % uncertainty of a level's α̂; a level within
+        // that of us is still linear. (Elevation: us came out 1.9997 V for the 2 V level,
+        // which the delay fit needs — the current-slew delay grows ≈ 0.45 samples/V there,
+        // so the 1 V level alone puts L̂ 0.4 samples long.)
+        let us_lin = us_volts * (1.0 + US_TOLERANCE);
         for l in &mut self.levels[..n_lin] {
-            l.used = l.reliable && (!us_found || l.d_volts <= us_volts) && l.alpha_hat >= floor;
+            l.used = l.reliable && (!us_found || l.d_volts <= us_lin) && l.alpha_hat >= floor;
             any |= l.used;
         }
         if !any {

@@ -17,11 +17,40 @@
 //! with the emulator's D = 2.5 samples a whole-sample k is a tie between 2 and 3 and either
 //! choice puts half of the regressor in the wrong interval.
 //!
-//! The relay's L̂ can be off (Coulomb friction shortens the relay's apparent delay by up to
-//! a sample on a pure-Coulomb plant), and a misaligned regressor biases α low. So both
-//! models run for five delay candidates L̂ + {−1, −½, 0, ½, 1} samples in parallel (still
-//! recursive, fixed memory) and the candidate with the smallest running variance of the
-//! (4.33) prediction error is reported, together with its delay.
+//! The relay's L̂ can be off by a fraction of a sample (in elevation the current slew makes
+//! the relay's delay grow with its amplitude, ≈ 0.45 samples/V, and L̂ is an extrapolation
+//! to d → 0), and a misaligned regressor biases α (≈ 5 % per sample in elevation). So both
+//! models run for three delay candidates L̂ + {−½, 0, ½} samples in parallel (still
+//! recursive, fixed memory). Within the chosen gate a parabola through the three
+//! prediction-error variances locates the delay (its minimum, kept within ±½ sample), and α
+//! and u_f are interpolated (quadratically) to it: [`RlsResult::delay_s`], refined when the
+//! parabola is convex.
+//!
+//! **Sliding gate.** (4.33) describes an axis that *slides*: the friction is ±u_f. The
+//! thesis found that at small displacements friction is not Coulomb but a displacement
+//! (pre-sliding, Dahl/LuGre) torque (§3.1, ref. [5]): after every stop or reversal the axis
+//! first moves through a pre-sliding range in which the friction torque grows from its old
+//! value through zero to ±u_f — a spring, not a relay. On the emulator that range is
+//! 2·fc/σ0 = 21 mrad in azimuth and 5.7 mrad in elevation; samples taken inside it are
+//! explained by (4.33) with errors up to 2·α·u_f·Ts per sample (0.027 rad/s in azimuth,
+//! twenty times the gyro noise) and bias α by tens of percent (α even came out negative at
+//! a 0.1 rad/s reference in azimuth, where the axis barely leaves pre-sliding). The range is
+//! a property of the bearing that the tuner cannot know. So every candidate is also run for
+//! six *stroke gates*: a sample is used only once the axis has moved at least
+//! {0, 2, 4, 8, 16, 32} mrad (integrated gyro rate) since it last stopped (|y| inside the
+//! deadband) or reversed. Too small a gate leaves pre-sliding samples in, which raises the
+//! running variance of the (4.33) prediction error far above the noise floor; once the gate
+//! exceeds the range the variance settles on the noise floor. The reported candidate is the
+//! smallest gate whose error variance is within `GATE_VAR_RATIO` of the lowest one (and that
+//! has enough samples), and within it the delay with the lowest error variance. A plant with
+//! pure Coulomb friction (no pre-sliding) keeps gate 0 and all of its data.
+//!
+//! **Angle hold.** The P loop on the rate lets the angle random-walk (the rate error under
+//! friction integrates); an outer angle loop of bandwidth `angle_hold_gain_per_s` adds
+//! `k_φ·(∫r − ∫y)` to the reference, so the axis follows the integral of (4.34) — a
+//! stationary angle with RMS √3/(2π)·rms (see [`crate::excitation`]) — and the excitation
+//! can be sized for the elevation soft band. It changes the reference only; the regression
+//! (on u and y) is unaffected.
 
 use nalgebra::{SMatrix, SVector};
 
@@ -30,8 +59,27 @@ use crate::relay::RelayResult;
 use hal::{FS_HZ, TS_S};
 
 /// Delay candidates around the relay's L̂, samples (see the module docs).
-const DELAY_OFFSETS: [f64; NC] = [-1.0, -0.5, 0.0, 0.5, 1.0];
-const NC: usize = 5;
+const DELAY_OFFSETS: [f64; ND] = [-0.5, 0.0, 0.5];
+const ND: usize = 3;
+/// Stroke gates, rad: least displacement since the last stop or reversal (module docs).
+const GATES_RAD: [f64; NG] = [0.0, 0.002, 0.004, 0.008, 0.016, 0.032];
+const NG: usize = 6;
+/// Candidates: gate-major, `g·ND + d`.
+const NC: usize = ND * NG;
+/// A larger gate is preferred only if it lowers the prediction-error variance by more than
+/// this ratio. Pre-sliding samples raise the variance by factors when many are left in, but
+/// by only ≈ 8 % in elevation at a 2 mrad gate, which still biased α by +2 %: so any
+/// lower variance wins, and among (nearly) clean gates the choice only trades variance.
+const GATE_VAR_RATIO: f64 = 1.02;
+/// A gate's candidates need this many updates (and this fraction of the gate-0 updates)
+/// before they can be chosen.
+const GATE_MIN_UPDATES: u64 = 96;
+const GATE_MIN_FRACTION: f64 = 0.25;
+/// How far the curvature of the delay parabola must exceed the scatter of the variances.
+const REFINE_MIN_CURVATURE: f64 = 4.0;
+/// The first updates of a candidate carry the start-up error of θ0; left out of its error
+/// variance.
+const ERR_WARMUP: u64 = 32;
 /// Longest step delay the experiment's command history supports, in samples.
 const U_HIST: usize = 32;
 /// Most history points kept (the history stops filling beyond).
@@ -111,6 +159,36 @@ impl<const N: usize> Rls<N> {
         Ok(e)
     }
 
+    /// One recursive instrumental-variable update (RIV, Söderström & Stoica): the gain uses
+    /// the instrument `zeta` (correlated with `phi`, uncorrelated with the equation error)
+    /// instead of `phi`; with `zeta = phi` this is exactly [`update`](Self::update) without
+    /// the symmetrisation (P of RIV is not symmetric). Returns the a-priori error.
+    pub fn update_iv(
+        &mut self,
+        phi: &SVector<f64, N>,
+        zeta: &SVector<f64, N>,
+        y: f64,
+    ) -> Result<f64, RlsError> {
+        let e = y - phi.dot(&self.theta);
+        let pz = self.p * zeta;
+        let denom = self.lambda + phi.dot(&pz);
+        if !(e.is_finite() && denom.is_finite() && denom.abs() > 1e-300) {
+            return Err(RlsError::NonFinite);
+        }
+        let k = pz / denom;
+        self.theta += k * e;
+        self.p = (self.p - k * (phi.transpose() * self.p)) / self.lambda;
+        let tr = self.p.trace();
+        if !(tr.is_finite() && self.theta.iter().all(|v| v.is_finite())) {
+            return Err(RlsError::NonFinite);
+        }
+        if tr.abs() > MAX_TRACE {
+            return Err(RlsError::Diverged(tr));
+        }
+        self.updates += 1;
+        Ok(e)
+    }
+
     pub fn theta(&self) -> &SVector<f64, N> {
         &self.theta
     }
@@ -136,6 +214,8 @@ pub struct RlsConfig {
     /// Gyro offset subtracted from the rate, rad/s.
     pub offset_rad_s: f64,
     pub excitation: ExcitationConfig,
+    /// Triple pole of the (4.34) reference filter, rad/s (the thesis: 2π).
+    pub excitation_pole_rad_s: f64,
     /// Samples with |y(n)| ≤ this are not used for the update, rad/s. Near zero speed the
     /// Coulomb regressor sgn y(n) is meaningless (noise picks the sign; a stuck axis has
     /// Δy = 0 whatever |u| ≤ u_f): using them biases α low (−7 % at u_f = 1 V on the azimuth
@@ -143,6 +223,8 @@ pub struct RlsConfig {
     pub rate_deadband_rad_s: f64,
     /// Initial guess of α (from the relay), (rad/s²)/V.
     pub alpha0: f64,
+    /// Gain of the outer angle loop k_φ, 1/s (0: off; module docs).
+    pub angle_hold_gain_per_s: f64,
     /// Initial covariance diagonal.
     pub p0: f64,
     /// Convergence is checked every `window_ticks`.
@@ -161,8 +243,29 @@ pub struct RlsConfig {
 
 impl RlsConfig {
     /// The thesis' set-up from a relay result: P gain K = 0.5/K180 (Ziegler–Nichols P,
-    /// Table 5.1: 6 dB gain margin, the bandwidth to follow a 1 Hz reference, still well
-    /// damped), command limit min(10, us), delay L̂, α0 = α̂.
+    /// Table 5.1: 6 dB gain margin), command limit min(10, us), delay L̂, α0 = α̂, up to
+    /// 10 s. (The tuning procedure uses [`for_tuning`](Self::for_tuning).)
+    /// The set-up of the automatic tune: [`from_relay`](Self::from_relay) with half the
+    /// gain, K = 0.25/K180, and a 2.25 s budget (convergence checked every 0.25 s after
+    /// 0.75 s of used samples).
+    ///
+    /// The thesis' 0.5/K180 (6 dB gain margin) rings at ≈ 35 Hz after every stick/slip
+    /// transition and feeds the gyro noise back with twice the gain, so u carries fast
+    /// components the regression can only explain with a perfect delay, and noise that
+    /// correlates with the equation error. With 12 dB (crossover ≈ 10 Hz, still ten times
+    /// the excitation's band) the elevation α of the emulator improved from +1.9 % to
+    /// −0.6 % (noise on) and from −3.0 % to −2.3 % (noise off). The budget: both axes,
+    /// including relay and verification, must fit in 10 s of plant time (issue 4).
+    pub fn for_tuning(relay: &RelayResult, excitation: ExcitationConfig) -> Self {
+        RlsConfig {
+            gain_v_per_rad_s: 0.25 / relay.k180,
+            window_ticks: 128,
+            min_ticks: 384,
+            max_ticks: 9 * 128,
+            ..Self::from_relay(relay, excitation)
+        }
+    }
+
     pub fn from_relay(relay: &RelayResult, excitation: ExcitationConfig) -> Self {
         RlsConfig {
             gain_v_per_rad_s: 0.5 / relay.k180,
@@ -170,8 +273,10 @@ impl RlsConfig {
             delay_s: relay.delay_s,
             offset_rad_s: 0.0,
             excitation,
+            excitation_pole_rad_s: crate::excitation::POLE_RAD_S,
             rate_deadband_rad_s: 0.0,
             alpha0: relay.alpha_hat,
+            angle_hold_gain_per_s: 2.0,
             p0: 1e3,
             window_ticks: 256,
             tol: 0.01,
@@ -208,6 +313,9 @@ pub struct RlsResult {
     pub alpha: f64,
     /// β from model (4.31), 1/s (small and poorly excited; may be off by tens of percent).
     pub beta: f64,
+    /// Standard deviation of that β, 1/s: fs·σ(θ1) of (4.31), from the prediction-error
+    /// variance and the (instrumental-variable) P matrix.
+    pub beta_std: f64,
     /// Coulomb level from model (4.33), V.
     pub uf_volts: f64,
     /// α and u_f from model (4.31).
@@ -215,8 +323,10 @@ pub struct RlsResult {
     pub uf_431_volts: f64,
     pub converged: bool,
     pub ticks: u64,
-    /// Effective loop delay of the delay candidate that fits best, s.
+    /// Effective loop delay, s: the relay's L̂ refined by the prediction-error variances of
+    /// the delay candidates (module docs), or the best candidate's when not `delay_refined`.
     pub delay_s: f64,
+    pub delay_refined: bool,
     pub warning: Option<AlphaMismatch>,
     /// Decimated history (preallocated, at most min(max_ticks/decimation + 1, 4096) points).
     pub history: Vec<RlsPoint>,
@@ -236,6 +346,22 @@ enum Phase {
     Done,
 }
 
+/// What one tick contributes to the next tick's update: regressors of (4.31)/(4.33) and
+/// their instruments.
+#[derive(Debug, Clone, Copy)]
+struct Regressors {
+    y: f64,
+    /// u_d per delay candidate.
+    ud: [f64; ND],
+    sgn_y: f64,
+    /// Displacement since the last stop or reversal, rad.
+    stroke_rad: f64,
+    /// Instrument for y: the reference r.
+    r: f64,
+    /// Instrument for u_d per delay candidate: ṙ/α0.
+    zu: [f64; ND],
+}
+
 /// The closed-loop RLS experiment, one sample per tick.
 #[derive(Debug, Clone)]
 pub struct RlsExperiment {
@@ -243,19 +369,31 @@ pub struct RlsExperiment {
     exc: Excitation,
     m433: [Rls<2>; NC],
     m431: [Rls<3>; NC],
-    delay_whole: [usize; NC],
-    delay_frac: [f64; NC],
-    /// Candidate with the smallest (4.33) prediction-error variance.
+    delay_whole: [usize; ND],
+    delay_frac: [f64; ND],
+    /// The reported candidate (module docs: smallest adequate gate, best delay within it).
     best: usize,
     u_hist: [f64; U_HIST],
+    /// Scale of the excitation (the driver's soft-limit guard halves it).
+    exc_scale: f64,
+    /// Reference history (the excitation without the angle hold), rad/s.
+    r_hist: [f64; U_HIST],
     /// Number of commands issued (index of the next one).
     n: u64,
     /// Consecutive commands since the last gap.
     valid: u64,
     last_tick: Option<u16>,
-    /// Regressors of the previous tick: (y, u_d per candidate, sgn y).
-    prev: Option<(f64, [f64; NC], f64)>,
+    /// Regressors and instruments of the previous tick.
+    prev: Option<Regressors>,
+    /// Running mean of the squared (4.33) a-priori error, after `ERR_WARMUP` updates.
     err_var: [f64; NC],
+    err_n: [u64; NC],
+    /// Displacement since the last stop or reversal, rad, and the sign of that motion.
+    stroke_rad: f64,
+    stroke_sign: f64,
+    /// ∫r and ∫y since the start, rad (outer angle loop).
+    ref_angle_rad: f64,
+    angle_rad: f64,
     window_count: u32,
     last_check: Option<(f64, f64)>,
     stable_windows: u32,
@@ -285,6 +423,11 @@ impl RlsExperiment {
                 "delay must be in [Ts/2, 30 samples]",
             ));
         }
+        if !(cfg.angle_hold_gain_per_s.is_finite() && cfg.angle_hold_gain_per_s >= 0.0) {
+            return Err(RlsError::InvalidConfig(
+                "angle hold gain must be finite and ≥ 0",
+            ));
+        }
         if !(cfg.rate_deadband_rad_s.is_finite() && cfg.rate_deadband_rad_s >= 0.0) {
             return Err(RlsError::InvalidConfig(
                 "rate deadband must be finite and ≥ 0",
@@ -295,7 +438,7 @@ impl RlsExperiment {
                 "window, decimation and tol must be > 0",
             ));
         }
-        let exc = Excitation::new(cfg.excitation)?;
+        let exc = Excitation::with_pole(cfg.excitation, cfg.excitation_pole_rad_s)?;
         let th1 = cfg.alpha0 * TS_S;
         let cap = (cfg.max_ticks / cfg.history_decimation as u64 + 1).min(MAX_HISTORY) as usize;
         Ok(RlsExperiment {
@@ -305,13 +448,20 @@ impl RlsExperiment {
             m431: [(); NC].map(|_| Rls::new(SVector::<f64, 3>::new(1.0, th1, 0.0), cfg.p0)),
             delay_whole: DELAY_OFFSETS.map(|o| (d + o).max(0.0).floor() as usize),
             delay_frac: DELAY_OFFSETS.map(|o| (d + o).max(0.0) - (d + o).max(0.0).floor()),
-            best: NC / 2,
+            best: ND / 2,
             u_hist: [0.0; U_HIST],
+            r_hist: [0.0; U_HIST],
+            exc_scale: 1.0,
             n: 0,
             valid: 0,
             last_tick: None,
             prev: None,
             err_var: [0.0; NC],
+            err_n: [0; NC],
+            stroke_rad: 0.0,
+            stroke_sign: 0.0,
+            ref_angle_rad: 0.0,
+            angle_rad: 0.0,
             window_count: 0,
             last_check: None,
             stable_windows: 0,
@@ -341,30 +491,54 @@ impl RlsExperiment {
         if !y.is_finite() {
             return self.fail(RlsError::NonFinite);
         }
-        if let Some((y0, ud0, s0)) = self.prev {
-            let db = self.cfg.rate_deadband_rad_s;
+        let db = self.cfg.rate_deadband_rad_s;
+        if let Some(p) = self.prev {
             // sgn y(n) must hold over the whole interval for (4.31)/(4.33) to apply
-            if y0.abs() > db && y.abs() > db && (y0 > 0.0) == (y > 0.0) {
-                if let Err(e) = self.update_models(y0, &ud0, s0, y) {
+            if p.y.abs() > db && y.abs() > db && (p.y > 0.0) == (y > 0.0) {
+                if let Err(e) = self.update_models(&p, y) {
                     return self.fail(e);
                 }
             }
         }
-        let r = self.exc.next_rad_s();
+        // Stroke since the last stop (|y| in the deadband) or reversal (module docs).
+        let sy = sgn(y);
+        if y.abs() <= db || sy != self.stroke_sign {
+            self.stroke_rad = 0.0;
+            self.stroke_sign = if y.abs() <= db { 0.0 } else { sy };
+        } else {
+            self.stroke_rad += y.abs() * TS_S;
+        }
+        let r = self.exc_scale * self.exc.next_rad_s();
+        let r_hold = r + self.cfg.angle_hold_gain_per_s * (self.ref_angle_rad - self.angle_rad);
+        self.ref_angle_rad += r * TS_S;
+        self.angle_rad += y * TS_S;
         let lim = self.cfg.u_limit_volts;
-        let u = (self.cfg.gain_v_per_rad_s * (r - y)).clamp(-lim, lim);
+        let u = (self.cfg.gain_v_per_rad_s * (r_hold - y)).clamp(-lim, lim);
         self.u_hist[(self.n % U_HIST as u64) as usize] = u;
+        self.r_hist[(self.n % U_HIST as u64) as usize] = r;
         self.n += 1;
         self.valid += 1;
         let m_max = self.delay_whole.iter().copied().max().unwrap_or(0) as u64;
-        self.prev = if self.valid > m_max + 1 {
+        self.prev = if self.valid > m_max + 2 {
             let at = |k: u64| self.u_hist[((self.n - 1 - k) % U_HIST as u64) as usize];
-            let mut ud = [0.0; NC];
-            for (c, v) in ud.iter_mut().enumerate() {
+            let rat = |k: u64| self.r_hist[((self.n - 1 - k) % U_HIST as u64) as usize];
+            // ζ_u: the command a noise-free loop would have given, ṙ/α0 (module docs)
+            let dr = |k: u64| (rat(k) - rat(k + 1)) / (self.cfg.alpha0 * TS_S);
+            let mut ud = [0.0; ND];
+            let mut zu = [0.0; ND];
+            for c in 0..ND {
                 let (m, f) = (self.delay_whole[c] as u64, self.delay_frac[c]);
-                *v = (1.0 - f) * at(m) + f * at(m + 1);
+                ud[c] = (1.0 - f) * at(m) + f * at(m + 1);
+                zu[c] = (1.0 - f) * dr(m) + f * dr(m + 1);
             }
-            Some((y, ud, sgn(y)))
+            Some(Regressors {
+                y,
+                ud,
+                sgn_y: sy,
+                stroke_rad: self.stroke_rad,
+                r: rat(0),
+                zu,
+            })
         } else {
             None
         };
@@ -375,27 +549,33 @@ impl RlsExperiment {
         u
     }
 
-    fn update_models(
-        &mut self,
-        y0: f64,
-        ud0: &[f64; NC],
-        s0: f64,
-        y1: f64,
-    ) -> Result<(), RlsError> {
-        // (4.33) on Δy, and (4.31) on y(n+1), for every delay candidate
-        for (c, &ud) in ud0.iter().enumerate() {
-            let e = self.m433[c].update(&SVector::<f64, 2>::new(ud, s0), y1 - y0)?;
-            self.m431[c].update(&SVector::<f64, 3>::new(y0, ud, s0), y1)?;
-            let k = self.m433[c].updates() as f64;
-            self.err_var[c] += (e * e - self.err_var[c]) / k;
-        }
-        let mut best = 0;
-        for c in 1..NC {
-            if self.err_var[c] < self.err_var[best] {
-                best = c;
+    fn update_models(&mut self, p: &Regressors, y1: f64) -> Result<(), RlsError> {
+        let (y0, s0, r0) = (p.y, p.sgn_y, p.r);
+        // (4.33) on Δy, and (4.31) on y(n+1), for every gate the stroke passes and every
+        // delay candidate
+        for (g, &gate) in GATES_RAD.iter().enumerate() {
+            if p.stroke_rad < gate {
+                break;
+            }
+            for (d, &ud) in p.ud.iter().enumerate() {
+                let c = g * ND + d;
+                let e = self.m433[c].update_iv(
+                    &SVector::<f64, 2>::new(ud, s0),
+                    &SVector::<f64, 2>::new(p.zu[d], s0),
+                    y1 - y0,
+                )?;
+                self.m431[c].update_iv(
+                    &SVector::<f64, 3>::new(y0, ud, s0),
+                    &SVector::<f64, 3>::new(r0, p.zu[d], s0),
+                    y1,
+                )?;
+                if self.m433[c].updates() > ERR_WARMUP {
+                    self.err_n[c] += 1;
+                    self.err_var[c] += (e * e - self.err_var[c]) / self.err_n[c] as f64;
+                }
             }
         }
-        self.best = best;
+        self.best = self.choose();
         let ticks = self.m433[self.best].updates();
         if ticks % self.cfg.history_decimation as u64 == 0
             && self.history.len() < self.history.capacity()
@@ -415,6 +595,34 @@ impl RlsExperiment {
             self.check_convergence();
         }
         Ok(())
+    }
+
+    /// The smallest gate whose best delay's error variance is within `GATE_VAR_RATIO` of
+    /// the lowest among the gates with enough data; the best delay within it.
+    fn choose(&self) -> usize {
+        let best_delay = |g: usize| {
+            (0..ND)
+                .map(|d| g * ND + d)
+                .min_by(|&a, &b| self.err_var[a].total_cmp(&self.err_var[b]))
+                .unwrap_or(g * ND)
+        };
+        let n0 = self.err_n[..ND].iter().copied().max().unwrap_or(0);
+        let enough = |g: usize| {
+            let n = self.err_n[g * ND..(g + 1) * ND]
+                .iter()
+                .copied()
+                .min()
+                .unwrap_or(0);
+            g == 0 || (n >= GATE_MIN_UPDATES && n as f64 >= GATE_MIN_FRACTION * n0 as f64)
+        };
+        let mut vmin = f64::INFINITY;
+        for g in (0..NG).filter(|&g| enough(g)) {
+            vmin = vmin.min(self.err_var[best_delay(g)]);
+        }
+        (0..NG)
+            .filter(|&g| enough(g))
+            .find(|&g| self.err_var[best_delay(g)] <= GATE_VAR_RATIO * vmin)
+            .map_or(best_delay(0), best_delay)
     }
 
     fn check_convergence(&mut self) {
@@ -475,10 +683,61 @@ impl RlsExperiment {
         0.0
     }
 
-    /// (α, u_f) from model (4.33): α = fs·θ1, u_f = −θ2/θ1.
+    /// (α, u_f) from model (4.33): α = fs·θ1, u_f = −θ2/θ1, interpolated to the refined
+    /// delay (module docs).
     fn params_433(&self) -> (f64, f64) {
-        let th = self.m433[self.best].theta();
-        (FS_HZ * th[0], -th[1] / th[0])
+        let (t, ok) = self.refined_offset();
+        let g = self.best / ND;
+        let p = |d: usize| {
+            let th = self.m433[g * ND + d].theta();
+            (FS_HZ * th[0], -th[1] / th[0])
+        };
+        if !ok {
+            return p(self.best % ND);
+        }
+        // Lagrange weights at t ∈ [−1, 1] for the candidates at −½, 0, +½ samples.
+        let w = [0.5 * t * (t - 1.0), 1.0 - t * t, 0.5 * t * (t + 1.0)];
+        let (mut a, mut uf) = (0.0, 0.0);
+        for (d, wd) in w.iter().enumerate() {
+            let (ad, ud) = p(d);
+            a += wd * ad;
+            uf += wd * ud;
+        }
+        (a, uf)
+    }
+
+    /// Minimum of the parabola through the chosen gate's error variances, in units of the
+    /// candidate spacing (½ sample), clamped to [−1, 1]; `false` if not convex.
+    fn refined_offset(&self) -> (f64, bool) {
+        let g = self.best / ND;
+        let v = [
+            self.err_var[g * ND],
+            self.err_var[g * ND + 1],
+            self.err_var[g * ND + 2],
+        ];
+        let n = self.err_n[g * ND..(g + 1) * ND]
+            .iter()
+            .copied()
+            .min()
+            .unwrap_or(0);
+        let curv = v[0] - 2.0 * v[1] + v[2];
+        // The variances of N samples scatter by ≈ √(2/N) relative (white residuals); the
+        // curvature must stand out of that by `REFINE_MIN_CURVATURE`,
+        // and the minimum must lie between the outer candidates, else the refinement is
+        // not trusted (elevation with little sliding data: the parabola was flat).
+        let scatter = v[1] * (2.0 / n.max(1) as f64).sqrt();
+        if n < GATE_MIN_UPDATES
+            || curv.partial_cmp(&(REFINE_MIN_CURVATURE * scatter))
+                != Some(std::cmp::Ordering::Greater)
+            || !v.iter().all(|x| x.is_finite())
+        {
+            return (0.0, false);
+        }
+        let t = 0.5 * (v[0] - v[2]) / curv;
+        if t.abs() >= 1.0 {
+            return (0.0, false);
+        }
+        (t, true)
     }
 
     /// (α, β, u_f) from model (4.31).
@@ -492,6 +751,18 @@ impl RlsExperiment {
             FS_HZ * th[1]
         };
         (alpha, beta, -th[2] / th[1])
+    }
+
+    fn refined_delay_s(&self) -> f64 {
+        let (t, ok) = self.refined_offset();
+        let (mid, spacing) = (1, DELAY_OFFSETS[1] - DELAY_OFFSETS[0]);
+        let d = if ok {
+            self.delay_whole[mid] as f64 + self.delay_frac[mid] + t * spacing
+        } else {
+            let c = self.best % ND;
+            self.delay_whole[c] as f64 + self.delay_frac[c]
+        };
+        d * TS_S + TS_S / 2.0
     }
 
     pub fn poll_event(&mut self) -> Option<RlsEvent> {
@@ -509,6 +780,33 @@ impl RlsExperiment {
         (a, uf, b)
     }
 
+    /// Halve the excitation (e.g. near the elevation soft limits); `false` once it is below
+    /// 1/8 of the configured RMS (nothing sensible left to identify with).
+    pub fn reduce_excitation(&mut self) -> bool {
+        if self.exc_scale <= 0.125 {
+            return false;
+        }
+        self.exc_scale *= 0.5;
+        true
+    }
+
+    /// Every candidate as (gate rad, step delay samples, α (4.33), u_f (4.33), error
+    /// variance, updates) — for diagnostics.
+    pub fn candidates(&self) -> [(f64, f64, f64, f64, f64, u64); NC] {
+        std::array::from_fn(|c| {
+            let (g, d) = (c / ND, c % ND);
+            let th = self.m433[c].theta();
+            (
+                GATES_RAD[g],
+                self.delay_whole[d] as f64 + self.delay_frac[d],
+                FS_HZ * th[0],
+                -th[1] / th[0],
+                self.err_var[c],
+                self.err_n[c],
+            )
+        })
+    }
+
     pub fn rls_433(&self) -> &Rls<2> {
         &self.m433[self.best]
     }
@@ -521,16 +819,19 @@ impl RlsExperiment {
     pub fn result(&self) -> RlsResult {
         let (alpha, uf_volts) = self.params_433();
         let (alpha_431, beta, uf_431_volts) = self.params_431();
+        let c = self.best;
+        let beta_std = FS_HZ * (self.err_var[c] * self.m431[c].covariance()[(0, 0)].abs()).sqrt();
         RlsResult {
             alpha,
             beta,
+            beta_std,
             uf_volts,
             alpha_431,
             uf_431_volts,
             converged: self.converged,
             ticks: self.m433[self.best].updates(),
-            delay_s: (self.delay_whole[self.best] as f64 + self.delay_frac[self.best]) * TS_S
-                + TS_S / 2.0,
+            delay_s: self.refined_delay_s(),
+            delay_refined: self.refined_offset().1,
             warning: self.warning,
             history: self.history.clone(),
         }
