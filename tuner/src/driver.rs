@@ -74,6 +74,13 @@ pub struct DriverConfig {
     pub stop: Arc<AtomicBool>,
     /// Abort an experiment that runs longer than this much plant time, s.
     pub max_plant_time_s: f64,
+    /// After a soft-limit trip: rate-hold gain of the brake, V per rad/s. 10 keeps the
+    /// brake loop's crossover at α·K ≈ 14 rad/s (az) / 38 rad/s (el), phase margin > 75°
+    /// with the 3/512 s loop delay, robust to a 3× error in α.
+    pub brake_gain_v_per_rad_s: f64,
+    /// Longest brake, s; it ends earlier once |rate| < `brake_rest_rad_s` for 8 ticks.
+    pub brake_max_s: f64,
+    pub brake_rest_rad_s: f64,
 }
 
 impl Default for DriverConfig {
@@ -85,6 +92,9 @@ impl Default for DriverConfig {
             commutation: Commutation::default(),
             stop: Arc::new(AtomicBool::new(false)),
             max_plant_time_s: 60.0,
+            brake_gain_v_per_rad_s: 10.0,
+            brake_max_s: 0.5,
+            brake_rest_rad_s: 0.01,
         }
     }
 }
@@ -112,6 +122,71 @@ pub struct RunStats {
     pub band_rad: Option<(f64, f64)>,
     /// Extreme angle excursion from the start seen, rad.
     pub max_excursion_rad: f64,
+    /// Ticks spent braking after a soft-limit trip (0 if none).
+    pub brake_ticks: u32,
+}
+
+/// The rate for the brake: the fine channel while it is in range, else the coarse one.
+fn brake_rate(s: &AxisSample) -> f64 {
+    if s.gyro_fine_rad_s.abs() < 0.6 {
+        s.gyro_fine_rad_s
+    } else {
+        s.gyro_coarse_rad_s
+    }
+}
+
+/// Rate-hold brake: u = −K·ω (clamped by the gateway to ±10 V; the PWM limits the rest)
+/// until the axis is at rest or `brake_max_s` passed. Returns the ticks braked.
+fn brake<H: Hal<Error = HalError>>(
+    hal: &mut H,
+    axis: Axis,
+    cfg: &DriverConfig,
+    last_tick: &mut Option<u16>,
+) -> Result<u32, TuneError> {
+    let other = match axis {
+        Axis::Az => Axis::El,
+        Axis::El => Axis::Az,
+    };
+    let max_ticks = (cfg.brake_max_s / TS_S).ceil().max(0.0) as u32;
+    let (mut ticks, mut still) = (0u32, 0u32);
+    while ticks < max_ticks && still < 8 {
+        let tick = read(hal, cfg.read_timeout)?;
+        if let Some(last) = *last_tick {
+            let gap = tick.tick.wrapping_sub(last);
+            if gap == 0 || gap > u16::MAX / 2 {
+                continue;
+            }
+            if gap > cfg.max_tick_gap + 1 {
+                *last_tick = Some(tick.tick);
+                return Err(TuneError::TickGap {
+                    last,
+                    got: tick.tick,
+                    max: cfg.max_tick_gap,
+                });
+            }
+        }
+        *last_tick = Some(tick.tick);
+        let s = *tick.axis(axis);
+        let rate = brake_rate(&s);
+        if !rate.is_finite() || !s.resolver_rad.is_finite() {
+            return Err(TuneError::NonFinite);
+        }
+        still = if rate.abs() < cfg.brake_rest_rad_s {
+            still + 1
+        } else {
+            0
+        };
+        let u = (-cfg.brake_gain_v_per_rad_s * rate).clamp(-10.0, 10.0);
+        hal.write_axis(
+            tick.tick,
+            axis,
+            cfg.commutation.phase_refs(u, s.resolver_rad),
+        )?;
+        hal.write_axis(tick.tick, other, PhaseRefs::ZERO)?;
+        ticks += 1;
+    }
+    tracing::warn!(ticks, "braked after the soft limit");
+    Ok(ticks)
 }
 
 /// The resolver angle as a signed angle in (−π, π].
@@ -150,6 +225,15 @@ pub fn run_experiment<H: Hal<Error = HalError>, E: Experiment>(
     let mut stats = RunStats::default();
     let mut last_tick = None;
     let result = run_inner(hal, axis, exp, cfg, on_tick, &mut stats, &mut last_tick);
+    if matches!(result, Err(TuneError::SoftLimit { .. })) {
+        // The guard tripped because the axis is moving towards an end stop: zero current
+        // alone lets it coast (≈2 rad/s² of friction in elevation: from 0.9 rad/s that is
+        // 12°, into the +85° stop). Hold the rate at zero first, for a bounded time.
+        match brake(hal, axis, cfg, &mut last_tick) {
+            Ok(ticks) => stats.brake_ticks = ticks,
+            Err(e) => tracing::warn!(error = %e, "brake after the soft limit failed"),
+        }
+    }
     // Every exit path: zero references, enable cleared, both axes.
     if let Some(t) = last_tick {
         if let Err(e) = hal.write_zero(t) {
@@ -216,6 +300,14 @@ fn run_inner<H: Hal<Error = HalError>, E: Experiment>(
                 }
             };
             if angle < lo || angle > hi {
+                // Answer the trip tick with the first brake command (lockstep waits for it).
+                let u = (-cfg.brake_gain_v_per_rad_s * brake_rate(&s)).clamp(-10.0, 10.0);
+                hal.write_axis(
+                    tick.tick,
+                    axis,
+                    cfg.commutation.phase_refs(u, s.resolver_rad),
+                )?;
+                hal.write_axis(tick.tick, other, PhaseRefs::ZERO)?;
                 return Err(TuneError::SoftLimit {
                     angle_deg: angle.to_degrees(),
                     lo_deg: lo.to_degrees(),

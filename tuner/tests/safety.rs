@@ -627,11 +627,10 @@ fn el_open_loop_step_is_stopped_by_the_soft_limit() {
     open_loop_step_from(0.0);
 }
 
-/// KNOWN SAFETY GAP (fails today): from 75° the guard trips at the band top (80°) at
-/// ≈ 0.9 rad/s and the driver's answer — zero current, drive disabled — does not brake: the
-/// axis coasts ≈ 12° on friction alone, into the +85° end stop.
+/// From 75° the guard trips at the band top (80°) at ≈ 0.9 rad/s. Zero current alone would
+/// let the axis coast ≈ 12° on friction (≈ 2 rad/s²) into the +85° end stop; the driver's
+/// rate-hold brake (at most 0.5 s, then zero) stops it within a few degrees.
 #[test]
-#[ignore = "safety gap: a soft-limit abort zeroes the current but does not brake; the axis coasts into the end stop"]
 fn el_open_loop_step_near_the_top_does_not_reach_the_end_stop() {
     open_loop_step_from(75.0);
 }
@@ -646,8 +645,10 @@ fn open_loop_step_from(start: f64) {
     )
     .expect("step");
     let mut angles = Vec::new();
+    let mut last_commanded = None;
     let r = run_experiment(&mut s.gw, Axis::El, &mut exp, &driver_config(), &mut |t| {
-        angles.push(signed_angle(t.sample.resolver_rad).to_degrees())
+        angles.push(signed_angle(t.sample.resolver_rad).to_degrees());
+        last_commanded = Some(t.tick);
     });
     let last_rate = exp.trace.gyro_rad_s.last().copied().unwrap_or(0.0);
     match &r {
@@ -673,12 +674,27 @@ fn open_loop_step_from(start: f64) {
         max_seen <= start + HALF_WIDTH_DEG,
         "the driver commanded at {max_seen}°"
     );
-    assert_sim_zeroed(
-        "soft limit",
-        &s,
-        Axis::El,
-        Some(s.gw.last_tick().expect("tick") + 1),
+    // After the trip: at most 0.5 s (256 ticks) of brake commands on el, nothing on az,
+    // then zero with enable cleared on both axes.
+    assert_sim_zeroed("soft limit", &s, Axis::El, None);
+    let trip = last_commanded.expect("commanded") + 1;
+    let after: Vec<_> = s
+        .commands()
+        .into_iter()
+        .filter(|c| c.tick >= trip)
+        .collect();
+    let braking = after
+        .iter()
+        .filter(|c| c.to_refs() != PhaseRefs::ZERO)
+        .count();
+    assert!(
+        after
+            .iter()
+            .all(|c| c.axis == Axis::El || c.to_refs() == PhaseRefs::ZERO),
+        "az driven after the trip"
     );
+    assert!(braking <= 257, "braked for {braking} ticks");
+    eprintln!("  braked for {braking} ticks");
     let (_, c_hi) = coast(&mut s, 1.5);
     eprintln!("  coasting with zero current to {c_hi:.2}°");
     assert!(c_hi < END_HI_DEG, "coasted into the end stop: {c_hi}°");
