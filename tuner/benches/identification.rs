@@ -8,7 +8,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use hal::AxisSample;
 use tuner::excitation::{Excitation, ExcitationConfig};
 use tuner::fusion::Fusion;
-use tuner::relay::{RelayConfig, RelayExperiment, RelayResult};
+use tuner::relay::{DelayProbe, ProbeConfig, RelayConfig, RelayExperiment, RelayResult};
 use tuner::rls::{RlsConfig, RlsExperiment};
 use tuner::testplant::{TestPlant, TestPlantConfig};
 
@@ -46,6 +46,34 @@ fn bench_relay(c: &mut Criterion) {
     });
 }
 
+/// The delay probe (sine at f180 under the P rate hold), never finishing.
+fn bench_probe(c: &mut Criterion) {
+    let cfg = ProbeConfig {
+        amplitude_volts: 1.5,
+        period_samples: 12,
+        gain_v_per_rad_s: 49.0,
+        u_limit_volts: 10.0,
+        offset_rad_s: 0.0,
+        settle_periods: 4,
+        periods: u32::MAX,
+    };
+    let mut plant = TestPlant::new(TestPlantConfig::azimuth());
+    let mut probe = DelayProbe::new(cfg).expect("valid");
+    let mut tick: u16 = 0;
+    let mut u = 0.0;
+    c.bench_function("probe_handle_sample", |b| {
+        b.iter(|| {
+            plant.step(u);
+            let y = plant.measure_rad_s();
+            tick = tick.wrapping_add(1);
+            u = probe.handle_sample(tick, black_box(y));
+            u
+        })
+    });
+}
+
+/// The RLS experiment as the tune runs it (`RlsConfig::for_tuning`: all 18 delay × gate
+/// candidates of (4.33) and (4.31), instrumental variables), never finishing.
 fn bench_rls(c: &mut Criterion) {
     let plant_cfg = TestPlantConfig {
         coulomb_volts: 1.0,
@@ -68,7 +96,8 @@ fn bench_rls(c: &mut Criterion) {
     };
     let mut relay = RelayResult::from_level(&level, 0.0);
     relay.us_volts = 10.0;
-    let mut cfg = RlsConfig::from_relay(&relay, ExcitationConfig::default());
+    let mut cfg = RlsConfig::for_tuning(&relay, ExcitationConfig::default());
+    cfg.rate_deadband_rad_s = 3e-3;
     cfg.max_ticks = u64::MAX;
     cfg.min_ticks = u64::MAX;
     let mut plant = TestPlant::new(plant_cfg);
@@ -99,5 +128,11 @@ fn bench_fusion_and_excitation(c: &mut Criterion) {
     c.bench_function("excitation_next", |b| b.iter(|| exc.next_rad_s()));
 }
 
-criterion_group!(benches, bench_relay, bench_rls, bench_fusion_and_excitation);
+criterion_group!(
+    benches,
+    bench_relay,
+    bench_probe,
+    bench_rls,
+    bench_fusion_and_excitation
+);
 criterion_main!(benches);

@@ -1,8 +1,9 @@
 //! The tuning procedure for one axis as one sans-IO state machine (MODEL.md §7):
 //!
 //! ```text
-//!   rest (noise, offset, sanity) → relay ramp (K180, f180, L, us) → RLS under P (α, β, uf)
-//!        → design (ZN / AMIGO / margin PI, loop analysis) → verification doublet → done
+//!   rest (noise, offset, sanity) → relay ramp (K180, α̂, us) → delay probe (L, f180)
+//!        → RLS under P (α, β, uf) → design (ZN / AMIGO / margin PI, loop analysis)
+//!        → verification doublet → done
 //! ```
 //!
 //! One [`AxisSample`] in per tick, one command (`u_volts`) out; the driver commutates it and
@@ -20,7 +21,10 @@ use crate::fusion::{Fusion, NoiseEstimator, NoiseStats};
 use crate::model::{FirstOrderDelay, StepMetrics};
 use crate::outcome::{AxisOutcome, ChosenGains, DesignOutcome, Identified, Traces, Verification};
 use crate::pid::{Pid, PidConfig, PidGains};
-use crate::relay::{RelayConfig, RelayEvent, RelayExperiment, RelayResult};
+use crate::relay::{
+    DelayProbe, ProbeConfig, ProbeResult, RelayConfig, RelayEvent, RelayExperiment, RelayResult,
+    probe_period_for,
+};
 use crate::rls::{RlsConfig, RlsError, RlsEvent, RlsExperiment, RlsResult};
 
 /// Pass criteria of the verification step, against the prediction on the identified model.
@@ -79,6 +83,15 @@ pub struct TuneConfig {
     pub max_noise_std_rad_s: f64,
     /// Warn when relay α̂ and RLS α differ by more than this fraction.
     pub alpha_warn_fraction: f64,
+    /// Amplitude of the delay probe ([`crate::relay::DelayProbe`]) as a fraction of
+    /// min(us, 6 V); 0 skips the probe (the delay then comes from the relay ramp). Small, so
+    /// the D/A staircase does not slew the current loop (see `DelayProbe`): 0.5 V in
+    /// elevation, 1.5 V in azimuth.
+    pub probe_fraction: f64,
+    /// Samples the probe correlates, rounded up to whole periods (after ≥ 36 samples of
+    /// settling). The delay's standard deviation goes as 1/√N whatever the period (the rate
+    /// amplitude falls as 1/ω, the phase per sample of delay grows as ω).
+    pub probe_samples: u32,
 }
 
 impl Default for TuneConfig {
@@ -89,18 +102,19 @@ impl Default for TuneConfig {
             rest_s: 0.2,
             relay: RelayConfig {
                 // Levels below ≈ 1 V have a signal-to-noise ratio A²/2σ² under the relay's
-                // min_snr on the emulator in both axes (az 0.5 V: 7, 1 V: 23; el 0.5 V: 35)
-                // and are never used; the ramp starts at 1 V.
-                d_start_volts: 1.0,
+                // min_snr on the emulator in both axes (az 0.5 V: 7, 1 V: 23; el 0.5 V: 35).
+                // The ramp √2, 2√2, 4√2 V (then the clipped 10 V step is skipped) puts one
+                // level below the elevation PWM limit (≈ 2 V, MODEL.md §4) and the next one
+                // clearly above it (α̂ −25 %), and reaches 5.7 V in azimuth in three levels.
+                // The delay comes from the probe (relay.rs, `DelayProbe`); the levels give
+                // K180 (the P gain of probe and RLS), α̂ (RLS start, consistency warning) and
+                // us, so 8–12 periods per level suffice.
+                d_start_volts: std::f64::consts::SQRT_2,
                 d_factor: 2.0,
-                // In elevation the relay gain is capped by the PWM at ≈ 2 V (MODEL.md §4) and
-                // the delay grows with d (current slew), so the delay fit needs a second level
-                // below 2 V: with J ×1.4, Kt ×0.9 the 1 V level has SNR 64. The α̂ bias of
-                // (4.15) at SNR 50 is ≈ 1 % (9 % at SNR 8, ∝ 1/SNR), and α comes from RLS.
+                // The α̂ bias of (4.15) at SNR 50 is ≈ 1 % (9 % at SNR 8, ∝ 1/SNR).
                 min_snr: 50.0,
-                // 10 periods on the levels that are used: the elevation delay is extrapolated
-                // from the 1 V and 2 V levels (×2.2 error amplification), see relay.rs.
-                min_periods: 16,
+                settle_periods: 2,
+                min_periods: 8,
                 ..RelayConfig::default()
             },
             excitation: ExcitationConfig {
@@ -120,6 +134,8 @@ impl Default for TuneConfig {
             max_gyro_offset_rad_s: 0.05,
             max_noise_std_rad_s: 0.02,
             alpha_warn_fraction: 0.15,
+            probe_fraction: 0.25,
+            probe_samples: 320,
         }
     }
 }
@@ -178,6 +194,10 @@ pub fn excitation_for(
     )
 }
 
+/// The probe amplitude is a fraction of min(us, this), V (see [`TuneConfig::probe_fraction`];
+/// in azimuth the staircase slew adds ≈ 0.03 samples of phase per volt of probe).
+const SINE_US_CAP_VOLTS: f64 = 6.0;
+
 /// The rules every tune designs (and reports), with their JSON names.
 pub const ALL_RULES: [Rule; 5] = [
     Rule::ZnPi,
@@ -191,6 +211,7 @@ pub const ALL_RULES: [Rule; 5] = [
 enum Phase {
     Rest,
     Relay,
+    Probe,
     Rls,
     Verify,
     Done,
@@ -230,6 +251,8 @@ pub struct AxisTuning {
     fusion: Option<Fusion>,
     relay: Option<RelayExperiment>,
     relay_result: Option<RelayResult>,
+    probe: Option<DelayProbe>,
+    probe_result: Option<ProbeResult>,
     rls: Option<RlsExperiment>,
     rls_result: Option<RlsResult>,
     identified: Identified,
@@ -289,6 +312,8 @@ impl AxisTuning {
             fusion: None,
             relay: None,
             relay_result: None,
+            probe: None,
+            probe_result: None,
             rls: None,
             rls_result: None,
             identified: Identified::default(),
@@ -416,11 +441,80 @@ impl AxisTuning {
                 .result()
                 .cloned()
                 .ok_or(TuneError::Internal("relay done without result"))?;
-            self.start_rls(&result)?;
             self.relay_result = Some(result);
+            self.start_probe_or_rls()?;
             return Ok(Control::Command { u_volts: 0.0 });
         }
         Ok(Control::Command { u_volts: u })
+    }
+
+    /// After the relay: the delay probe (if configured), else straight to RLS.
+    fn start_probe_or_rls(&mut self) -> Result<(), TuneError> {
+        let relay = self
+            .relay_result
+            .as_ref()
+            .ok_or(TuneError::Internal("no relay result"))?;
+        if !(self.cfg.probe_fraction > 0.0 && self.cfg.probe_samples > 0) {
+            let relay = relay.clone();
+            return self.start_rls(&relay);
+        }
+        let us = relay.us_volts.min(10.0);
+        let period = probe_period_for(relay.f180_hz);
+        let probe = DelayProbe::new(ProbeConfig {
+            amplitude_volts: self.cfg.probe_fraction * us.min(SINE_US_CAP_VOLTS),
+            period_samples: period,
+            // The RLS loop's gain (12 dB gain margin, see `RlsConfig::for_tuning`).
+            gain_v_per_rad_s: 0.25 / relay.k180,
+            u_limit_volts: us,
+            offset_rad_s: 0.0,
+            // The P loop's time constant is 1/(0.25·ω180) ≈ 8 samples: 36 samples are > 4.
+            settle_periods: 36u32.div_ceil(period),
+            periods: self.cfg.probe_samples.div_ceil(period),
+        })
+        .map_err(TuneError::Relay)?;
+        self.probe = Some(probe);
+        self.enter(Phase::Probe);
+        Ok(())
+    }
+
+    fn step_probe(&mut self, tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+        let y = self.fused(s);
+        let probe = self
+            .probe
+            .as_mut()
+            .ok_or(TuneError::Internal("probe missing"))?;
+        let u = probe.handle_sample(tick, y);
+        if let Some(e) = probe.error() {
+            return Err(TuneError::Relay(e.clone()));
+        }
+        if !probe.is_done() {
+            return Ok(Control::Command { u_volts: u });
+        }
+        let result = probe.result();
+        let mut relay = self
+            .relay_result
+            .clone()
+            .ok_or(TuneError::Internal("no relay result"))?;
+        match result.map(|p| (p, p.delay_s(relay.beta_rad_s))) {
+            Some((p, l)) if (TS_S / 2.0..28.0 * TS_S).contains(&l) => {
+                if (l - relay.delay_s).abs() > TS_S {
+                    self.warnings.push(format!(
+                        "relay and probe disagree on the loop delay: {:.2} vs {:.2} samples",
+                        relay.delay_s / TS_S,
+                        l / TS_S
+                    ));
+                }
+                relay.delay_s = l;
+                relay.w180_rad_s = crate::relay::solve_w180(relay.beta_rad_s, l);
+                relay.f180_hz = relay.w180_rad_s / (2.0 * std::f64::consts::PI);
+                self.probe_result = Some(p);
+            }
+            _ => self
+                .warnings
+                .push("the delay probe gave no usable phase; using the relay's delay".to_string()),
+        }
+        self.start_rls(&relay)?;
+        Ok(Control::Command { u_volts: 0.0 })
     }
 
     fn start_rls(&mut self, relay: &RelayResult) -> Result<(), TuneError> {
@@ -529,10 +623,21 @@ impl AxisTuning {
             used = beta,
             "RLS beta"
         );
-        // Remap the relay oscillation with the RLS β; the delay refined by RLS (rls.rs) when
-        // available, and the −180° point of α/(s+β)·e^(−sL) at that delay.
+        // Remap the relay oscillation with the RLS β. The delay: the probe's phase at that β
+        // (relay.rs, `DelayProbe`), else the one refined by RLS (rls.rs), else the relay's;
+        // and the −180° point of α/(s+β)·e^(−sL) at that delay.
         let mut relay = relay0.with_beta(beta);
-        if rls.delay_refined && rls.delay_s.is_finite() && rls.delay_s > 0.0 {
+        let probe_delay = self.probe_result.map(|p| p.delay_s(beta));
+        tracing::debug!(
+            probe_delay_samples = probe_delay.map(|l| l / TS_S),
+            relay_delay_samples = relay0.delay_s / TS_S,
+            "loop delay"
+        );
+        if let Some(l) = probe_delay.filter(|l| l.is_finite() && *l >= TS_S / 2.0) {
+            relay.delay_s = l;
+            relay.w180_rad_s = crate::relay::solve_w180(beta, l);
+            relay.f180_hz = relay.w180_rad_s / (2.0 * std::f64::consts::PI);
+        } else if rls.delay_refined && rls.delay_s.is_finite() && rls.delay_s > 0.0 {
             relay.delay_s = rls.delay_s;
             relay.w180_rad_s = crate::relay::solve_w180(beta, rls.delay_s);
             relay.f180_hz = relay.w180_rad_s / (2.0 * std::f64::consts::PI);
@@ -719,7 +824,7 @@ impl AxisTuning {
             v.sign = room_sign;
         }
         let (k, n) = (v.k, v.n_hold);
-        // Doublet: +step for n ticks, −step for n ticks (returns the angle), then 0 for n/3.
+        // Doublet: +step for n ticks, −step for n ticks (returns the angle), then 0 for n/4.
         let r = v.sign
             * if k < n {
                 step
@@ -740,8 +845,8 @@ impl AxisTuning {
         self.traces.verify_pred_rad_s.push(pred);
         self.traces.verify_u_volts.push(u);
         v.k += 1;
-        // The trailing zero segment only brings the axis to rest: a third of a hold.
-        if v.k >= 2 * n + n / 3 {
+        // The trailing zero segment only brings the axis to rest: a quarter of a hold.
+        if v.k >= 2 * n + n / 4 {
             self.finish_verify()?;
             return Ok(Control::Done);
         }
@@ -845,6 +950,7 @@ impl Experiment for AxisTuning {
         let r = match self.phase {
             Phase::Rest => self.step_rest(sample),
             Phase::Relay => self.step_relay(tick, sample),
+            Phase::Probe => self.step_probe(tick, sample),
             Phase::Rls => self.step_rls(tick, sample),
             Phase::Verify => self.step_verify(sample),
             Phase::Done => Ok(Control::Done),
@@ -875,6 +981,7 @@ impl Experiment for AxisTuning {
         match self.phase {
             Phase::Rest => "rest",
             Phase::Relay => "relay",
+            Phase::Probe => "probe",
             Phase::Rls => "rls",
             Phase::Verify => "verify",
             Phase::Done => "done",

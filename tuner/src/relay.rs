@@ -15,6 +15,8 @@
 //! `atan(ω/β) + ω·L̂ = π`. This removes the 256/6 Hz vs 256/7 Hz ambiguity (§4.2.1).
 //! `α̂ = K180,osc·√(ω_osc² + β²)` is measured at the oscillation itself; `k180` is reported
 //! at the corrected ω180 (`α̂/√(ω180² + β²)`), the value the ZN rules (Table 5.1) expect.
+//! (The automatic tune measures L with [`DelayProbe`] instead, after the ramp: the relay's
+//! L̂ grows with d where the current slews, and is an extrapolation there.)
 //!
 //! **Angle hold** (`set_angle_hold(true)`): a relay on the rate alone lets the angle random-
 //! walk (gyro offset error, friction asymmetry). With the hold on, the relay switches on
@@ -659,7 +661,19 @@ impl RelayExperiment {
             f64::INFINITY
         };
         let fast_skip = snr < self.cfg.min_snr && self.period_n >= UNRELIABLE_PERIODS;
-        if (self.period_n >= self.cfg.min_periods && self.stable >= 2) || fast_skip {
+        // A level whose gain has already fallen by twice the drop threshold is the PWM
+        // saturation beyond doubt (elevation at 4 V: α̂ half the linear value): no need to
+        // average it further (us carries the ≈ 2 % of a level's α̂ anyway).
+        let alpha_now = PI * a / (4.0 * self.d) * FS_HZ / t * 2.0 * PI;
+        let clear_drop = self.best_alpha > 0.0
+            && self.period_n >= UNRELIABLE_PERIODS
+            && snr >= self.cfg.min_snr
+            && alpha_now < (1.0 - 2.0 * self.cfg.drop_fraction) * self.best_alpha;
+        // Past 1.5·min_periods the running means have settled to well within the 0.5 %
+        // stability test's scatter (the test restarts on every noisy period): stop there.
+        let enough = self.period_n >= self.cfg.min_periods
+            && (self.stable >= 2 || 2 * self.period_n >= 3 * self.cfg.min_periods);
+        if enough || fast_skip || clear_drop {
             // A level below min_snr is recorded (unreliable) but never used for the gain
             // reference or the result: no need to wait for its estimates to settle.
             self.level_done(a, t);
@@ -763,10 +777,12 @@ impl RelayExperiment {
             }
             self.best_alpha = self.best_alpha.max(level.alpha_hat);
         }
-        // The last step of the ramp is clipped at d_max; a level less than √factor above this
-        // one adds little (10 V after 8 V) and costs ≈ 0.35 s of plant time.
+        // The last step of the ramp is clipped at d_max; a clipped step (10 V after 5.7 V or
+        // 8 V) is less than a full ramp step, adds little and costs ≈ 0.35 s of plant time.
         let next = (self.d * self.cfg.d_factor).min(self.d_max);
-        if self.d >= self.d_max || (level.reliable && next < self.d * self.cfg.d_factor.sqrt()) {
+        if self.d >= self.d_max
+            || (level.reliable && next < self.d * self.cfg.d_factor * (1.0 - 1e-9))
+        {
             self.finish(self.d_max, false);
             return;
         }
@@ -839,6 +855,217 @@ impl RelayExperiment {
     }
 }
 
+/// Configuration of the [`DelayProbe`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProbeConfig {
+    /// Amplitude of the sine added to the command, V.
+    pub amplitude_volts: f64,
+    /// Its period, whole samples (≥ 4; see [`probe_period_for`]).
+    pub period_samples: u32,
+    /// Gain of the rate-hold P controller around it, V/(rad/s).
+    pub gain_v_per_rad_s: f64,
+    /// Command limit, V.
+    pub u_limit_volts: f64,
+    /// Gyro offset subtracted from the rate, rad/s.
+    pub offset_rad_s: f64,
+    /// Periods skipped after the start (the P loop takes over from the relay).
+    pub settle_periods: u32,
+    /// Periods correlated.
+    pub periods: u32,
+}
+
+/// The probe period for an expected −180° frequency: the nearest whole number of samples
+/// within [6, 32] (16–85 Hz).
+pub fn probe_period_for(f180_hz: f64) -> u32 {
+    if f180_hz.is_finite() && f180_hz > 0.0 {
+        (FS_HZ / f180_hz).round().clamp(6.0, 32.0) as u32
+    } else {
+        12
+    }
+}
+
+/// The loop delay from the phase of a small sine near f180, with the axis held at rest by a
+/// P controller on the rate: the frequency response analyser of thesis §4.1 ((4.1)–(4.8))
+/// at one frequency, run right after the relay ramp.
+///
+/// Why not the relay's own L̂: in elevation the current slews at every relay switch
+/// (PWM-limited, Fig. 4.10), so the relay's apparent delay grows ≈ 0.4–0.5 samples per volt,
+/// and at the small levels where the slew is small the gyro noise dithers the relay and
+/// shortens the apparent delay (−0.13 samples at 0.5 V, −0.05 at 0.7 V on the elevation
+/// emulator, mean of ten seeds); extrapolating L̂(d) to d → 0 from the levels below the PWM
+/// limit amplifies both (L̂ 0.05–0.15 samples short, f180 up to +4 %). A sine does not
+/// switch: its phase is the plant's own, `arg G(e^{jωTs}) = −atan(ω/β) − ω·L` for
+/// α/(s+β)·e^{−sL} behind the D/A hold (exact for the ZOH-sampled integrator with a whole or
+/// half-sample step delay, see the unit test), including the loop's fast dynamics — the
+/// electrical pole of (2.18) adds 0.018 samples in azimuth and 0.081 in elevation at
+/// 42.7 Hz: the effective delay the thesis means (§3.2). The amplitude must stay small:
+/// each step of the D/A staircase (a·2 sin(π/P) per sample) slews the current loop too; on
+/// the noise-free, frictionless emulator the azimuth probe reads 3.020 samples at 0.5 V,
+/// 3.038 at 1 V, 3.065 at 2 V, 3.132 at 4 V (true 3 + 0.018). The tune uses
+/// 0.25·min(us, 6 V): 0.5 V in elevation, 1.5 V in azimuth. At rest the motion
+/// (≈ 3·10⁻⁵ rad) stays deep inside the friction's pre-sliding range, like the relay's
+/// small oscillation (§3.1): the bristle damping leads by ≈ 0.04 samples.
+///
+/// Both rate and command are differenced (Δy, Δu: the same factor 1 − z⁻¹, so the ratio is
+/// unchanged; it removes the slow drift of the rate from the bin), and each whole period
+/// contributes Y_p·conj(U_p): over whole periods every other harmonic of the probe
+/// cancels. The command includes the P controller's reaction, so the ratio is the plant's,
+/// open loop (the gyro noise it feeds back adds a real term along G, which is ≈ −π at f180:
+/// no phase error).
+#[derive(Debug, Clone)]
+pub struct DelayProbe {
+    cfg: ProbeConfig,
+    w: f64,
+    k: u32,
+    periods_seen: u32,
+    prev: Option<(f64, f64)>,
+    cur: ((f64, f64), (f64, f64)),
+    /// The period under way started after a gap or during the settling: not used.
+    skip: bool,
+    cross: (f64, f64),
+    uu: f64,
+    used: u32,
+    last_tick: Option<u16>,
+    phase: Phase,
+    error: Option<RelayError>,
+}
+
+/// The probe's result.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ProbeResult {
+    /// Probe frequency, rad/s.
+    pub w_rad_s: f64,
+    /// Phase lag of the plant there, −arg G in (0, 2π), rad.
+    pub phase_lag_rad: f64,
+    /// |G|, rad/s per V (α/ω for an integrator).
+    pub gain: f64,
+    pub periods: u32,
+    pub amplitude_volts: f64,
+}
+
+impl ProbeResult {
+    /// The effective delay of α/(s+β)·e^{−sL} with this phase: (lag − atan(ω/β))/ω, s.
+    pub fn delay_s(&self, beta_rad_s: f64) -> f64 {
+        let plant_lag = if beta_rad_s > 0.0 {
+            (self.w_rad_s / beta_rad_s).atan()
+        } else {
+            FRAC_PI_2
+        };
+        (self.phase_lag_rad - plant_lag) / self.w_rad_s
+    }
+}
+
+impl DelayProbe {
+    pub fn new(cfg: ProbeConfig) -> Result<Self, RelayError> {
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        if !pos(cfg.amplitude_volts) || !pos(cfg.u_limit_volts) {
+            return Err(RelayError::InvalidConfig(
+                "probe amplitude and command limit must be > 0",
+            ));
+        }
+        if !(cfg.gain_v_per_rad_s.is_finite() && cfg.gain_v_per_rad_s >= 0.0) {
+            return Err(RelayError::InvalidConfig(
+                "probe gain must be finite and ≥ 0",
+            ));
+        }
+        if cfg.period_samples < 4 || cfg.periods == 0 || !cfg.offset_rad_s.is_finite() {
+            return Err(RelayError::InvalidConfig(
+                "probe period ≥ 4 samples, at least one period, finite offset",
+            ));
+        }
+        Ok(DelayProbe {
+            cfg,
+            w: 2.0 * PI / cfg.period_samples as f64,
+            k: 0,
+            periods_seen: 0,
+            prev: None,
+            cur: ((0.0, 0.0), (0.0, 0.0)),
+            skip: true,
+            cross: (0.0, 0.0),
+            uu: 0.0,
+            used: 0,
+            last_tick: None,
+            phase: Phase::Running,
+            error: None,
+        })
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.phase != Phase::Running
+    }
+
+    /// Why the probe stopped early (non-finite input).
+    pub fn error(&self) -> Option<&RelayError> {
+        self.error.as_ref()
+    }
+
+    /// Feed the fused gyro rate of `tick`; returns the command, V.
+    pub fn handle_sample(&mut self, tick: u16, rate_rad_s: f64) -> f64 {
+        // (4.1)–(4.8) at one frequency, on Δy and Δu
+        if self.phase != Phase::Running {
+            return 0.0;
+        }
+        if !rate_rad_s.is_finite() {
+            self.error = Some(RelayError::NonFinite);
+            self.phase = Phase::Failed;
+            return 0.0;
+        }
+        if self.last_tick.is_some_and(|t| tick != t.wrapping_add(1)) {
+            self.prev = None;
+            self.skip = true;
+        }
+        self.last_tick = Some(tick);
+        let y = rate_rad_s - self.cfg.offset_rad_s;
+        let (s, c) = (self.w * self.k as f64).sin_cos();
+        let lim = self.cfg.u_limit_volts;
+        let u = (-self.cfg.gain_v_per_rad_s * y + self.cfg.amplitude_volts * s).clamp(-lim, lim);
+        match self.prev {
+            Some((y0, u0)) => {
+                let (dy, du) = (y - y0, u - u0);
+                let ((yr, yi), (ur, ui)) = self.cur;
+                self.cur = ((yr + dy * c, yi - dy * s), (ur + du * c, ui - du * s));
+            }
+            None => self.skip = true,
+        }
+        self.prev = Some((y, u));
+        self.k += 1;
+        if self.k == self.cfg.period_samples {
+            self.k = 0;
+            self.periods_seen += 1;
+            if !self.skip && self.periods_seen > self.cfg.settle_periods {
+                let ((yr, yi), (ur, ui)) = self.cur;
+                self.cross.0 += yr * ur + yi * ui;
+                self.cross.1 += yi * ur - yr * ui;
+                self.uu += ur * ur + ui * ui;
+                self.used += 1;
+            }
+            self.cur = ((0.0, 0.0), (0.0, 0.0));
+            self.skip = false;
+            if self.used >= self.cfg.periods {
+                self.phase = Phase::Done;
+            }
+        }
+        u
+    }
+
+    /// The phase and gain over the periods used (`None` before the first one).
+    pub fn result(&self) -> Option<ProbeResult> {
+        let (gr, gi) = self.cross;
+        if self.used == 0 || self.uu.is_nan() || self.uu <= 0.0 {
+            return None;
+        }
+        let phase_lag_rad = (-gi.atan2(gr)).rem_euclid(2.0 * PI);
+        let gain = (gr * gr + gi * gi).sqrt() / self.uu;
+        (phase_lag_rad.is_finite() && gain.is_finite()).then_some(ProbeResult {
+            w_rad_s: self.w * FS_HZ,
+            phase_lag_rad,
+            gain,
+            periods: self.used,
+            amplitude_volts: self.cfg.amplitude_volts,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -897,5 +1124,108 @@ mod tests {
             ..RelayConfig::default()
         };
         assert!(RelayExperiment::new(bad).is_err());
+    }
+
+    /// The ZOH-sampled integrator with a 2.5-sample step delay behind the D/A hold, the
+    /// emulator's loop (MODEL.md §3): y(n+1) = y(n) + α·Ts·(u(n−2) + u(n−3))/2, whose phase is
+    /// exactly −π/2 − 3ω per sample, i.e. L = 3 samples. The probe returns it to rounding.
+    #[test]
+    fn probe_measures_the_delay_of_a_sampled_integrator() {
+        let alpha = 3.75;
+        let cfg = ProbeConfig {
+            amplitude_volts: 0.8,
+            period_samples: 12,
+            gain_v_per_rad_s: 18.0,
+            u_limit_volts: 2.0,
+            offset_rad_s: 0.0,
+            settle_periods: 6,
+            periods: 16,
+        };
+        let mut probe = DelayProbe::new(cfg).unwrap();
+        let (mut y, mut u_hist) = (0.0, [0.0f64; 4]);
+        let mut tick = 0u16;
+        while !probe.is_done() {
+            let u = probe.handle_sample(tick, y);
+            u_hist = [u, u_hist[0], u_hist[1], u_hist[2]];
+            y += alpha * TS_S * 0.5 * (u_hist[2] + u_hist[3]);
+            tick = tick.wrapping_add(1);
+        }
+        let r = probe.result().unwrap();
+        let l = r.delay_s(0.0) / TS_S;
+        assert!((l - 3.0).abs() < 1e-6, "L = {l} samples");
+        // |G| = α·Ts·cos(ω/2)/(2·sin(ω/2)) for the ZOH integrator with the half-sample delay
+        // split (0.977·α/ω at 12 samples per period).
+        let w = 2.0 * PI / 12.0;
+        let g = alpha * TS_S * (w / 2.0).cos() / (2.0 * (w / 2.0).sin());
+        assert!((r.gain / g - 1.0).abs() < 1e-6, "gain {} vs {g}", r.gain);
+        assert_eq!(r.periods, 16);
+        // With β > 0 the plant's own lag atan(ω/β) is taken out instead of π/2: the
+        // difference is atan(β/ω)/ω.
+        let wr = r.w_rad_s;
+        let d = r.delay_s(0.2) - r.delay_s(0.0);
+        assert!((d - (0.2 / wr).atan() / wr).abs() < 1e-12, "{d}");
+    }
+
+    #[test]
+    fn probe_rejects_bad_config_and_stops_on_nan() {
+        let ok = ProbeConfig {
+            amplitude_volts: 0.5,
+            period_samples: 12,
+            gain_v_per_rad_s: 10.0,
+            u_limit_volts: 2.0,
+            offset_rad_s: 0.0,
+            settle_periods: 3,
+            periods: 4,
+        };
+        for bad in [
+            ProbeConfig {
+                amplitude_volts: 0.0,
+                ..ok
+            },
+            ProbeConfig {
+                period_samples: 3,
+                ..ok
+            },
+            ProbeConfig {
+                gain_v_per_rad_s: f64::NAN,
+                ..ok
+            },
+            ProbeConfig { periods: 0, ..ok },
+        ] {
+            assert!(DelayProbe::new(bad).is_err(), "{bad:?}");
+        }
+        let mut p = DelayProbe::new(ok).unwrap();
+        assert!(p.handle_sample(0, 0.0).abs() <= 2.0);
+        assert_eq!(p.handle_sample(1, f64::NAN), 0.0);
+        assert!(p.is_done());
+        assert_eq!(p.error(), Some(&RelayError::NonFinite));
+        assert!(p.result().is_none());
+    }
+
+    /// The command never exceeds its limit, and a tick gap drops the period under way.
+    #[test]
+    fn probe_respects_the_limit_and_skips_gaps() {
+        let cfg = ProbeConfig {
+            amplitude_volts: 5.0,
+            period_samples: 8,
+            gain_v_per_rad_s: 100.0,
+            u_limit_volts: 1.0,
+            offset_rad_s: 0.0,
+            settle_periods: 0,
+            periods: 3,
+        };
+        let mut p = DelayProbe::new(cfg).unwrap();
+        let mut tick = 0u16;
+        let mut n = 0;
+        while !p.is_done() {
+            let u = p.handle_sample(tick, 0.01 * (n as f64 * 0.3).sin());
+            assert!(u.abs() <= 1.0);
+            // one gap in the second period
+            tick = tick.wrapping_add(if n == 10 { 3 } else { 1 });
+            n += 1;
+        }
+        // 3 periods used, 1 dropped, the first one has no difference for its first sample
+        // (it is dropped too): 5 periods of 8 samples.
+        assert_eq!(n, 5 * 8);
     }
 }

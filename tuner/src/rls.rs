@@ -17,9 +17,11 @@
 //! with the emulator's D = 2.5 samples a whole-sample k is a tie between 2 and 3 and either
 //! choice puts half of the regressor in the wrong interval.
 //!
-//! The relay's L̂ can be off by a fraction of a sample (in elevation the current slew makes
-//! the relay's delay grow with its amplitude, ≈ 0.45 samples/V, and L̂ is an extrapolation
-//! to d → 0), and a misaligned regressor biases α (≈ 5 % per sample in elevation). So both
+//! The delay it is given can be off by a fraction of a sample (the relay's L̂: in elevation
+//! the current slew makes the relay's delay grow with its amplitude, ≈ 0.45 samples/V, and
+//! L̂ is an extrapolation to d → 0; the tune passes the probe's, see
+//! [`crate::relay::DelayProbe`]), and a misaligned regressor biases α (≈ 5 % per sample in
+//! elevation). So both
 //! models run for three delay candidates L̂ + {−½, 0, ½} samples in parallel (still
 //! recursive, fixed memory). Within the chosen gate a parabola through the three
 //! prediction-error variances locates the delay (its minimum, kept within ±½ sample), and α
@@ -72,8 +74,10 @@ const NC: usize = ND * NG;
 /// lower variance wins, and among (nearly) clean gates the choice only trades variance.
 const GATE_VAR_RATIO: f64 = 1.02;
 /// A gate's candidates need this many updates (and this fraction of the gate-0 updates)
-/// before they can be chosen.
-const GATE_MIN_UPDATES: u64 = 96;
+/// before they can be chosen. The variance of N white residuals scatters by √(2/N), 18 % at
+/// 64. (With elevation friction ×1.5 the 8 mrad gate had 94 updates in 2 s and a variance
+/// 140× below the 2 mrad gate's: α +1 % there, +59 % at 2 mrad, which 96 chose.)
+const GATE_MIN_UPDATES: u64 = 64;
 const GATE_MIN_FRACTION: f64 = 0.25;
 /// How far the curvature of the delay parabola must exceed the scatter of the variances.
 const REFINE_MIN_CURVATURE: f64 = 4.0;
@@ -242,11 +246,8 @@ pub struct RlsConfig {
 }
 
 impl RlsConfig {
-    /// The thesis' set-up from a relay result: P gain K = 0.5/K180 (Ziegler–Nichols P,
-    /// Table 5.1: 6 dB gain margin), command limit min(10, us), delay L̂, α0 = α̂, up to
-    /// 10 s. (The tuning procedure uses [`for_tuning`](Self::for_tuning).)
     /// The set-up of the automatic tune: [`from_relay`](Self::from_relay) with half the
-    /// gain, K = 0.25/K180, and a 2.25 s budget (convergence checked every 0.25 s after
+    /// gain, K = 0.25/K180, and a 2 s budget (convergence checked every 0.25 s after
     /// 0.75 s of used samples).
     ///
     /// The thesis' 0.5/K180 (6 dB gain margin) rings at ≈ 35 Hz after every stick/slip
@@ -255,17 +256,22 @@ impl RlsConfig {
     /// correlates with the equation error. With 12 dB (crossover ≈ 10 Hz, still ten times
     /// the excitation's band) the elevation α of the emulator improved from +1.9 % to
     /// −0.6 % (noise on) and from −3.0 % to −2.3 % (noise off). The budget: both axes,
-    /// including relay and verification, must fit in 10 s of plant time (issue 4).
+    /// including relay, probe and verification, in ≤ 9.5 s of plant time (issue 4: 10 s);
+    /// azimuth converges in ≈ 1.6–1.9 s, elevation uses the whole 2 s (α within ±2 % over
+    /// seeds 1–10 on the emulator, `tests/emulator.rs`).
     pub fn for_tuning(relay: &RelayResult, excitation: ExcitationConfig) -> Self {
         RlsConfig {
             gain_v_per_rad_s: 0.25 / relay.k180,
             window_ticks: 128,
             min_ticks: 384,
-            max_ticks: 9 * 128,
+            max_ticks: 8 * 128,
             ..Self::from_relay(relay, excitation)
         }
     }
 
+    /// The thesis' set-up from a relay result: P gain K = 0.5/K180 (Ziegler–Nichols P,
+    /// Table 5.1: 6 dB gain margin), command limit min(10, us), delay L̂, α0 = α̂, up to
+    /// 10 s. (The tuning procedure uses [`for_tuning`](Self::for_tuning).)
     pub fn from_relay(relay: &RelayResult, excitation: ExcitationConfig) -> Self {
         RlsConfig {
             gain_v_per_rad_s: 0.5 / relay.k180,

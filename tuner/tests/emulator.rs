@@ -4,7 +4,9 @@
 //!
 //! * α within 3 % of the full linear model (2.18)–(2.24) (`Plant::linear_model`, MODEL.md §2);
 //! * f180 within 3 % of the continuous −180° frequency of α/(s+β)·e^(−sL) with the true α, β
-//!   and L = `delay_s` (MODEL.md §3, (3.12));
+//!   and L = `delay_s` (MODEL.md §3, (3.12)), and within 3 % of the −180° frequency of the
+//!   true plant, (2.18) with its electrical pole and the delay (the first-order form drops
+//!   that pole, which puts the true elevation f180 2.6 % lower: 41.56 vs 42.69 Hz);
 //! * L within half a sample of the true delay;
 //! * ZN and AMIGO PI within 5 % of Tables 5.4/5.5 recomputed on the true model (Tables 5.1,
 //!   5.2 via `design::design`);
@@ -12,7 +14,10 @@
 //!   plant (2.18) with the true delay and the discrete controller (Table 5.6 for azimuth);
 //! * the 0.1 rad/s verification doublet passes (MODEL.md §8);
 //! * elevation stays inside its soft limits (`driver::SoftLimits`, the driver aborts otherwise);
-//! * plant time ≤ 10 s for both axes including verification.
+//! * plant time ≤ 9.5 s for both axes including verification (issue 4: 10 s; the margin
+//!   covers the spread over seeds).
+//!
+//! The default plant is also tuned over seeds 1–10 (`default_plant_over_ten_seeds`).
 //!
 //! The default plant and perturbed plants (J, Kt, delay, friction) run through the same code
 //! with no constant retuned. Noise and friction are on.
@@ -108,6 +113,22 @@ fn truth(plant: &PlantConfig, axis: Axis) -> (LinearModel, SecondOrderDelay, Fir
 
 static CHECKS: AtomicU32 = AtomicU32::new(0);
 
+/// The −180° frequency of the true plant (2.18) with its delay: arg G(jω) = −π, rad/s.
+fn w180_full(full: &SecondOrderDelay) -> f64 {
+    let lag = |w: f64| (full.a1 * w).atan2(full.a0 - full.a2 * w * w) + w * full.delay_s;
+    // The lag grows monotonically from 0; it passes π below π/L.
+    let (mut lo, mut hi) = (0.0, std::f64::consts::PI / full.delay_s);
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if lag(mid) > std::f64::consts::PI {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
 /// Check one axis' tune against the analytic values of `plant`; returns the failures.
 fn check_axis(name: &str, plant: &PlantConfig, axis: Axis, r: &AxisRunResult) -> Vec<String> {
     let (lm, full, fo) = truth(plant, axis);
@@ -144,6 +165,19 @@ fn check_axis(name: &str, plant: &PlantConfig, axis: Axis, r: &AxisRunResult) ->
             id.f180_hz,
             f180,
             100.0 * (id.f180_hz / f180 - 1.0)
+        ),
+    );
+    // f180 within 3 % of the true plant's −180° frequency, (2.18) with the delay.
+    let f180_full = w180_full(&full) / (2.0 * std::f64::consts::PI);
+    let e = rel(id.f180_hz, f180_full);
+    check(
+        "f180 (2.18)",
+        e <= 0.03,
+        format!(
+            "{:.3} Hz vs {:.3} Hz ({:+.2} %)",
+            id.f180_hz,
+            f180_full,
+            100.0 * (id.f180_hz / f180_full - 1.0)
         ),
     );
     // L within half a sample (issue 4).
@@ -256,13 +290,18 @@ fn run_plant(name: &str, toml: &str) -> Vec<String> {
     for (axis, r) in [Axis::Az, Axis::El].into_iter().zip(&runs) {
         fails.extend(check_axis(name, &plant, axis, r));
     }
-    // Both axes including verification in ≤ 10 s of plant time (issue 4, Speed).
+    fails.extend(check_time(name, &runs));
+    fails
+}
+
+/// Both axes including verification in ≤ 9.5 s of plant time (issue 4, Speed: 10 s).
+fn check_time(name: &str, runs: &[AxisRunResult; 2]) -> Vec<String> {
     let total: f64 = runs.iter().map(|r| r.plant_time_s).sum();
     eprintln!("        {name}: plant time both axes {total:.2} s");
-    if total > 10.0 {
-        fails.push(format!("{name}: plant time {total:.2} s > 10 s"));
+    if total > 9.5 {
+        return vec![format!("{name}: plant time {total:.2} s > 9.5 s")];
     }
-    fails
+    Vec::new()
 }
 
 fn assert_all(fails: Vec<String>) {
@@ -276,7 +315,6 @@ fn assert_all(fails: Vec<String>) {
 
 /// The default plant, default seed, noise and friction on.
 #[test]
-#[ignore = "known miss (seed 1): elevation f180 +3.6 % (target 3 %), relay L̂ 0.1 sample short; see the tuner report"]
 fn default_plant_tunes_to_the_analytic_values() {
     assert_all(run_plant("default", ""));
 }
@@ -294,7 +332,6 @@ fn heavier_weaker_plant_tunes_to_its_analytic_values() {
 /// azimuth (u_f 6.3 V) and ×1.5 in elevation (u_f 0.8 V). (Azimuth ×1.5, u_f = 7.6 V of
 /// the 10 V range, fails the verification step: stick-slip, see the report.)
 #[test]
-#[ignore = "known miss: elevation α +4.4 % (target 3 %), plant time 10.1 s; see the tuner report"]
 fn longer_delay_more_friction_tunes_to_its_analytic_values() {
     assert_all(run_plant(
         "delay3.5_fc1.25/1.5",
@@ -316,10 +353,110 @@ fn shorter_delay_less_friction_tunes_to_its_analytic_values() {
 /// vcan-sim's perturbed plant file (J +40 %, Kt −10 %, R ±, L +30 %, Kb +5 %, other
 /// friction and bristle stiffness, delay 3.5/512 s).
 #[test]
-#[ignore = "known miss: elevation α −3.4 % (target 3 %), plant time 10.02 s; see the tuner report"]
-fn vcan_sim_perturbed_plant_tunes_to_its_analytic_values() {
+fn perturbed_toml_plant_tunes_to_its_analytic_values() {
     assert_all(run_plant(
         "perturbed.toml",
         include_str!("../../vcan-sim/plants/perturbed.toml"),
     ));
+}
+
+/// The default plant over seeds 1–10 (noise, excitation and plant seeds): every check of
+/// [`check_axis`] and the time budget on every seed. Printed: the worst error of α, f180
+/// (both references) and L per axis over the seeds.
+#[test]
+fn default_plant_over_ten_seeds() {
+    let plant = PlantConfig::default();
+    let mut fails = Vec::new();
+    let mut worst = [[0.0f64; 4]; 2];
+    for seed in 1..=10 {
+        let runs = tune_both(&plant, seed);
+        for (i, (axis, r)) in [Axis::Az, Axis::El].into_iter().zip(&runs).enumerate() {
+            fails.extend(check_axis(&format!("seed {seed}"), &plant, axis, r));
+            let (lm, full, _) = truth(&plant, axis);
+            let id = &r.outcome.identified;
+            let f1 = solve_w180(lm.beta, lm.delay_s) / (2.0 * std::f64::consts::PI);
+            let f2 = w180_full(&full) / (2.0 * std::f64::consts::PI);
+            let errs = [
+                id.alpha / lm.alpha - 1.0,
+                id.f180_hz / f1 - 1.0,
+                id.f180_hz / f2 - 1.0,
+                (id.delay_s - lm.delay_s) / TS_S,
+            ];
+            for (w, e) in worst[i].iter_mut().zip(errs) {
+                if e.abs() > w.abs() {
+                    *w = e;
+                }
+            }
+        }
+        fails.extend(check_time(&format!("seed {seed}"), &runs));
+    }
+    for (axis, w) in ["az", "el"].iter().zip(worst) {
+        eprintln!(
+            "        seeds 1-10 {axis}: worst alpha {:+.2} %, f180 {:+.2} % (first order) / \
+             {:+.2} % (2.18), L {:+.3} samples",
+            100.0 * w[0],
+            100.0 * w[1],
+            100.0 * w[2],
+            w[3]
+        );
+    }
+    assert_all(fails);
+}
+
+/// The delay probe on the noise-free, frictionless emulator plant (driven directly, one
+/// axis, 0.5 V at 42.7 Hz) reads the true plant's effective delay at its frequency:
+/// `L + (arg of the (2.18) denominator − π/2)/ω`, i.e. the delay plus the electrical pole's
+/// lag (0.018 samples in azimuth, 0.081 in elevation).
+#[test]
+fn delay_probe_reads_the_true_plants_phase() {
+    use tuner::commutation::Commutation;
+    use tuner::relay::{DelayProbe, ProbeConfig};
+    let cfg = PlantConfig::from_toml_str(
+        "[noise]\nscale = 0.0\n[az]\ncoulomb_friction_nm = 0.0\n[el]\ncoulomb_friction_nm = 0.0\n",
+    )
+    .expect("plant file");
+    for axis in [Axis::Az, Axis::El] {
+        let mut plant = Plant::new(&cfg, 1).expect("valid plant");
+        let com = Commutation::default();
+        let mut probe = DelayProbe::new(ProbeConfig {
+            amplitude_volts: 0.5,
+            period_samples: 12,
+            gain_v_per_rad_s: 10.0,
+            u_limit_volts: 2.0,
+            offset_rad_s: 0.0,
+            settle_periods: 6,
+            periods: 16,
+        })
+        .expect("valid probe");
+        let mut s = plant.sample();
+        let mut tick = 0u16;
+        while !probe.is_done() {
+            let a = &s[axis.index()];
+            let u = probe.handle_sample(tick, a.gyro_coarse_rad_s);
+            let mut cmds = [hal::PhaseRefs::ZERO; 2];
+            cmds[axis.index()] = hal::PhaseRefs {
+                enable: true,
+                ..com.phase_refs(u, a.resolver_rad)
+            };
+            s = plant.step(&cmds);
+            tick = tick.wrapping_add(1);
+        }
+        let r = probe.result().expect("a result");
+        let (_, full, _) = truth(&cfg, axis);
+        let w = r.w_rad_s;
+        let expect = full.delay_s
+            + ((full.a1 * w).atan2(full.a0 - full.a2 * w * w) - std::f64::consts::FRAC_PI_2) / w;
+        let got = r.delay_s(0.0);
+        eprintln!(
+            "        probe {axis}: L {:.4} samples, expected {:.4}",
+            got / TS_S,
+            expect / TS_S
+        );
+        assert!(
+            ((got - expect) / TS_S).abs() < 0.01,
+            "{axis}: {} vs {} samples",
+            got / TS_S,
+            expect / TS_S
+        );
+    }
 }
