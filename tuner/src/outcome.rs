@@ -12,9 +12,9 @@ pub struct Identified {
     pub beta: f64,
     /// Estimated loop delay L, s.
     pub delay_s: f64,
-    /// Gain at the −180° frequency, from the relay (3.9).
+    /// Gain at the −180° frequency, K180 = |G(jω180)| of the identified model (3.9).
     pub k180: f64,
-    /// −180° frequency, Hz, from the relay (zero-crossing interpolated).
+    /// −180° frequency, Hz, from the delay probe's phase measurement (relay as fallback).
     pub f180_hz: f64,
     /// α̂ = K180·ω180 from the relay alone (3.13).
     pub alpha_relay: f64,
