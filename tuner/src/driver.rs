@@ -150,22 +150,9 @@ fn brake<H: Hal<Error = HalError>>(
     let max_ticks = (cfg.brake_max_s / TS_S).ceil().max(0.0) as u32;
     let (mut ticks, mut still) = (0u32, 0u32);
     while ticks < max_ticks && still < 8 {
-        let tick = read(hal, cfg.read_timeout)?;
-        if let Some(last) = *last_tick {
-            let gap = tick.tick.wrapping_sub(last);
-            if gap == 0 || gap > u16::MAX / 2 {
-                continue;
-            }
-            if gap > cfg.max_tick_gap + 1 {
-                *last_tick = Some(tick.tick);
-                return Err(TuneError::TickGap {
-                    last,
-                    got: tick.tick,
-                    max: cfg.max_tick_gap,
-                });
-            }
-        }
-        *last_tick = Some(tick.tick);
+        let Some(tick) = next_tick(hal, cfg, last_tick)? else {
+            continue;
+        };
         let s = *tick.axis(axis);
         let rate = brake_rate(&s);
         if !rate.is_finite() || !s.resolver_rad.is_finite() {
@@ -211,6 +198,32 @@ fn read<H: Hal<Error = HalError>>(
         }
         Err(e) => Err(TuneError::Hal(e)),
     }
+}
+
+/// The next tick to answer: `None` for a duplicate or stale one (answered already); a gap of
+/// more than `max_tick_gap` missing ticks is an error. Updates `last_tick`.
+fn next_tick<H: Hal<Error = HalError>>(
+    hal: &mut H,
+    cfg: &DriverConfig,
+    last_tick: &mut Option<u16>,
+) -> Result<Option<hal::TickSample>, TuneError> {
+    let tick = read(hal, cfg.read_timeout)?;
+    if let Some(last) = *last_tick {
+        let gap = tick.tick.wrapping_sub(last);
+        if gap == 0 || gap > u16::MAX / 2 {
+            return Ok(None);
+        }
+        if gap > cfg.max_tick_gap + 1 {
+            *last_tick = Some(tick.tick);
+            return Err(TuneError::TickGap {
+                last,
+                got: tick.tick,
+                max: cfg.max_tick_gap,
+            });
+        }
+    }
+    *last_tick = Some(tick.tick);
+    Ok(Some(tick))
 }
 
 /// Run `exp` on `axis` until it is done or something aborts it; zero on every exit.
@@ -264,22 +277,9 @@ fn run_inner<H: Hal<Error = HalError>, E: Experiment>(
         if cfg.stop.load(Ordering::Relaxed) {
             return Err(TuneError::Interrupted);
         }
-        let tick = read(hal, cfg.read_timeout)?;
-        if let Some(last) = *last_tick {
-            let gap = tick.tick.wrapping_sub(last);
-            if gap == 0 || gap > u16::MAX / 2 {
-                continue; // duplicate or stale: answered already
-            }
-            if gap > cfg.max_tick_gap + 1 {
-                *last_tick = Some(tick.tick);
-                return Err(TuneError::TickGap {
-                    last,
-                    got: tick.tick,
-                    max: cfg.max_tick_gap,
-                });
-            }
-        }
-        *last_tick = Some(tick.tick);
+        let Some(tick) = next_tick(hal, cfg, last_tick)? else {
+            continue;
+        };
         let s = *tick.axis(axis);
         if !(s.gyro_fine_rad_s.is_finite()
             && s.gyro_coarse_rad_s.is_finite()
