@@ -28,6 +28,10 @@ pub struct SoftLimits {
     pub end_stop_margin_deg: f64,
     /// Beyond this fraction of the band the excitation is reduced (where the experiment can).
     pub reduce_at_fraction: f64,
+    /// Deceleration the brake is assumed to reach, rad/s²: the guard trips as soon as the
+    /// stopping point angle + ω·|ω|/(2a) would leave the band, not when the angle does.
+    /// Conservative: elevation reaches α·us ≈ 7.5 rad/s² plus friction (MODEL.md §4).
+    pub brake_decel_rad_s2: f64,
 }
 
 impl Default for SoftLimits {
@@ -38,6 +42,7 @@ impl Default for SoftLimits {
             end_stop_high_deg: 85.0,
             end_stop_margin_deg: 5.0,
             reduce_at_fraction: 0.6,
+            brake_decel_rad_s2: 5.0,
         }
     }
 }
@@ -299,7 +304,11 @@ fn run_inner<H: Hal<Error = HalError>, E: Experiment>(
                     b
                 }
             };
-            if angle < lo || angle > hi {
+            // Where the axis would stop if the brake started now (outward motion only).
+            let rate = brake_rate(&s);
+            let decel = cfg.soft_limits.brake_decel_rad_s2.max(1e-3);
+            let stop = angle + rate * rate.abs() / (2.0 * decel);
+            if angle < lo || angle > hi || stop < lo || stop > hi {
                 // Answer the trip tick with the first brake command (lockstep waits for it).
                 let u = (-cfg.brake_gain_v_per_rad_s * brake_rate(&s)).clamp(-10.0, 10.0);
                 hal.write_axis(
@@ -310,6 +319,7 @@ fn run_inner<H: Hal<Error = HalError>, E: Experiment>(
                 hal.write_axis(tick.tick, other, PhaseRefs::ZERO)?;
                 return Err(TuneError::SoftLimit {
                     angle_deg: angle.to_degrees(),
+                    stop_deg: stop.to_degrees(),
                     lo_deg: lo.to_degrees(),
                     hi_deg: hi.to_degrees(),
                 });

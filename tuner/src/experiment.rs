@@ -58,10 +58,13 @@ pub enum TuneError {
     #[error("non-finite sensor value on the axis under test")]
     NonFinite,
     #[error(
-        "soft limit: elevation at {angle_deg:.2}° left the allowed band [{lo_deg:.2}°, {hi_deg:.2}°]"
+        "soft limit: elevation at {angle_deg:.2}° (braking to a stop near {stop_deg:.2}°) \
+         would leave the allowed band [{lo_deg:.2}°, {hi_deg:.2}°]; braked, then zero current"
     )]
     SoftLimit {
         angle_deg: f64,
+        /// Predicted stopping angle at the assumed brake deceleration.
+        stop_deg: f64,
         lo_deg: f64,
         hi_deg: f64,
     },

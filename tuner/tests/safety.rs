@@ -627,9 +627,10 @@ fn el_open_loop_step_is_stopped_by_the_soft_limit() {
     open_loop_step_from(0.0);
 }
 
-/// From 75° the guard trips at the band top (80°) at ≈ 0.9 rad/s. Zero current alone would
-/// let the axis coast ≈ 12° on friction (≈ 2 rad/s²) into the +85° end stop; the driver's
-/// rate-hold brake (at most 0.5 s, then zero) stops it within a few degrees.
+/// From 75° at +5 V the axis approaches the band top (80°) at ≈ 0.7–0.9 rad/s. Zero current
+/// alone would let it coast ≈ 12° on friction (≈ 2 rad/s²) into the +85° end stop; the
+/// driver trips on the predicted stopping point and brakes (rate hold, at most 0.5 s, then
+/// zero), so the axis stops inside the band.
 #[test]
 fn el_open_loop_step_near_the_top_does_not_reach_the_end_stop() {
     open_loop_step_from(75.0);
@@ -653,19 +654,21 @@ fn open_loop_step_from(start: f64) {
     let last_rate = exp.trace.gyro_rad_s.last().copied().unwrap_or(0.0);
     match &r {
         Err(TuneError::SoftLimit {
-            angle_deg, hi_deg, ..
+            angle_deg,
+            stop_deg,
+            hi_deg,
+            ..
         }) => {
             eprintln!(
-                "el +5 V step from {start}°: soft limit at {angle_deg:.3}° (band top \
-                 {hi_deg:.3}°) after {} ticks, rate {last_rate:.3} rad/s",
+                "el +5 V step from {start}°: soft limit at {angle_deg:.3}°, predicted stop \
+                 {stop_deg:.3}° (band top {hi_deg:.3}°) after {} ticks, rate {last_rate:.3} rad/s",
                 angles.len()
             );
             assert!((hi_deg - (start + HALF_WIDTH_DEG)).abs() < 0.01);
-            // One tick of motion past the edge at most.
-            assert!(
-                *angle_deg > *hi_deg
-                    && *angle_deg < hi_deg + last_rate.to_degrees() * 2.0 / 512.0 + 0.01
-            );
+            // The guard trips on the predicted stopping point, before the angle reaches the
+            // edge, within one tick of it crossing the edge.
+            assert!(*angle_deg <= *hi_deg && *stop_deg > *hi_deg);
+            assert!(*stop_deg < hi_deg + last_rate.abs().to_degrees() * 2.0 / 512.0 + 0.01);
         }
         other => panic!("expected SoftLimit, got {other:?}"),
     }
@@ -698,5 +701,10 @@ fn open_loop_step_from(start: f64) {
     let (_, c_hi) = coast(&mut s, 1.5);
     eprintln!("  coasting with zero current to {c_hi:.2}°");
     assert!(c_hi < END_HI_DEG, "coasted into the end stop: {c_hi}°");
+    // The predictive trip plus the brake keep the axis inside its soft band.
+    assert!(
+        c_hi <= start + HALF_WIDTH_DEG + 0.25,
+        "stopped at {c_hi}° past the band"
+    );
     assert!(!s.gw.node_status().is_some_and(|st| st.fault_end_stop));
 }
