@@ -8,6 +8,8 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+mod common;
+use common::test_frames;
 use hal::error::Error as _;
 use hal::slcan::{Bitrate, DeviceEvent, SlcanConfig, SlcanDevice, SlcanIo};
 use hal::{CanFrame, ErrorKind, FrameIo};
@@ -15,21 +17,6 @@ use serialport::{SerialPort, TTYPort};
 
 fn pty_pair() -> (TTYPort, TTYPort) {
     TTYPort::pair().expect("opening a pty pair (needs /dev/ptmx)")
-}
-
-/// Deterministic frames covering ID 0x000 and 0x7FF and every DLC 0..=8.
-fn test_frames(n: usize) -> Vec<CanFrame> {
-    let mut frames = vec![
-        CanFrame::new(0x000, &[0x00; 8]).expect("valid"),
-        CanFrame::new(0x7FF, &[0xFF; 8]).expect("valid"),
-    ];
-    frames.extend((0..n.saturating_sub(2)).map(|i| {
-        let id = ((i * 0x2B9) % 0x800) as u16;
-        let data: Vec<u8> = (0..i % 9).map(|k| (i * 31 + k * 17) as u8).collect();
-        CanFrame::new(id, &data).expect("valid")
-    }));
-    frames.truncate(n);
-    frames
 }
 
 fn write_all(port: &mut TTYPort, mut bytes: &[u8]) -> std::io::Result<()> {

@@ -95,6 +95,15 @@ impl Rest {
         }
     }
 
+    /// `"rest"` while resting, else the experiment's own phase name.
+    fn phase(&self, running: &'static str) -> &'static str {
+        if self.fusion.is_none() {
+            "rest"
+        } else {
+            running
+        }
+    }
+
     /// `Some(fused rate)` once the rest is over.
     fn fuse(&mut self, s: &AxisSample) -> Result<Option<f64>, TuneError> {
         if let Some(f) = &self.fusion {
@@ -205,11 +214,7 @@ impl Experiment for OpenLoop {
     }
 
     fn phase_name(&self) -> &'static str {
-        if self.rest.fusion.is_none() {
-            "rest"
-        } else {
-            "open loop"
-        }
+        self.rest.phase("open loop")
     }
 }
 
@@ -307,11 +312,7 @@ impl Experiment for RelayOnly {
     }
 
     fn phase_name(&self) -> &'static str {
-        if self.rest.fusion.is_none() {
-            "rest"
-        } else {
-            "relay"
-        }
+        self.rest.phase("relay")
     }
 }
 
@@ -382,11 +383,7 @@ impl Experiment for ClosedLoop {
     }
 
     fn phase_name(&self) -> &'static str {
-        if self.rest.fusion.is_none() {
-            "rest"
-        } else {
-            "closed loop"
-        }
+        self.rest.phase("closed loop")
     }
 }
 
@@ -438,10 +435,6 @@ impl Experiment for FraRun {
     }
 
     fn phase_name(&self) -> &'static str {
-        if self.rest.fusion.is_none() {
-            "rest"
-        } else {
-            "fra"
-        }
+        self.rest.phase("fra")
     }
 }
