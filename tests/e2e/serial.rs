@@ -110,7 +110,14 @@ fn check_adapter(mode: &str) {
         sens >= 5,
         "{mode}: SENS_AZ lines streamed once open: {lines:?}"
     );
-    assert_eq!(v["C_open"], "\r", "{v}");
+    // Frames already on the line when C arrives may precede its `\r`: drop whole `t…\r`
+    // frame lines, the rest must be exactly the OK.
+    let c_open = v["C_open"].as_str().expect("C_open");
+    let reply: String = c_open
+        .split_inclusive('\r')
+        .filter(|l| !l.starts_with('t'))
+        .collect();
+    assert_eq!(reply, "\r", "{v}");
     stop_sim(sim);
 }
 
