@@ -1,7 +1,7 @@
-//! Opening an interface string as a HAL: `sim` starts the built-in emulator on a thread.
+//! Opening an interface string as a HAL: `sim` is the built-in emulator, stepped in-process
+//! inside the HAL's own calls ([`vcan_sim::direct::DirectIo`]).
 
 use std::path::Path;
-use std::thread::JoinHandle;
 
 use anyhow::{Context, Result, bail};
 use hal::gateway::{Gateway, GatewayConfig};
@@ -9,22 +9,20 @@ use hal::iface::Iface;
 use hal::recorder::{Recorder, RecorderHandle};
 use hal::{FrameIo, HalError};
 use vcan_sim::config::PlantConfig;
+use vcan_sim::direct::DirectIo;
 use vcan_sim::node::{IoNode, NodeConfig};
 use vcan_sim::plant::Plant;
-use vcan_sim::server::{self, ServeSummary};
 
 use crate::cli::IfaceArgs;
 
 /// Any raw-frame backend, boxed so the interface can be chosen at run time.
 pub type DynIo = Box<dyn FrameIo<Error = HalError> + Send>;
 
-/// An open interface. Dropping it zeroes the references (the gateway does) and then stops
-/// the built-in emulator, if one was started.
+/// An open interface. Dropping it zeroes the references (the gateway does).
 pub struct Connection {
     pub hal: Gateway<DynIo>,
     pub iface: Iface,
     pub recorder: Option<RecorderHandle>,
-    sim: Option<JoinHandle<ServeSummary>>,
 }
 
 impl std::fmt::Debug for Connection {
@@ -40,11 +38,9 @@ impl Connection {
         self.iface == Iface::Sim
     }
 
-    /// Close: zero both axes (gateway drop), then wait for the emulator thread.
-    pub fn close(self) -> Option<ServeSummary> {
-        let Connection {
-            hal, sim, recorder, ..
-        } = self;
+    /// Close: zero both axes (gateway drop), then report what the frame log dropped.
+    pub fn close(self) {
+        let Connection { hal, recorder, .. } = self;
         drop(hal);
         if let Some(r) = recorder {
             if r.dropped_lines() > 0 {
@@ -54,7 +50,6 @@ impl Connection {
                 );
             }
         }
-        sim.and_then(|h| h.join().ok())
     }
 }
 
@@ -115,7 +110,7 @@ pub fn open(args: &IfaceArgs) -> Result<Connection> {
     if iface != Iface::Sim && (args.plant.is_some()) {
         bail!("--plant only applies to --iface sim (the built-in emulator)");
     }
-    let (io, sim): (DynIo, _) = match &iface {
+    let io: DynIo = match &iface {
         Iface::Sim => {
             let cfg = load_plant(args.plant.as_deref())?;
             let plant = Plant::new(&cfg, args.seed).context("building the emulated plant")?;
@@ -126,10 +121,9 @@ pub fn open(args: &IfaceArgs) -> Result<Connection> {
                     ..NodeConfig::default()
                 },
             );
-            let (io, handle) = server::spawn_in_process(node, server::IN_PROCESS_LOCKSTEP, None)?;
-            (Box::new(io), Some(handle))
+            Box::new(DirectIo::new(node, None))
         }
-        hw => (open_hw_io(hw)?, None),
+        hw => open_hw_io(hw)?,
     };
     let mut recorder = None;
     let io: DynIo = match &args.log_frames {
@@ -155,6 +149,5 @@ pub fn open(args: &IfaceArgs) -> Result<Connection> {
         hal,
         iface,
         recorder,
-        sim,
     })
 }

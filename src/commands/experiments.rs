@@ -44,7 +44,7 @@ fn run_exp<E: Experiment>(
 ) -> Result<tuner::driver::RunStats> {
     let drv = driver_config(conn.is_sim(), &TunerFile::default())?;
     let r = driver::run_experiment(&mut conn.hal, axis, exp, &drv, &mut |_: &TickInfo<'_>| {});
-    let _ = conn.close();
+    conn.close();
     Ok(r?)
 }
 
@@ -270,7 +270,7 @@ pub fn identify(args: &IdentifyArgs) -> Result<()> {
             out.insert(axis.name().into(), serde_json::to_value(o.identified)?);
         }
     }
-    let _ = conn.close();
+    conn.close();
     if args.json {
         println!(
             "{}",

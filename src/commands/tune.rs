@@ -308,7 +308,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         use hal::Hal as _;
         conn.hal.stats()
     };
-    let _ = conn.close();
+    conn.close();
 
     if let Some(dir) = &args.report {
         let path = report::write_report(dir, "eodtune tune report", &iface_name, &results)?;

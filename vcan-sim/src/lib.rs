@@ -12,10 +12,11 @@
 //! * [`plant`]: the sans-IO core — no clock, no I/O, seeded randomness; one call per 512 Hz tick.
 
 pub mod config;
+pub mod direct;
 pub mod node;
 pub mod plant;
 pub mod pty;
 pub mod server;
 
 pub use config::{ConfigError, DEFAULT_PLANT_TOML, PlantConfig};
-pub use plant::{AxisTruth, LinearModel, Plant, commutate};
+pub use plant::{AxisTruth, LinearModel, Plant, SampledModel, commutate};

@@ -139,6 +139,17 @@ impl Params {
         }
     }
 
+    /// The small-signal model the loop sees about a sliding operating point with the current
+    /// loop linear: `(A, b, y)` with input u (the single-phase equivalent of the references,
+    /// V), the state of [`continuous`](Self::continuous) and `y` the index of the rate the
+    /// gyro measures (the load rate with the resonance). Coulomb friction is a constant
+    /// there and drops out; pre-sliding (elastic) friction is not part of it.
+    pub(crate) fn small_signal(&self) -> (DMatrix<f64>, Vec<f64>, usize) {
+        let (a, b) = self.continuous(Elec::Unsat, Mech::Sliding);
+        let bu = (0..self.n).map(|r| b[(r, 0)] * self.ka_pwm).collect();
+        (a, bu, if self.resonant { W2 } else { W1 })
+    }
+
     /// Continuous-time (A, B) of one regime.
     fn continuous(&self, e: Elec, m: Mech) -> (DMatrix<f64>, DMatrix<f64>) {
         let n = self.n;

@@ -1,7 +1,7 @@
 //! The analytic small-signal model of one axis (2.18)–(2.24) and the saturation formulas of
 //! ch. 3, evaluated for a given configuration — the numbers the validation tests compare with.
 
-use nalgebra::{Complex, Matrix2, Matrix3, Vector2};
+use nalgebra::{Complex, DMatrix, Matrix2, Matrix3, Vector2};
 
 use crate::config::AxisConfig;
 
@@ -148,5 +148,124 @@ impl LinearModel {
         let m11 = z - phi_t[(1, 1)];
         let det = m00 * m11 - m01 * m10;
         (-m10 * bz[0] + m00 * bz[1]) / det
+    }
+}
+
+/// The exact sampled small-signal model of one axis as the loop sees it: every state of the
+/// emulator's axis (current, motor rate, and with the two-mass resonance the load rate and
+/// the shaft twist), the current loop linear, friction sliding, the D/A hold and the
+/// fractional loop delay (MODEL.md §3), from the command sequence u_n to the gyro's rate
+/// samples y_n. It is the truth a designed controller is judged on: unlike
+/// [`LinearModel::sampled_response`] it keeps the resonance and any viscous friction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampledModel {
+    n: usize,
+    /// Φ(Ts), row-major n×n.
+    phi: Vec<f64>,
+    /// Input u_{n−k−1} during [0, δ) and u_{n−k} during [δ, Ts), propagated to the end of the tick.
+    g_old: Vec<f64>,
+    g_new: Vec<f64>,
+    k_delay: f64,
+    out: usize,
+    /// A torque factor on the input (a commutation angle error ε scales torque by cos ε).
+    pub input_gain: f64,
+}
+
+impl SampledModel {
+    /// Discretise `(a, b)` (input u in V) with output state `out` for `delay_s` at `ts_s`.
+    pub fn new(a: &DMatrix<f64>, b: &[f64], out: usize, delay_s: f64, ts_s: f64) -> SampledModel {
+        let n = a.nrows();
+        let disc = |h: f64| {
+            let mut m = DMatrix::<f64>::zeros(n + 1, n + 1);
+            m.view_mut((0, 0), (n, n)).copy_from(&(a * h));
+            for (r, bv) in b.iter().enumerate() {
+                m[(r, n)] = bv * h;
+            }
+            let e = m.exp();
+            let phi = e.view((0, 0), (n, n)).into_owned();
+            let gam = e.view((0, n), (n, 1)).into_owned();
+            (phi, gam)
+        };
+        let d = (delay_s - 0.5 * ts_s).max(0.0);
+        let k = (d / ts_s).floor();
+        let delta = d - k * ts_s;
+        let (phi_t, _) = disc(ts_s);
+        let (phi_rest, gam_rest) = disc(ts_s - delta);
+        let (_, gam_delta) = disc(delta);
+        let g_old = &phi_rest * &gam_delta;
+        SampledModel {
+            n,
+            phi: (0..n * n).map(|i| phi_t[(i / n, i % n)]).collect(),
+            g_old: g_old.iter().copied().collect(),
+            g_new: gam_rest.iter().copied().collect(),
+            k_delay: k,
+            out,
+            input_gain: 1.0,
+        }
+    }
+
+    /// Frequency response y/u at `f_hz` (below the Nyquist frequency fs/2).
+    pub fn response(&self, f_hz: f64) -> Complex<f64> {
+        let n = self.n;
+        let w = std::f64::consts::TAU * f_hz * hal::TS_S;
+        let z = Complex::from_polar(1.0, w);
+        let zk = Complex::from_polar(1.0, -w * self.k_delay);
+        let zk1 = zk / z;
+        let m = DMatrix::<Complex<f64>>::from_fn(n, n, |r, c| {
+            let e = Complex::new(-self.phi[r * n + c], 0.0);
+            if r == c { z + e } else { e }
+        });
+        let bz = nalgebra::DVector::<Complex<f64>>::from_fn(n, |r, _| {
+            zk1 * self.g_old[r] + zk * self.g_new[r]
+        });
+        match m.lu().solve(&bz) {
+            Some(x) => x[self.out] * self.input_gain,
+            None => Complex::new(f64::NAN, f64::NAN),
+        }
+    }
+
+    /// The first −180° point of the response scanning up from `f_lo_hz`: (f180 Hz, K180 =
+    /// |P| there), or `None` if the phase does not reach −180° below the Nyquist frequency.
+    pub fn phase_crossover(&self, f_lo_hz: f64) -> Option<(f64, f64)> {
+        let f_nyq = 0.5 / hal::TS_S;
+        let n = 2000;
+        let ratio = (f_nyq * 0.999 / f_lo_hz).powf(1.0 / n as f64);
+        let mut f_prev = f_lo_hz;
+        let mut ph_prev = self.response(f_prev).arg();
+        let mut unwrap = 0.0;
+        for _ in 0..n {
+            let f = f_prev * ratio;
+            let mut ph = self.response(f).arg() + unwrap;
+            while ph - ph_prev > std::f64::consts::PI {
+                ph -= std::f64::consts::TAU;
+                unwrap -= std::f64::consts::TAU;
+            }
+            while ph - ph_prev < -std::f64::consts::PI {
+                ph += std::f64::consts::TAU;
+                unwrap += std::f64::consts::TAU;
+            }
+            let target = -std::f64::consts::PI;
+            if ph_prev > target && ph <= target {
+                // Refine by bisection on the unwrapped phase.
+                let (mut lo, mut hi) = (f_prev, f);
+                let off = unwrap;
+                for _ in 0..50 {
+                    let mid = (lo * hi).sqrt();
+                    let mut p = self.response(mid).arg() + off;
+                    while p - ph_prev > std::f64::consts::PI {
+                        p -= std::f64::consts::TAU;
+                    }
+                    while p - ph_prev < -std::f64::consts::PI {
+                        p += std::f64::consts::TAU;
+                    }
+                    if p > target { lo = mid } else { hi = mid }
+                }
+                let f180 = (lo * hi).sqrt();
+                return Some((f180, self.response(f180).norm()));
+            }
+            f_prev = f;
+            ph_prev = ph;
+        }
+        None
     }
 }

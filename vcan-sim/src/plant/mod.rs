@@ -22,7 +22,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::config::{ConfigError, PlantConfig};
 use axis::AxisModel;
-pub use linear::LinearModel;
+pub use linear::{LinearModel, SampledModel};
 use sensors::{AxisNoise, Phasor};
 
 /// The controller's forward commutation (2.10), θc = p·φ + θ0 with θ0 = `offset_rad`:
@@ -284,5 +284,13 @@ impl Plant {
     /// The analytic model of one axis for this configuration.
     pub fn linear_model(&self, axis: Axis) -> LinearModel {
         LinearModel::new(self.cfg.axis(axis), self.cfg.timing.delay_s)
+    }
+
+    /// The exact sampled small-signal model of one axis (all its states, the resonance
+    /// included; see [`SampledModel`]), for commands commutated with the plant's own
+    /// commutation offset (scale [`SampledModel::input_gain`] by cos ε for an error ε).
+    pub fn sampled_model(&self, axis: Axis) -> SampledModel {
+        let (a, b, out) = self.axes[axis.index()].p.small_signal();
+        SampledModel::new(&a, &b, out, self.cfg.timing.delay_s, TS_S)
     }
 }
