@@ -95,6 +95,8 @@ pub enum Command {
     Record(RecordArgs),
     /// Print decoded frames live (candump with the DBC applied).
     Monitor(MonitorArgs),
+    /// Tune a population of emulated directors and judge each controller on its true plant.
+    Montecarlo(MontecarloArgs),
 }
 
 #[derive(Debug, Args)]
@@ -287,4 +289,54 @@ pub struct MonitorArgs {
     /// Stop after this many frames.
     #[arg(long)]
     pub count: Option<u64>,
+}
+
+#[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct MontecarloArgs {
+    #[command(subcommand)]
+    pub command: Option<MontecarloCommand>,
+    /// Number of directors in the population.
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub n: u64,
+    /// Population seed: director i depends only on (seed, i).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The design every director is tuned with.
+    #[arg(long, value_enum, default_value_t = RuleArg::Margin)]
+    pub rule: RuleArg,
+    /// Worker threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub jobs: usize,
+    /// Run only the slice K/M of the population (directors i with i mod M = K); join the
+    /// slices' `--out` files with `montecarlo merge`.
+    #[arg(long)]
+    pub shard: Option<crate::montecarlo::Shard>,
+    #[command(flatten)]
+    pub output: MontecarloOutput,
+}
+
+#[derive(Debug, Args)]
+pub struct MontecarloOutput {
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Write every director's results (JSON, the input of `montecarlo merge`) to this file.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Write a Markdown report and the plant files of the worst cases into this directory.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum MontecarloCommand {
+    /// Join the `--out` files of slices of one population.
+    Merge {
+        /// Result files written by `montecarlo --shard K/M --out FILE`.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        #[command(flatten)]
+        output: MontecarloOutput,
+    },
 }

@@ -4,6 +4,7 @@ mod cli;
 mod commands;
 mod connect;
 mod gains;
+mod montecarlo;
 mod report;
 mod signals;
 
@@ -33,6 +34,7 @@ fn main() -> ExitCode {
         Command::Run(a) => commands::experiments::run(a),
         Command::Record(a) => commands::frames::record(a),
         Command::Monitor(a) => commands::frames::monitor(a),
+        Command::Montecarlo(a) => commands::montecarlo::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,5 +2,6 @@
 
 pub mod experiments;
 pub mod frames;
+pub mod montecarlo;
 pub mod sim;
 pub mod tune;

@@ -1,10 +1,10 @@
 //! What a tune produces, per axis: the identified model, every design with its loop
 //! properties, the verification, and bounded traces for the report. Plain data (serde).
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Everything identified about one axis.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Identified {
     /// α of α/(s+β) (rad/s² per volt of u).
     pub alpha: f64,
@@ -28,10 +28,21 @@ pub struct Identified {
     pub noise_var_coarse: f64,
     /// Gyro offset at rest (fused), rad/s.
     pub gyro_offset_rad_s: f64,
+    /// α from RLS (4.33) and from the delay probe's gain (|G|·ω, D/A hold removed); the
+    /// design uses the RLS α where the two agree, the probe's where they do not (0: none).
+    #[serde(default)]
+    pub alpha_rls: f64,
+    #[serde(default)]
+    pub alpha_probe: f64,
+    /// Gain margin measured on the axis before the design was run: the chosen controller
+    /// against the relay's and the probe's measured points of the plant, dB (`None`: no
+    /// point measured near −180° of the loop).
+    #[serde(default)]
+    pub measured_gm_db: Option<f64>,
 }
 
 /// One controller design and its open-loop properties on the identified model.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DesignOutcome {
     #[serde(rename = "K")]
     pub k: f64,
@@ -49,7 +60,7 @@ pub struct DesignOutcome {
 }
 
 /// The closed-loop verification step.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Verification {
     pub passed: bool,
     pub step_rad_s: f64,
@@ -64,7 +75,7 @@ pub struct Verification {
 }
 
 /// Time series kept for the report (decimated where long).
-#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct Traces {
     /// Relay phase: t (s), fused rate (rad/s), u (V), amplitude estimate, frequency estimate (Hz).
     pub relay_t_s: Vec<f64>,
@@ -90,7 +101,7 @@ pub struct Traces {
 }
 
 /// The chosen controller, as saved in a gains file.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ChosenGains {
     pub k: f64,
     pub ti_s: f64,
@@ -102,7 +113,7 @@ pub struct ChosenGains {
 }
 
 /// The result of tuning one axis.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AxisOutcome {
     pub identified: Identified,
     /// Every design by name: `zn_pi`, `amigo_pi`, `margin_pi`, `zn_pid`, `amigo_pid`.

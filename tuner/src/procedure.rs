@@ -198,6 +198,15 @@ pub fn excitation_for(
 /// in azimuth the staircase slew adds ≈ 0.03 samples of phase per volt of probe).
 const SINE_US_CAP_VOLTS: f64 = 6.0;
 
+/// RLS and probe α within this fraction of each other: the design takes the RLS α.
+const ALPHA_AGREE_FRACTION: f64 = 0.10;
+/// Measured points whose loop phase lies within this of −180° count for the measured GM.
+const PREFLIGHT_PHASE_WINDOW_DEG: f64 = 30.0;
+/// A design whose measured gain margin is below this is not run as designed.
+const PREFLIGHT_MIN_GM_DB: f64 = 4.0;
+/// The measured gain margin a detuned design is brought to.
+const PREFLIGHT_TARGET_GM_DB: f64 = 6.0;
+
 /// The rules every tune designs (and reports), with their JSON names.
 pub const ALL_RULES: [Rule; 5] = [
     Rule::ZnPi,
@@ -642,11 +651,34 @@ impl AxisTuning {
             relay.w180_rad_s = crate::relay::solve_w180(beta, rls.delay_s);
             relay.f180_hz = relay.w180_rad_s / (2.0 * std::f64::consts::PI);
         }
-        let alpha = if rls.alpha.is_finite() && rls.alpha > 0.0 {
-            rls.alpha
-        } else {
-            relay.alpha_hat
+        // Three views of one α: RLS (broadband, but biased by friction it cannot model, an
+        // unbalance torque or a long delay), the relay's α̂ (biased by gyro noise and the
+        // PWM slew) and the probe's gain |G(jω)|·ω at one frequency near f180 (a correlation
+        // over ≥ 320 samples: insensitive to white noise, constant torques and friction in
+        // pre-sliding, whose spring sits near 4 Hz). The probe's α is the sampled plant's
+        // gain with the D/A hold's x/sin x (x = ωTs/2, +1.1 % at 42 Hz) taken out.
+        let alpha_rls = (rls.alpha.is_finite() && rls.alpha > 0.0).then_some(rls.alpha);
+        let alpha_probe = self.probe_result.and_then(|p| {
+            let x = 0.5 * p.w_rad_s * TS_S;
+            let a = p.gain * (p.w_rad_s.powi(2) + beta * beta).sqrt() * x.sin() / x;
+            (a.is_finite() && a > 0.0).then_some(a)
+        });
+        let alpha = match (alpha_rls, alpha_probe) {
+            (Some(r), Some(p)) if (r / p - 1.0).abs() <= ALPHA_AGREE_FRACTION => r,
+            (Some(r), Some(p)) => {
+                self.warnings.push(format!(
+                    "RLS and the delay probe disagree on α: {r:.4} vs {p:.4} ({:+.1} %); using the \
+                     probe's (RLS is biased by friction, unbalance or a long delay)",
+                    100.0 * (r / p - 1.0)
+                ));
+                p
+            }
+            (None, Some(p)) => p,
+            (Some(r), None) => r,
+            (None, None) => relay.alpha_hat,
         };
+        self.identified.alpha_rls = alpha_rls.unwrap_or(0.0);
+        self.identified.alpha_probe = alpha_probe.unwrap_or(0.0);
         // K180 at the identified ω180 from the RLS α (the relay's α̂ carries the PWM-slew and
         // noise biases of its levels, a few percent; RLS is within 1 % on the emulator).
         let k180 = alpha / (relay.w180_rad_s.powi(2) + beta * beta).sqrt();
@@ -696,6 +728,7 @@ impl AxisTuning {
             }
         }
         let (gains, props) = chosen.ok_or(TuneError::Internal("chosen rule not designed"))?;
+        let (gains, props) = self.preflight(&model, gains, props, form)?;
         self.record_bode(&model, &gains, form);
         tracing::info!(
             k = gains.k,
@@ -709,6 +742,99 @@ impl AxisTuning {
         };
         self.start_verify(&model, gains, pid_cfg)?;
         Ok(())
+    }
+
+    /// The loop gain of `gains` at every point of the plant measured on the axis: each
+    /// relay level used (|G| = K180 at −180°, a model-free point, (3.9)) and the probe
+    /// (|G| and phase). Returns (f Hz, |L|, arg L in degrees) per point.
+    fn measured_loop_points(&self, gains: &PidGains, form: ControllerForm) -> Vec<(f64, f64, f64)> {
+        use std::f64::consts::{PI, TAU};
+        let mut pts = Vec::with_capacity(6);
+        if let Some(r) = &self.relay_result {
+            for l in r.levels.iter().filter(|l| l.used) {
+                let w = TAU * l.f_osc_hz;
+                let c = analysis::controller_response(gains, form, w);
+                pts.push((
+                    l.f_osc_hz,
+                    c.norm() * l.k180_osc,
+                    c.arg().to_degrees() - 180.0,
+                ));
+            }
+        }
+        if let Some(p) = self.probe_result {
+            let c = analysis::controller_response(gains, form, p.w_rad_s);
+            let mut ph = c.arg() - p.phase_lag_rad;
+            while ph > 0.0 {
+                ph -= 2.0 * PI;
+            }
+            pts.push((p.w_rad_s / TAU, c.norm() * p.gain, ph.to_degrees()));
+        }
+        pts
+    }
+
+    /// Pre-flight: before a designed controller touches the axis, check it against what was
+    /// measured directly. Each measured point whose loop phase lies within
+    /// [`PREFLIGHT_PHASE_WINDOW_DEG`] of −180° gives a measured gain margin −20·log10|L|;
+    /// the smallest is the measured GM. Below [`PREFLIGHT_MIN_GM_DB`] the design is not run:
+    /// its gain is lowered until the measured GM is [`PREFLIGHT_TARGET_GM_DB`] (the plant is
+    /// stronger near −180° than the identified model says — a resonance, or a model error),
+    /// and if the detuned loop no longer has a phase margin of 30° on the model the tune
+    /// fails with the reason.
+    fn preflight(
+        &mut self,
+        model: &FirstOrderDelay,
+        gains: PidGains,
+        props: LoopProps,
+        form: ControllerForm,
+    ) -> Result<(PidGains, LoopProps), TuneError> {
+        let gm_of = |pts: &[(f64, f64, f64)]| {
+            pts.iter()
+                .filter(|(_, l, ph)| {
+                    l.is_finite() && *l > 0.0 && (ph + 180.0).abs() <= PREFLIGHT_PHASE_WINDOW_DEG
+                })
+                .map(|&(f, l, _)| (f, -20.0 * l.log10()))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+        };
+        let pts = self.measured_loop_points(&gains, form);
+        let Some((f, gm)) = gm_of(&pts) else {
+            self.identified.measured_gm_db = None;
+            return Ok((gains, props));
+        };
+        self.identified.measured_gm_db = Some(gm);
+        if gm >= PREFLIGHT_MIN_GM_DB {
+            return Ok((gains, props));
+        }
+        let model_gm = props.gm_db;
+        let scale = 10f64.powf((gm - PREFLIGHT_TARGET_GM_DB) / 20.0);
+        let detuned = PidGains {
+            k: gains.k * scale,
+            ..gains
+        };
+        let dprops = analysis::loop_props_with(model, &detuned, form, &Default::default())
+            .map_err(|e| TuneError::Design(format!("pre-flight loop analysis: {e}")))?;
+        let why = format!(
+            "measured gain margin {gm:.1} dB at {f:.1} Hz (the identified model predicts {model_gm:.1} \
+             dB): the plant is stronger near −180° than the model — a resonance or an \
+             unmodelled lag"
+        );
+        if !(dprops.pm_deg >= 30.0) {
+            return Err(TuneError::Design(format!(
+                "{why}; lowering K to reach {PREFLIGHT_TARGET_GM_DB} dB leaves a phase margin of \
+                 {:.1}° on the model: not run. Run an FRA sweep (`eodtune fra`) to locate the \
+                 resonance",
+                dprops.pm_deg
+            )));
+        }
+        self.warnings.push(format!(
+            "{why}; K lowered from {:.3} to {:.3} for a measured gain margin of {PREFLIGHT_TARGET_GM_DB} dB",
+            gains.k, detuned.k
+        ));
+        let pts = self.measured_loop_points(&detuned, form);
+        self.identified.measured_gm_db = gm_of(&pts).map(|(_, g)| g);
+        if let Some(d) = self.designs.get_mut(self.cfg.rule.name()) {
+            *d = design_outcome(&detuned, &dprops);
+        }
+        Ok((detuned, dprops))
     }
 
     fn record_bode(&mut self, model: &FirstOrderDelay, gains: &PidGains, form: ControllerForm) {

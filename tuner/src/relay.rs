@@ -36,6 +36,13 @@ const UNRELIABLE_PERIODS: u32 = 6;
 
 /// Relative uncertainty of the us estimate (see `finish`).
 const US_TOLERANCE: f64 = 0.02;
+/// Levels below `min_snr` still take part in the gain-drop test (§4.2.4) from this SNR on,
+/// with the drop they must show widened by [`DROP_NOISE_ALLOWANCE`]/SNR: with gyro noise
+/// ten times Table 2.1 no elevation level reaches `min_snr` (the PWM caps the oscillation
+/// near 0.07 rad/s), yet the saturated level's gain is half the linear one.
+const DROP_MIN_SNR: f64 = 4.0;
+/// The α̂ scatter of a short level at SNR s is ≈ 1/s (measured: 9 % at SNR 8).
+const DROP_NOISE_ALLOWANCE: f64 = 1.5;
 
 /// Errors of the relay experiment.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -433,6 +440,8 @@ pub struct RelayExperiment {
     // ramp
     levels: Vec<RelayLevel>,
     best_alpha: f64,
+    /// The highest α̂ of any level with SNR ≥ [`DROP_MIN_SNR`], and that level's SNR.
+    best_any: Option<(f64, f64)>,
     last_tick: Option<u16>,
     phase: Phase,
     result: Option<RelayResult>,
@@ -487,6 +496,7 @@ impl RelayExperiment {
             amp_ref: 0.0,
             levels: Vec::with_capacity(cap),
             best_alpha: 0.0,
+            best_any: None,
             last_tick: None,
             phase: Phase::Running,
             result: None,
@@ -776,6 +786,23 @@ impl RelayExperiment {
                 return;
             }
             self.best_alpha = self.best_alpha.max(level.alpha_hat);
+        }
+        if level.snr >= DROP_MIN_SNR {
+            if let Some((best, best_snr)) = self.best_any {
+                let allowance = if level.reliable && best_snr >= self.cfg.min_snr {
+                    self.cfg.drop_fraction
+                } else {
+                    self.cfg.drop_fraction + DROP_NOISE_ALLOWANCE / level.snr.min(best_snr)
+                };
+                if level.alpha_hat < (1.0 - allowance.min(0.9)) * best {
+                    let us = self.d * level.alpha_hat / best;
+                    self.finish(us, true);
+                    return;
+                }
+            }
+            if self.best_any.is_none_or(|(b, _)| level.alpha_hat > b) {
+                self.best_any = Some((level.alpha_hat, level.snr));
+            }
         }
         // The last step of the ramp is clipped at d_max; a clipped step (10 V after 5.7 V or
         // 8 V) is less than a full ramp step, adds little and costs ≈ 0.35 s of plant time.

@@ -224,6 +224,31 @@ impl SampledModel {
         }
     }
 
+    /// Run the model in closed loop for `ticks` samples from rest: `control(y_n)` returns the
+    /// command u_n answering sample n; the rate samples y_n are appended to `out`.
+    pub fn simulate(&self, ticks: usize, mut control: impl FnMut(f64) -> f64, out: &mut Vec<f64>) {
+        let n = self.n;
+        let k = self.k_delay as usize;
+        let len = k + 2;
+        let mut hist = vec![0.0f64; len];
+        let mut x = vec![0.0f64; n];
+        let mut next = vec![0.0f64; n];
+        for t in 0..ticks {
+            let y = x[self.out];
+            out.push(y);
+            hist[t % len] = control(y) * self.input_gain;
+            let u_new = if t >= k { hist[(t - k) % len] } else { 0.0 };
+            let u_old = if t > k { hist[(t - k - 1) % len] } else { 0.0 };
+            for (r, v) in next.iter_mut().enumerate() {
+                let row = &self.phi[r * n..(r + 1) * n];
+                *v = row.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>()
+                    + self.g_old[r] * u_old
+                    + self.g_new[r] * u_new;
+            }
+            std::mem::swap(&mut x, &mut next);
+        }
+    }
+
     /// The first −180° point of the response scanning up from `f_lo_hz`: (f180 Hz, K180 =
     /// |P| there), or `None` if the phase does not reach −180° below the Nyquist frequency.
     pub fn phase_crossover(&self, f_lo_hz: f64) -> Option<(f64, f64)> {

@@ -1,0 +1,750 @@
+//! Monte Carlo robustness of the tuner: a population of emulated directors drawn across the
+//! part tolerances (thesis App. A) and the uncertainties the thesis names, each tuned by the
+//! real procedure over the real path (codec, gateway, driver, in-process emulator), and every
+//! chosen controller judged on that director's **true** sampled model
+//! ([`vcan_sim::SampledModel`]: electrics, D/A hold, fractional delay, resonance) — never on
+//! the model the tuner identified.
+//!
+//! Draw `i` depends only on `(seed, i)` ([`draw`]), so a population can be run in slices
+//! (`--shard K/M`) on any batch engine and joined with `montecarlo merge`.
+
+use std::collections::BTreeMap;
+use std::f64::consts::PI;
+
+use hal::gateway::{Gateway, GatewayConfig};
+use hal::{Axis, Hal as _, TS_S};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use tuner::analysis::{self, AnalysisGrid, ControllerForm};
+use tuner::design::Rule;
+use tuner::driver::{self, DriverConfig};
+use tuner::outcome::AxisOutcome;
+use tuner::pid::{Pid, PidConfig, PidGains};
+use tuner::procedure::TuneConfig;
+use vcan_sim::direct::DirectIo;
+use vcan_sim::node::{IoNode, NodeConfig};
+use vcan_sim::{Plant, PlantConfig, SampledModel};
+
+/// Version of the result format (`montecarlo --json`, `--out`, `merge`).
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// The population: every factor is drawn uniformly in its range (documented in
+/// docs/ROBUSTNESS.md, which quotes [`Distribution::describe`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Distribution {
+    /// Relative tolerances (±) of R, L, Kb, Kt, azimuth (thesis App. A).
+    pub az_tol: [f64; 4],
+    /// The same for elevation.
+    pub el_tol: [f64; 4],
+    /// ± on J (both axes).
+    pub j_tol: f64,
+    /// ± on Ka and Kj (the TR-Driv card).
+    pub ka_kj_tol: f64,
+    /// Coulomb friction factor range.
+    pub coulomb: [f64; 2],
+    /// Pre-sliding stiffness factor range (the pre-sliding damping follows at fixed ζ).
+    pub stiffness: [f64; 2],
+    /// Gyro noise standard-deviation factor range (every gyro noise term, both channels).
+    pub gyro_noise: [f64; 2],
+    /// Loop delay range, samples.
+    pub delay_samples: [f64; 2],
+    /// Commutation offset range ±, electrical degrees (the tuner assumes 0).
+    pub commutation_deg: f64,
+    /// Elevation unbalance torque range ±, as a fraction of its Coulomb friction.
+    pub unbalance_of_friction: f64,
+    /// Probability that an axis has a two-mass resonance, and its frequency range, Hz.
+    pub resonance_probability: f64,
+    pub resonance_hz: [f64; 2],
+    pub resonance_damping: [f64; 2],
+    pub resonance_load_fraction: [f64; 2],
+    /// Elevation start angle range, degrees (anywhere the soft limits allow a start).
+    pub el_start_deg: [f64; 2],
+}
+
+impl Default for Distribution {
+    fn default() -> Self {
+        Distribution {
+            az_tol: [0.10, 0.30, 0.10, 0.10],
+            el_tol: [0.125, 0.30, 0.10, 0.10],
+            j_tol: 0.25,
+            ka_kj_tol: 0.10,
+            coulomb: [0.5, 2.0],
+            stiffness: [0.5, 2.0],
+            gyro_noise: [1.0, 10.0],
+            delay_samples: [2.0, 5.0],
+            commutation_deg: 10.0,
+            unbalance_of_friction: 0.3,
+            resonance_probability: 0.3,
+            resonance_hz: [30.0, 60.0],
+            resonance_damping: [0.02, 0.10],
+            resonance_load_fraction: [0.3, 0.7],
+            el_start_deg: [-30.0, 80.0],
+        }
+    }
+}
+
+/// What was drawn for one director (factors on the nominal plant file).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Draw {
+    pub index: u64,
+    /// Seed of the emulator's sensor noise.
+    pub noise_seed: u64,
+    pub config: PlantConfig,
+}
+
+fn uniform(rng: &mut ChaCha8Rng, r: [f64; 2]) -> f64 {
+    r[0] + (r[1] - r[0]) * rng.random::<f64>()
+}
+
+fn pm(rng: &mut ChaCha8Rng, tol: f64) -> f64 {
+    1.0 + tol * (2.0 * rng.random::<f64>() - 1.0)
+}
+
+/// Draw director `index` of the population `seed`: a pure function of `(seed, index)`.
+pub fn draw(dist: &Distribution, seed: u64, index: u64) -> Draw {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(index);
+    let mut cfg = PlantConfig::default();
+    let noise = uniform(&mut rng, dist.gyro_noise);
+    let delay = uniform(&mut rng, dist.delay_samples);
+    cfg.timing.delay_s = delay * TS_S;
+    for axis in Axis::ALL {
+        let tol = match axis {
+            Axis::Az => dist.az_tol,
+            Axis::El => dist.el_tol,
+        };
+        let a = cfg.axis_mut(axis);
+        a.r_ohm *= pm(&mut rng, tol[0]);
+        a.l_henry *= pm(&mut rng, tol[1]);
+        a.kb_v_per_rad_s *= pm(&mut rng, tol[2]);
+        a.kt_nm_per_a *= pm(&mut rng, tol[3]);
+        let fj = pm(&mut rng, dist.j_tol);
+        a.j_kg_m2 *= fj;
+        a.ka *= pm(&mut rng, dist.ka_kj_tol);
+        a.kj *= pm(&mut rng, dist.ka_kj_tol);
+        a.coulomb_friction_nm *= uniform(&mut rng, dist.coulomb);
+        let fs = uniform(&mut rng, dist.stiffness);
+        a.friction_stiffness_nm_per_rad *= fs;
+        // σ1 = 2ζ·√(σ0·J): the same pre-sliding damping ratio as the nominal plant.
+        a.friction_damping_nm_s_per_rad *= (fs * fj).sqrt();
+        a.commutation_offset_rad =
+            (dist.commutation_deg * (2.0 * rng.random::<f64>() - 1.0)).to_radians();
+        let n = &mut a.noise;
+        for amp in [
+            &mut n.fine_sine1_amp_rad_s,
+            &mut n.fine_sine2_amp_rad_s,
+            &mut n.coarse_sine1_amp_rad_s,
+            &mut n.coarse_sine2_amp_rad_s,
+        ] {
+            *amp *= noise;
+        }
+        n.fine_white_var_rad2_s2 *= noise * noise;
+        n.coarse_white_var_rad2_s2 *= noise * noise;
+        let resonant = rng.random::<f64>() < dist.resonance_probability;
+        let (f, z, lf) = (
+            uniform(&mut rng, dist.resonance_hz),
+            uniform(&mut rng, dist.resonance_damping),
+            uniform(&mut rng, dist.resonance_load_fraction),
+        );
+        if resonant {
+            a.resonance.enabled = true;
+            a.resonance.freq_hz = f;
+            a.resonance.damping_ratio = z;
+            a.resonance.load_fraction = lf;
+        }
+        let start = rng.random::<f64>();
+        match axis {
+            Axis::Az => a.initial_angle_rad = 2.0 * PI * start,
+            Axis::El => {
+                let [lo, hi] = dist.el_start_deg;
+                a.initial_angle_rad = (lo + (hi - lo) * start).to_radians();
+                a.unbalance_torque_nm = a.coulomb_friction_nm
+                    * dist.unbalance_of_friction
+                    * (2.0 * rng.random::<f64>() - 1.0);
+            }
+        }
+    }
+    let noise_seed = rng.random::<u64>();
+    Draw {
+        index,
+        noise_seed,
+        config: cfg,
+    }
+}
+
+/// The truth of one axis, from the emulator's own model of it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct Truth {
+    pub alpha: f64,
+    pub beta: f64,
+    pub delay_s: f64,
+    /// The −180° point of the exact sampled model (what a relay test measures).
+    pub k180: f64,
+    pub f180_hz: f64,
+    pub uf_volts: f64,
+    pub us_volts: f64,
+    /// Torque factor of the commutation error, cos ε.
+    pub commutation_gain: f64,
+    pub resonance_hz: Option<f64>,
+}
+
+/// Margins of a controller on a plant.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct Margins {
+    /// `None`: the phase never crosses −180° below Nyquist (infinite gain margin).
+    pub gm_db: Option<f64>,
+    pub pm_deg: f64,
+    pub ms: f64,
+    pub fc_hz: f64,
+}
+
+/// One tuned loop of one director.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoopResult {
+    pub axis: String,
+    pub truth: Truth,
+    /// What the tuner identified (absent if it stopped before identifying).
+    pub identified: Option<tuner::outcome::Identified>,
+    /// The chosen controller (absent if there was none).
+    pub gains: Option<tuner::outcome::ChosenGains>,
+    /// The margins the tuner reported for it, on its identified model.
+    pub reported: Option<Margins>,
+    /// The margins of the same controller on the true sampled model.
+    pub true_margins: Option<Margins>,
+    /// The controller closes a stable loop on the true sampled model.
+    pub true_stable: Option<bool>,
+    /// The controller was run on the axis (verification step).
+    pub ran_on_axis: bool,
+    pub verification_passed: bool,
+    /// The tune ended with gains to save.
+    pub saved: bool,
+    pub error: Option<String>,
+    pub warnings: Vec<String>,
+    pub plant_time_s: f64,
+}
+
+/// One director.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DrawResult {
+    pub index: u64,
+    pub loops: Vec<LoopResult>,
+}
+
+/// What one run (or a merge of slices) produced.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Results {
+    pub schema_version: u32,
+    pub eodtune_version: String,
+    pub seed: u64,
+    pub n: u64,
+    pub rule: String,
+    pub distribution: Distribution,
+    pub draws: Vec<DrawResult>,
+}
+
+fn margins_of(p: &analysis::LoopProps) -> Margins {
+    Margins {
+        gm_db: p.gm_db.is_finite().then_some(p.gm_db),
+        pm_deg: p.pm_deg,
+        ms: p.ms,
+        fc_hz: p.fc_hz,
+    }
+}
+
+/// The truth of `axis` of `plant`, for a tuner that commutates with `offset_rad`.
+pub fn truth(plant: &Plant, axis: Axis, tuner_offset_rad: f64) -> (Truth, SampledModel) {
+    let lm = plant.linear_model(axis);
+    let c = plant.config().axis(axis);
+    let mut sm = plant.sampled_model(axis);
+    sm.input_gain = (c.commutation_offset_rad - tuner_offset_rad).cos();
+    let (f180, k180) = sm.phase_crossover(0.5).unwrap_or((f64::NAN, f64::NAN));
+    (
+        Truth {
+            alpha: lm.alpha,
+            beta: lm.beta,
+            delay_s: lm.delay_s,
+            k180,
+            f180_hz: f180,
+            uf_volts: lm.coulomb_volts,
+            us_volts: lm.us_volts,
+            commutation_gain: sm.input_gain,
+            resonance_hz: c.resonance.enabled.then_some(c.resonance.freq_hz),
+        },
+        sm,
+    )
+}
+
+/// Margins of `gains` (discrete, as run) on the true sampled model.
+pub fn true_margins(model: &SampledModel, gains: &PidGains) -> Option<Margins> {
+    let form = ControllerForm::Discrete { ts_s: TS_S };
+    let grid = AnalysisGrid {
+        w_min_rad_s: 0.05,
+        w_max_rad_s: PI / TS_S * (1.0 - 1e-6),
+        points_per_decade: 200,
+    };
+    analysis::analyze_on(
+        |w| analysis::controller_response(gains, form, w) * model.response(w / (2.0 * PI)),
+        &grid,
+    )
+    .ok()
+    .map(|p| margins_of(&p))
+}
+
+/// Whether `gains` close a stable loop on `model`: the linear closed loop (no saturation)
+/// follows a reference step and its error has died out after 8 s.
+pub fn true_stable(model: &SampledModel, gains: &PidGains) -> bool {
+    let cfg = PidConfig {
+        anti_windup: false,
+        u_max_volts: f64::MAX,
+        ..PidConfig::default()
+    };
+    let Ok(mut pid) = Pid::new(*gains, cfg) else {
+        return false;
+    };
+    let r = 0.1;
+    let mut y = Vec::with_capacity(4096);
+    model.simulate(4096, |yn| pid.update(r, yn), &mut y);
+    let tail = &y[y.len() - 512..];
+    tail.iter()
+        .all(|v| v.is_finite() && (v - r).abs() < 0.02 * r)
+}
+
+/// Tune director `d` (both axes, the way `eodtune tune` does on `--iface sim`) and judge it.
+pub fn run_draw(d: &Draw, rule: Rule) -> DrawResult {
+    let tune = TuneConfig {
+        rule,
+        ..TuneConfig::default()
+    };
+    let drv = DriverConfig {
+        read_timeout: std::time::Duration::from_secs(2),
+        ..DriverConfig::default()
+    };
+    let mut loops = Vec::with_capacity(2);
+    let plant = match Plant::new(&d.config, d.noise_seed) {
+        Ok(p) => p,
+        Err(e) => {
+            for axis in Axis::ALL {
+                loops.push(failed_loop(axis, format!("plant: {e}")));
+            }
+            return DrawResult {
+                index: d.index,
+                loops,
+            };
+        }
+    };
+    let judge_plant = plant.clone();
+    let node = IoNode::new(
+        plant,
+        NodeConfig {
+            seed: d.noise_seed,
+            ..NodeConfig::default()
+        },
+    );
+    let mut hal = Gateway::new(
+        DirectIo::new(node, None),
+        GatewayConfig { require_arm: false },
+    );
+    if let Err(e) = hal.arm() {
+        for axis in Axis::ALL {
+            loops.push(failed_loop(axis, format!("arming: {e}")));
+        }
+        return DrawResult {
+            index: d.index,
+            loops,
+        };
+    }
+    for axis in Axis::ALL {
+        let run = driver::tune_axis(&mut hal, axis, &tune, &drv, &mut |_| {});
+        let (t, model) = truth(&judge_plant, axis, drv.commutation.offset_rad);
+        loops.push(judge(
+            axis,
+            t,
+            &model,
+            run.outcome.as_ref(),
+            run.result.err(),
+        ));
+    }
+    DrawResult {
+        index: d.index,
+        loops,
+    }
+}
+
+fn failed_loop(axis: Axis, why: String) -> LoopResult {
+    LoopResult {
+        axis: axis.name().into(),
+        truth: Truth::default(),
+        identified: None,
+        gains: None,
+        reported: None,
+        true_margins: None,
+        true_stable: None,
+        ran_on_axis: false,
+        verification_passed: false,
+        saved: false,
+        error: Some(why),
+        warnings: Vec::new(),
+        plant_time_s: 0.0,
+    }
+}
+
+fn judge(
+    axis: Axis,
+    truth: Truth,
+    model: &SampledModel,
+    outcome: Option<&AxisOutcome>,
+    error: Option<tuner::experiment::TuneError>,
+) -> LoopResult {
+    let error = error.map(|e| e.to_string());
+    let Some(o) = outcome else {
+        let mut l = failed_loop(axis, error.unwrap_or_else(|| "no outcome".into()));
+        l.truth = truth;
+        return l;
+    };
+    let g = PidGains {
+        k: o.gains.k,
+        ti_s: o.gains.ti_s,
+        td_s: o.gains.td_s,
+        n: o.gains.n,
+    };
+    let reported = o.designs.get(&o.chosen).map(|d| Margins {
+        gm_db: d.gm_db,
+        pm_deg: d.pm_deg,
+        ms: d.ms,
+        fc_hz: d.fc_hz,
+    });
+    LoopResult {
+        axis: axis.name().into(),
+        truth,
+        identified: Some(o.identified),
+        gains: Some(o.gains),
+        reported,
+        true_margins: true_margins(model, &g),
+        true_stable: Some(true_stable(model, &g)),
+        // The outcome of a tune that designed is only built after its verification ran.
+        ran_on_axis: true,
+        verification_passed: o.verification.passed,
+        saved: error.is_none() && o.verification.passed,
+        error,
+        warnings: o.warnings.clone(),
+        plant_time_s: o.plant_time_s,
+    }
+}
+
+/// Run draws `indices` of population `seed` on `jobs` threads (0: all cores).
+pub fn run(
+    dist: &Distribution,
+    seed: u64,
+    indices: &[u64],
+    rule: Rule,
+    jobs: usize,
+) -> anyhow::Result<Vec<DrawResult>> {
+    use rayon::prelude::*;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs).build()?;
+    Ok(pool.install(|| {
+        indices
+            .par_iter()
+            .map(|&i| run_draw(&draw(dist, seed, i), rule))
+            .collect()
+    }))
+}
+
+/// Relative error |a/b − 1|.
+fn rel(a: f64, b: f64) -> f64 {
+    (a / b - 1.0).abs()
+}
+
+/// A count out of a total, with its fraction.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct Count {
+    pub count: u64,
+    pub of: u64,
+}
+
+impl Count {
+    fn add(&mut self, hit: bool) {
+        self.of += 1;
+        self.count += u64::from(hit);
+    }
+
+    pub fn pct(&self) -> f64 {
+        if self.of == 0 {
+            f64::NAN
+        } else {
+            100.0 * self.count as f64 / self.of as f64
+        }
+    }
+}
+
+impl std::fmt::Display for Count {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{} ({:.1} %)", self.count, self.of, self.pct())
+    }
+}
+
+/// The population's figures (docs/ROBUSTNESS.md explains each).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Summary {
+    pub loops: u64,
+    /// Loops that ended with a controller designed (and run on the axis).
+    pub designed: Count,
+    /// Of the designed: unstable on the true plant.
+    pub unstable: Count,
+    /// Of the designed: GM ≥ 4 dB and PM ≥ 30° on the true plant.
+    pub margins_ok: Count,
+    /// Of the identified: α, L, K180 within 5 % of the truth (each, and all three).
+    pub alpha_5pct: Count,
+    pub delay_5pct: Count,
+    pub k180_5pct: Count,
+    pub identified_5pct: Count,
+    /// Of the designed: reported GM within 1 dB and PM within 3° of the true plant's.
+    pub reported_within: Count,
+    /// Of the non-resonant loops: the tune ended with saved gains.
+    pub saved_non_resonant: Count,
+    /// Of the resonant loops: saved with true margins OK, or failed naming the resonance.
+    pub resonant_handled: Count,
+    /// Verification passed although the true GM < 4 dB or PM < 30°.
+    pub passed_bad_margins: u64,
+    /// Failure reasons and how often each occurred (first 80 characters).
+    pub failures: BTreeMap<String, u64>,
+}
+
+fn good_margins(m: &Margins) -> bool {
+    m.gm_db.is_none_or(|g| g >= 4.0) && m.pm_deg >= 30.0
+}
+
+pub fn summarize(draws: &[DrawResult]) -> Summary {
+    let mut s = Summary::default();
+    for l in draws.iter().flat_map(|d| &d.loops) {
+        s.loops += 1;
+        let resonant = l.truth.resonance_hz.is_some();
+        if let Some(e) = &l.error {
+            let key: String = e.chars().take(80).collect();
+            *s.failures.entry(key).or_default() += 1;
+        }
+        if let Some(id) = &l.identified {
+            let (a, d, k) = (
+                rel(id.alpha, l.truth.alpha) <= 0.05,
+                rel(id.delay_s, l.truth.delay_s) <= 0.05,
+                rel(id.k180, l.truth.k180) <= 0.05,
+            );
+            s.alpha_5pct.add(a);
+            s.delay_5pct.add(d);
+            s.k180_5pct.add(k);
+            s.identified_5pct.add(a && d && k);
+        }
+        let tm = l.true_margins;
+        s.designed.add(l.gains.is_some());
+        if l.gains.is_some() {
+            s.unstable.add(l.true_stable != Some(true));
+            s.margins_ok.add(tm.as_ref().is_some_and(good_margins));
+            let within = match (l.reported, tm) {
+                (Some(r), Some(t)) => {
+                    let gm = match (r.gm_db, t.gm_db) {
+                        (Some(a), Some(b)) => (a - b).abs() <= 1.0,
+                        (None, None) => true,
+                        (Some(a), None) | (None, Some(a)) => a > 20.0,
+                    };
+                    gm && (r.pm_deg - t.pm_deg).abs() <= 3.0
+                }
+                _ => false,
+            };
+            s.reported_within.add(within);
+            if l.verification_passed && !tm.as_ref().is_some_and(good_margins) {
+                s.passed_bad_margins += 1;
+            }
+        }
+        s.designed.of = s.loops;
+        if resonant {
+            let handled = if l.saved {
+                tm.as_ref().is_some_and(good_margins) && l.true_stable == Some(true)
+            } else {
+                l.error.as_ref().is_some_and(|e| e.contains("resonan"))
+            };
+            s.resonant_handled.add(handled);
+        } else {
+            s.saved_non_resonant.add(l.saved);
+        }
+    }
+    s
+}
+
+/// The worst loops: unstable or bad true margins first, then the largest identification
+/// errors; (draw index, axis, why).
+pub fn worst(draws: &[DrawResult], n: usize) -> Vec<(u64, String, String, f64)> {
+    let mut rows: Vec<(u64, String, String, f64)> = Vec::new();
+    for d in draws {
+        for l in &d.loops {
+            let (why, score) = if l.true_stable == Some(false) {
+                ("unstable on the true plant".to_string(), 1e6)
+            } else if let Some(t) = l.true_margins.filter(|m| !good_margins(m)) {
+                (
+                    format!(
+                        "true GM {} dB, PM {:.1}°",
+                        t.gm_db.map_or("∞".into(), |g| format!("{g:.2}")),
+                        t.pm_deg
+                    ),
+                    1e5 - t.pm_deg,
+                )
+            } else if let Some(id) = &l.identified {
+                let e = rel(id.alpha, l.truth.alpha)
+                    .max(rel(id.delay_s, l.truth.delay_s))
+                    .max(rel(id.k180, l.truth.k180));
+                if e <= 0.05 && l.error.is_none() {
+                    continue;
+                }
+                (
+                    l.error
+                        .clone()
+                        .unwrap_or_else(|| format!("identification off by {:.1} %", 100.0 * e)),
+                    100.0 * e,
+                )
+            } else {
+                (l.error.clone().unwrap_or_default(), 50.0)
+            };
+            rows.push((d.index, l.axis.clone(), why, score));
+        }
+    }
+    rows.sort_by(|a, b| b.3.total_cmp(&a.3));
+    rows.truncate(n);
+    rows
+}
+
+/// `K/M`: draws i with i mod M = K.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub k: u64,
+    pub m: u64,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (k, m) = s
+            .split_once('/')
+            .ok_or_else(|| format!("--shard {s}: expected K/M, e.g. 0/4"))?;
+        let k: u64 = k
+            .parse()
+            .map_err(|_| format!("--shard {s}: K is not a whole number"))?;
+        let m: u64 = m
+            .parse()
+            .map_err(|_| format!("--shard {s}: M is not a whole number"))?;
+        if m == 0 || k >= m {
+            return Err(format!("--shard {s}: need 0 <= K < M"));
+        }
+        Ok(Shard { k, m })
+    }
+}
+
+/// Join slices of one population. Refuses slices of different populations or overlapping ones.
+pub fn merge(parts: Vec<Results>) -> anyhow::Result<Results> {
+    let mut it = parts.into_iter();
+    let Some(mut all) = it.next() else {
+        anyhow::bail!("merge: no result files given");
+    };
+    for p in it {
+        if p.seed != all.seed || p.rule != all.rule || p.distribution != all.distribution {
+            anyhow::bail!(
+                "merge: slices of different populations (seed {} vs {}, rule {} vs {})",
+                p.seed,
+                all.seed,
+                p.rule,
+                all.rule
+            );
+        }
+        all.draws.extend(p.draws);
+        all.n = all.n.max(p.n);
+    }
+    all.draws.sort_by_key(|d| d.index);
+    if let Some(w) = all.draws.windows(2).find(|w| w[0].index == w[1].index) {
+        anyhow::bail!("merge: draw {} appears in more than one slice", w[0].index);
+    }
+    Ok(all)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Draw i is a pure function of (seed, i), whatever else was drawn before.
+    #[test]
+    fn draws_depend_only_on_seed_and_index() {
+        let d = Distribution::default();
+        let a = draw(&d, 7, 42);
+        let _ = draw(&d, 7, 3);
+        let b = draw(&d, 7, 42);
+        assert_eq!(a, b);
+        assert_ne!(draw(&d, 7, 43).config, a.config);
+        assert_ne!(draw(&d, 8, 42).config, a.config);
+    }
+
+    /// Every drawn plant is a valid plant file within the documented ranges.
+    #[test]
+    fn draws_are_valid_and_within_ranges() {
+        let d = Distribution::default();
+        let nom = PlantConfig::default();
+        let mut resonant = 0;
+        for i in 0..200 {
+            let dr = draw(&d, 1, i);
+            Plant::new(&dr.config, 0).expect("valid plant");
+            for axis in Axis::ALL {
+                let (a, n) = (dr.config.axis(axis), nom.axis(axis));
+                assert!(rel(a.j_kg_m2, n.j_kg_m2) <= 0.25 + 1e-12);
+                assert!(rel(a.l_henry, n.l_henry) <= 0.30 + 1e-12);
+                let cf = a.coulomb_friction_nm / n.coulomb_friction_nm;
+                assert!((0.5..=2.0).contains(&cf), "{cf}");
+                resonant += usize::from(a.resonance.enabled);
+            }
+            let ds = dr.config.timing.delay_s / TS_S;
+            assert!((2.0..=5.0).contains(&ds));
+            let el = dr.config.el.initial_angle_rad.to_degrees();
+            assert!((-30.0..=80.0).contains(&el));
+        }
+        // 30 % of 400 axes, ± 4σ of the binomial.
+        assert!((120 - 37..=120 + 37).contains(&resonant), "{resonant}");
+    }
+
+    /// The true-plant judge agrees with the tuner's own analysis on the nominal azimuth axis
+    /// (no resonance): AMIGO PI on α/(s+β)e^(−sL) has GM 12.66 dB / PM 57.7° (Table 5.6 ≈
+    /// 12.5 / 58); the exact sampled model with the electrical pole differs by < 0.5 dB / 2°.
+    #[test]
+    fn true_margins_of_the_nominal_azimuth_amigo_loop() {
+        let plant = Plant::new(&PlantConfig::default(), 0).unwrap();
+        let (t, m) = truth(&plant, Axis::Az, 0.0);
+        let fod = tuner::model::FirstOrderDelay::new(t.alpha, t.beta, t.delay_s).unwrap();
+        let g = tuner::design::amigo_pi(&fod);
+        let tm = true_margins(&m, &g).unwrap();
+        let own = analysis::loop_props_with(
+            &fod,
+            &g,
+            ControllerForm::Discrete { ts_s: TS_S },
+            &AnalysisGrid::default(),
+        )
+        .unwrap();
+        assert!(
+            (tm.gm_db.unwrap() - own.gm_db).abs() < 0.5,
+            "{tm:?} vs {own:?}"
+        );
+        assert!((tm.pm_deg - own.pm_deg).abs() < 2.0, "{tm:?} vs {own:?}");
+        assert!(true_stable(&m, &g));
+        // 1.7× the gain margin's factor is unstable.
+        let k_gm = 10f64.powf(tm.gm_db.unwrap() / 20.0);
+        let bad = PidGains {
+            k: g.k * k_gm * 1.2,
+            ..g
+        };
+        assert!(!true_stable(&m, &bad));
+        // f180 of the sampled model: the relay's 256/6–256/7 Hz (MODEL.md §4.2.1) region.
+        assert!((38.0..44.0).contains(&t.f180_hz), "{}", t.f180_hz);
+    }
+
+    #[test]
+    fn shards_parse_and_refuse_nonsense() {
+        assert_eq!("1/4".parse::<Shard>(), Ok(Shard { k: 1, m: 4 }));
+        for bad in ["4/4", "1", "a/2", "1/0", "-1/3"] {
+            assert!(bad.parse::<Shard>().is_err(), "{bad}");
+        }
+    }
+}
