@@ -72,6 +72,17 @@ pub struct Verification {
     pub predicted_settling_time_s: f64,
     /// RMS difference between measured and predicted response over the step, rad/s.
     pub rms_error_rad_s: f64,
+    /// The loop measured on the axis with the new controller closed (a sine injected at the
+    /// controller output at the design's gain and phase crossovers, thesis §4.1): gain margin dB, phase margin °, peak sensitivity seen, and the
+    /// lowest coherence of those points. `None` where a point was not measured.
+    #[serde(default)]
+    pub measured_gm_db: Option<f64>,
+    #[serde(default)]
+    pub measured_pm_deg: Option<f64>,
+    #[serde(default)]
+    pub measured_ms: Option<f64>,
+    #[serde(default)]
+    pub measured_coherence: Option<f64>,
 }
 
 /// Time series kept for the report (decimated where long).

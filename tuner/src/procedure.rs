@@ -17,6 +17,7 @@ use crate::analysis::{self, ControllerForm, LoopProps};
 use crate::design::{self, MarginOptions, Rule};
 use crate::excitation::ExcitationConfig;
 use crate::experiment::{Control, Experiment, TuneError};
+use crate::fra::{Fra, FraConfig, FraPoint};
 use crate::fusion::{Fusion, NoiseEstimator, NoiseStats};
 use crate::model::{FirstOrderDelay, StepMetrics};
 use crate::outcome::{AxisOutcome, ChosenGains, DesignOutcome, Identified, Traces, Verification};
@@ -33,7 +34,7 @@ use crate::rls::{RlsConfig, RlsError, RlsEvent, RlsExperiment, RlsResult};
 pub struct VerifyCriteria {
     /// Measured overshoot may exceed the predicted one by this many percentage points.
     pub max_overshoot_excess_pct: f64,
-    /// Measured rise time within [pred/ratio, pred·ratio] (plus two samples).
+    /// Measured rise time at most pred·ratio (plus two samples).
     pub max_rise_time_ratio: f64,
     /// RMS of (measured − predicted) over the step, as a fraction of the step.
     pub max_rms_error_fraction: f64,
@@ -44,10 +45,10 @@ pub struct VerifyCriteria {
 impl Default for VerifyCriteria {
     fn default() -> Self {
         VerifyCriteria {
-            max_overshoot_excess_pct: 15.0,
+            max_overshoot_excess_pct: 60.0,
             max_rise_time_ratio: 2.0,
-            max_rms_error_fraction: 0.25,
-            max_final_error_fraction: 0.10,
+            max_rms_error_fraction: 0.5,
+            max_final_error_fraction: 0.25,
         }
     }
 }
@@ -76,6 +77,8 @@ pub struct TuneConfig {
     pub verify: VerifyCriteria,
     /// Stop after the design (identification only: `eodtune identify`).
     pub skip_verification: bool,
+    /// Skip the closed-loop margin check after the verification doublet.
+    pub skip_margin_check: bool,
     /// Derivative filter factor for PID designs.
     pub pid_n: f64,
     /// Sanity bounds at rest.
@@ -130,6 +133,7 @@ impl Default for TuneConfig {
             verify_hold_s: 0.3,
             verify: VerifyCriteria::default(),
             skip_verification: false,
+            skip_margin_check: false,
             pid_n: PidGains::DEFAULT_N,
             max_gyro_offset_rad_s: 0.05,
             max_noise_std_rad_s: 0.02,
@@ -198,6 +202,11 @@ pub fn excitation_for(
 /// in azimuth the staircase slew adds ≈ 0.03 samples of phase per volt of probe).
 const SINE_US_CAP_VOLTS: f64 = 6.0;
 
+/// A β from RLS is used only below this fraction of ω180: a "pole" near the crossover
+/// (β = 107 1/s came out on an elevation axis with a 41 Hz resonance, true β 0.19) turns
+/// the integrating model into a lag, the PI zero moves to it (Ti 5.6 ms) and the loop that
+/// looks fine on the model is unstable on the plant, whose gain keeps rising as 1/ω below.
+const BETA_MAX_FRACTION_OF_W180: f64 = 0.1;
 /// RLS and probe α within this fraction of each other: the design takes the RLS α.
 const ALPHA_AGREE_FRACTION: f64 = 0.10;
 /// Measured points whose loop phase lies within this of −180° count for the measured GM.
@@ -243,6 +252,11 @@ struct VerifyState {
     predicted_linear: Vec<f64>,
     /// Direction of the doublet's first half (+1 or −1).
     sign: f64,
+    /// The chosen design's loop on the identified model (where the closed-loop check looks).
+    props: LoopProps,
+    /// After the doublet: the closed-loop margin check, and the command sent last tick.
+    fra: Option<Fra>,
+    last_u: f64,
 }
 
 /// One axis' whole tune. See the module docs.
@@ -621,6 +635,7 @@ impl AxisTuning {
             && rls.beta > 3.0 * rls.beta_std
             && rls.beta * t_data > 5.0
             && rls.beta * rls.delay_s.max(TS_S) > 0.05
+            && rls.beta < BETA_MAX_FRACTION_OF_W180 * relay0.w180_rad_s
         {
             rls.beta
         } else {
@@ -740,7 +755,7 @@ impl AxisTuning {
             us_volts: self.identified.us_volts,
             ..PidConfig::default()
         };
-        self.start_verify(&model, gains, pid_cfg)?;
+        self.start_verify(&model, gains, pid_cfg, props)?;
         Ok(())
     }
 
@@ -772,6 +787,29 @@ impl AxisTuning {
         pts
     }
 
+    /// How much stronger the plant measured than `model` says, at the worst measured point
+    /// (relay levels used, the probe), dB; negative if weaker everywhere.
+    fn model_excess_db(&self, model: &FirstOrderDelay) -> f64 {
+        use crate::model::FrequencyResponse;
+        use std::f64::consts::TAU;
+        let mut worst = f64::NEG_INFINITY;
+        let mut note = |w: f64, g: f64| {
+            let m = model.freq_response(w).norm();
+            if g.is_finite() && g > 0.0 && m > 0.0 {
+                worst = worst.max(20.0 * (g / m).log10());
+            }
+        };
+        if let Some(r) = &self.relay_result {
+            for l in r.levels.iter().filter(|l| l.used) {
+                note(TAU * l.f_osc_hz, l.k180_osc);
+            }
+        }
+        if let Some(p) = self.probe_result {
+            note(p.w_rad_s, p.gain);
+        }
+        worst
+    }
+
     /// Pre-flight: before a designed controller touches the axis, check it against what was
     /// measured directly. Each measured point whose loop phase lies within
     /// [`PREFLIGHT_PHASE_WINDOW_DEG`] of −180° gives a measured gain margin −20·log10|L|;
@@ -796,7 +834,20 @@ impl AxisTuning {
                 .min_by(|a, b| a.1.total_cmp(&b.1))
         };
         let pts = self.measured_loop_points(&gains, form);
-        let Some((f, gm)) = gm_of(&pts) else {
+        // Where no measured point lies near −180° of the loop, the model's GM stands, scaled
+        // by how much stronger the plant measured than the model at any measured point.
+        let excess_db = self.model_excess_db(model);
+        let corrected = props.gm_db.is_finite().then(|| {
+            (
+                props.w_gm_rad_s / (2.0 * std::f64::consts::PI),
+                props.gm_db - excess_db.max(0.0),
+            )
+        });
+        let Some((f, gm)) = [gm_of(&pts), corrected]
+            .into_iter()
+            .flatten()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+        else {
             self.identified.measured_gm_db = None;
             return Ok((gains, props));
         };
@@ -830,7 +881,12 @@ impl AxisTuning {
             gains.k, detuned.k
         ));
         let pts = self.measured_loop_points(&detuned, form);
-        self.identified.measured_gm_db = gm_of(&pts).map(|(_, g)| g);
+        let corrected = dprops.gm_db - excess_db.max(0.0);
+        self.identified.measured_gm_db = gm_of(&pts)
+            .map(|(_, g)| g)
+            .into_iter()
+            .chain(dprops.gm_db.is_finite().then_some(corrected))
+            .reduce(f64::min);
         if let Some(d) = self.designs.get_mut(self.cfg.rule.name()) {
             *d = design_outcome(&detuned, &dprops);
         }
@@ -870,6 +926,7 @@ impl AxisTuning {
         model: &FirstOrderDelay,
         gains: PidGains,
         pid_cfg: PidConfig,
+        props: LoopProps,
     ) -> Result<(), TuneError> {
         let n_hold = (self.cfg.verify_hold_s / TS_S).round() as usize;
         let mut predicted = vec![0.0; n_hold];
@@ -902,6 +959,9 @@ impl AxisTuning {
             predicted,
             predicted_linear,
             sign: 1.0,
+            props,
+            fra: None,
+            last_u: 0.0,
         });
         let cap = 3 * n_hold + 8;
         self.traces.verify_t_s = vec_cap(cap);
@@ -913,7 +973,7 @@ impl AxisTuning {
         Ok(())
     }
 
-    fn step_verify(&mut self, s: &AxisSample) -> Result<Control, TuneError> {
+    fn step_verify(&mut self, tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
         let y = self.fused(s);
         let step = self.cfg.verify_step_rad_s;
         // With angle limits, the doublet starts towards the side with more room (its first
@@ -932,6 +992,18 @@ impl AxisTuning {
             .as_mut()
             .ok_or(TuneError::Internal("verify missing"))?;
         let y = y - v.offset_rad_s;
+        if let Some(fra) = v.fra.as_mut() {
+            // The closed-loop margin check: r = 0, the sine added to the controller output.
+            let uc = v.pid.update(0.0, y);
+            let inj = fra.handle_sample(tick, y, v.last_u);
+            let u = (uc + inj).clamp(-10.0, 10.0);
+            v.last_u = u;
+            if fra.is_done() {
+                self.finish_verify()?;
+                return Ok(Control::Done);
+            }
+            return Ok(Control::Command { u_volts: u });
+        }
         if v.k == 0 {
             // Settle: zero reference until the rate is well below the step (at most 1 s).
             let settled = v.settle_ticks >= SETTLE_MIN_TICKS && y.abs() < 0.1 * step;
@@ -973,8 +1045,26 @@ impl AxisTuning {
         v.k += 1;
         // The trailing zero segment only brings the axis to rest: a quarter of a hold.
         if v.k >= 2 * n + n / 4 {
-            self.finish_verify()?;
-            return Ok(Control::Done);
+            let freqs = check_frequencies_hz(&v.props);
+            let us = self.identified.us_volts.min(SINE_US_CAP_VOLTS);
+            let cfg = FraConfig {
+                amplitude_volts: CHECK_AMPLITUDE_FRACTION * us,
+                settle_periods: 2.0,
+                settle_min_s: 0.03,
+                measure_periods: 3,
+                measure_min_s: 0.12,
+                ..FraConfig::default()
+            };
+            match Fra::with_frequencies(cfg, &freqs) {
+                Ok(f) if !freqs.is_empty() && !self.cfg.skip_margin_check => {
+                    v.fra = Some(f);
+                    v.last_u = u;
+                }
+                _ => {
+                    self.finish_verify()?;
+                    return Ok(Control::Done);
+                }
+            }
         }
         Ok(Control::Command { u_volts: u })
     }
@@ -1026,6 +1116,13 @@ impl AxisTuning {
         }
         let rms = if use_linear { rms_l } else { rms_f };
         let pred = measure_step(&v.predicted, step, TS_S);
+        let gains = self.chosen.map(|(g, _)| g);
+        let check = match (v.fra.as_ref(), gains) {
+            (Some(f), Some(g)) => measured_margins(f.results(), &g, &v.props),
+            _ => MeasuredMargins::default(),
+        };
+        let mut reasons = reasons;
+        reasons.extend(margin_reasons(&check));
         self.verification = Verification {
             passed: reasons.is_empty(),
             step_rad_s: step,
@@ -1036,6 +1133,10 @@ impl AxisTuning {
             predicted_rise_time_s: pred.rise_time_s,
             predicted_settling_time_s: pred.settling_time_s,
             rms_error_rad_s: rms,
+            measured_gm_db: check.gm_db,
+            measured_pm_deg: check.pm_deg,
+            measured_ms: check.ms,
+            measured_coherence: check.coherence,
         };
         self.finish(reasons)
     }
@@ -1078,7 +1179,7 @@ impl Experiment for AxisTuning {
             Phase::Relay => self.step_relay(tick, sample),
             Phase::Probe => self.step_probe(tick, sample),
             Phase::Rls => self.step_rls(tick, sample),
-            Phase::Verify => self.step_verify(sample),
+            Phase::Verify => self.step_verify(tick, sample),
             Phase::Done => Ok(Control::Done),
         };
         self.ticks += 1;
@@ -1115,6 +1216,97 @@ impl Experiment for AxisTuning {
     }
 }
 
+/// Amplitude of the closed-loop check's sine, as a fraction of min(us, 6 V).
+const CHECK_AMPLITUDE_FRACTION: f64 = 0.3;
+/// Closed-loop check: pass limits (the margins a loop must have on the axis).
+const CHECK_MIN_GM_DB: f64 = 4.0;
+const CHECK_MIN_PM_DEG: f64 = 30.0;
+/// Points measured with less coherence than this are not trusted for the check.
+const CHECK_MIN_COHERENCE: f64 = 0.5;
+
+/// Where the closed-loop check measures: the design's gain crossover and phase crossover
+/// on the identified model (distinct, below 0.45·fs); the peak sensitivity lies between
+/// them and is bounded by the two.
+fn check_frequencies_hz(p: &LoopProps) -> Vec<f64> {
+    let mut f: Vec<f64> = [p.w_c_rad_s, p.w_gm_rad_s]
+        .iter()
+        .map(|w| w / (2.0 * std::f64::consts::PI))
+        .filter(|f| f.is_finite() && *f > 1.0 && *f < 0.45 * hal::FS_HZ)
+        .collect();
+    f.sort_by(f64::total_cmp);
+    f.dedup_by(|a, b| (*a / *b - 1.0).abs() < 0.05);
+    f
+}
+
+/// The loop's margins as measured on the axis (see [`Verification`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct MeasuredMargins {
+    gm_db: Option<f64>,
+    pm_deg: Option<f64>,
+    ms: Option<f64>,
+    coherence: Option<f64>,
+}
+
+/// Margins of the loop from the measured plant points: L = C·G at each; the point nearest
+/// the model's gain crossover gives the phase margin, the one nearest its phase crossover
+/// the gain margin, all of them the peak sensitivity 1/|1 + L|.
+fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> MeasuredMargins {
+    let form = ControllerForm::Discrete { ts_s: TS_S };
+    let mut m = MeasuredMargins::default();
+    let mut ms: f64 = 0.0;
+    // The coherent point measured at (within 10 % of) a target frequency; none if that
+    // point drowned in noise — another point is no substitute.
+    let near = |w_target: f64| {
+        let d = |p: &FraPoint| {
+            (2.0 * std::f64::consts::PI * p.freq_hz / w_target)
+                .ln()
+                .abs()
+        };
+        points
+            .iter()
+            .filter(|p| p.coherence >= CHECK_MIN_COHERENCE && d(p) < 0.1)
+            .min_by(|a, b| d(a).total_cmp(&d(b)))
+    };
+    let loop_at = |p: &FraPoint| {
+        analysis::controller_response(g, form, 2.0 * std::f64::consts::PI * p.freq_hz)
+            * p.response()
+    };
+    for p in points.iter().filter(|p| p.coherence >= CHECK_MIN_COHERENCE) {
+        ms = ms.max(1.0 / (loop_at(p) + 1.0).norm());
+    }
+    m.coherence = points.iter().map(|p| p.coherence).reduce(f64::min);
+    if ms > 0.0 {
+        m.ms = Some(ms);
+    }
+    if props.w_c_rad_s.is_finite() {
+        if let Some(p) = near(props.w_c_rad_s) {
+            let l = loop_at(p);
+            m.pm_deg = Some(180.0 + l.arg().to_degrees());
+        }
+    }
+    if props.w_gm_rad_s.is_finite() {
+        if let Some(p) = near(props.w_gm_rad_s) {
+            m.gm_db = Some(-20.0 * loop_at(p).norm().log10());
+        }
+    }
+    m
+}
+
+fn margin_reasons(m: &MeasuredMargins) -> Vec<String> {
+    let mut r = Vec::new();
+    if let Some(gm) = m.gm_db.filter(|g| *g < CHECK_MIN_GM_DB) {
+        r.push(format!(
+            "measured gain margin {gm:.1} dB on the axis (at least {CHECK_MIN_GM_DB} dB required)"
+        ));
+    }
+    if let Some(pm) = m.pm_deg.filter(|p| *p < CHECK_MIN_PM_DEG) {
+        r.push(format!(
+            "measured phase margin {pm:.1}° on the axis (at least {CHECK_MIN_PM_DEG}° required)"
+        ));
+    }
+    r
+}
+
 /// Why a measured verification step `meas` fails against the prediction `pred` (empty:
 /// it passes). `rms` is the RMS of measured − predicted, `final_mean` the measured mean over
 /// the last 20 %.
@@ -1127,6 +1319,10 @@ fn verify_reasons(
     final_mean: f64,
 ) -> Vec<String> {
     let mut reasons = Vec::new();
+    // The doublet moves the axis a few tens of mrad, where friction shapes the response
+    // (pre-sliding, stick-slip); the loop's margins are judged by the closed-loop check
+    // that follows it. The doublet catches gross failures only: far more overshoot than
+    // predicted, too slow, no tracking, no settling.
     if meas.overshoot_pct > pred.overshoot_pct + c.max_overshoot_excess_pct {
         reasons.push(format!(
             "overshoot {:.1} % vs {:.1} % predicted",
@@ -1135,8 +1331,7 @@ fn verify_reasons(
     }
     let slack = 2.0 * TS_S;
     if !(meas.rise_time_s.is_finite()
-        && meas.rise_time_s <= pred.rise_time_s * c.max_rise_time_ratio + slack
-        && meas.rise_time_s + slack >= pred.rise_time_s / c.max_rise_time_ratio)
+        && meas.rise_time_s <= pred.rise_time_s * c.max_rise_time_ratio + slack)
     {
         reasons.push(format!(
             "rise time {:.4} s vs {:.4} s predicted",
