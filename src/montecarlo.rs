@@ -211,6 +211,8 @@ pub struct LoopResult {
     pub gains: Option<tuner::outcome::ChosenGains>,
     /// The margins the tuner reported for it, on its identified model.
     pub reported: Option<Margins>,
+    /// The margins measured on the axis by the verification's closed-loop check.
+    pub measured: Option<Margins>,
     /// The margins of the same controller on the true sampled model.
     pub true_margins: Option<Margins>,
     /// The controller closes a stable loop on the true sampled model.
@@ -379,6 +381,7 @@ fn failed_loop(axis: Axis, why: String) -> LoopResult {
         identified: None,
         gains: None,
         reported: None,
+        measured: None,
         true_margins: None,
         true_stable: None,
         ran_on_axis: false,
@@ -415,12 +418,20 @@ fn judge(
         ms: d.ms,
         fc_hz: d.fc_hz,
     });
+    let v = &o.verification;
+    let measured = v.measured_pm_deg.map(|pm| Margins {
+        gm_db: v.measured_gm_db,
+        pm_deg: pm,
+        ms: v.measured_ms.unwrap_or(f64::NAN),
+        fc_hz: f64::NAN,
+    });
     LoopResult {
         axis: axis.name().into(),
         truth,
         identified: Some(o.identified),
         gains: Some(o.gains),
         reported,
+        measured,
         true_margins: true_margins(model, &g),
         true_stable: Some(true_stable(model, &g)),
         // The outcome of a tune that designed is only built after its verification ran.
@@ -501,6 +512,9 @@ pub struct Summary {
     pub identified_5pct: Count,
     /// Of the designed: reported GM within 1 dB and PM within 3° of the true plant's.
     pub reported_within: Count,
+    /// Of the designed with a closed-loop check: measured PM within 3° of the true plant's
+    /// (and GM within 1 dB where it was measured).
+    pub measured_within: Count,
     /// Of the non-resonant loops: the tune ended with saved gains.
     pub saved_non_resonant: Count,
     /// Of the resonant loops: saved with true margins OK, or failed naming the resonance.
@@ -552,6 +566,14 @@ pub fn summarize(draws: &[DrawResult]) -> Summary {
                 _ => false,
             };
             s.reported_within.add(within);
+            if let (Some(m), Some(t)) = (l.measured, tm) {
+                let gm = match (m.gm_db, t.gm_db) {
+                    (Some(a), Some(b)) => (a - b).abs() <= 1.0,
+                    _ => true,
+                };
+                s.measured_within
+                    .add(gm && (m.pm_deg - t.pm_deg).abs() <= 3.0);
+            }
             if l.verification_passed && !tm.as_ref().is_some_and(good_margins) {
                 s.passed_bad_margins += 1;
             }

@@ -104,6 +104,7 @@ fn summary_text(
         ("K180 within 5 %", s.k180_5pct),
         ("alpha, delay and K180 within 5 %", s.identified_5pct),
         ("reported margins within 1 dB / 3 deg", s.reported_within),
+        ("measured margins within 1 dB / 3 deg", s.measured_within),
         ("non-resonant loops with saved gains", s.saved_non_resonant),
         ("resonant loops handled", s.resonant_handled),
     ];
