@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 #[derive(Debug, Parser)]
 #[command(
     name = "eodtune",
-    version,
+    version = env!("EODTUNE_VERSION"),
     about = "Hardware-in-the-loop gateway and automatic tuner for the gyro loops of an electro-optical director",
     long_about = "eodtune talks to the director's I/O node over SocketCAN (can:IFNAME) or a serial SLCAN \
 adapter (slcan:PATH[@BAUD]), or to its built-in emulator (sim, the default). \
@@ -95,6 +95,8 @@ pub enum Command {
     Record(RecordArgs),
     /// Print decoded frames live (candump with the DBC applied).
     Monitor(MonitorArgs),
+    #[command(flatten)]
+    Meta(crate::commands::meta::MetaCommand),
 }
 
 #[derive(Debug, Args)]

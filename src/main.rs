@@ -33,6 +33,7 @@ fn main() -> ExitCode {
         Command::Run(a) => commands::experiments::run(a),
         Command::Record(a) => commands::frames::record(a),
         Command::Monitor(a) => commands::frames::monitor(a),
+        Command::Meta(a) => commands::meta::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,5 +2,6 @@
 
 pub mod experiments;
 pub mod frames;
+pub mod meta;
 pub mod sim;
 pub mod tune;
