@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 #[derive(Debug, Parser)]
 #[command(
     name = "eodtune",
-    version,
+    version = env!("EODTUNE_VERSION"),
     about = "Hardware-in-the-loop gateway and automatic tuner for the gyro loops of an electro-optical director",
     long_about = "eodtune talks to the director's I/O node over SocketCAN (can:IFNAME) or a serial SLCAN \
 adapter (slcan:PATH[@BAUD]), or to its built-in emulator (sim, the default). \
@@ -97,6 +97,8 @@ pub enum Command {
     Monitor(MonitorArgs),
     /// Tune a population of emulated directors and judge each controller on its true plant.
     Montecarlo(MontecarloArgs),
+    #[command(flatten)]
+    Meta(crate::commands::meta::MetaCommand),
 }
 
 #[derive(Debug, Args)]
