@@ -26,6 +26,11 @@ use vcan_sim::direct::DirectIo;
 use vcan_sim::node::{IoNode, NodeConfig};
 use vcan_sim::{Plant, PlantConfig, SampledModel};
 
+/// JSON has no NaN or infinity (serde_json writes them as `null`): read `null` back as NaN.
+fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 /// Version of the result format (`montecarlo --json`, `--out`, `merge`).
 pub const SCHEMA_VERSION: u32 = 1;
 
@@ -177,15 +182,23 @@ pub fn draw(dist: &Distribution, seed: u64, index: u64) -> Draw {
 /// The truth of one axis, from the emulator's own model of it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Truth {
+    #[serde(deserialize_with = "f64_or_nan")]
     pub alpha: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub beta: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub delay_s: f64,
     /// The −180° point of the exact sampled model (what a relay test measures).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub k180: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub f180_hz: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub uf_volts: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub us_volts: f64,
     /// Torque factor of the commutation error, cos ε.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub commutation_gain: f64,
     pub resonance_hz: Option<f64>,
 }
@@ -195,9 +208,71 @@ pub struct Truth {
 pub struct Margins {
     /// `None`: the phase never crosses −180° below Nyquist (infinite gain margin).
     pub gm_db: Option<f64>,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub pm_deg: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub ms: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub fc_hz: f64,
+}
+
+/// What the tuner identified (the fields of `tune --json`'s `identified` that are judged).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Ident {
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub alpha: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub alpha_relay: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub alpha_rls: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub alpha_probe: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub beta: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub delay_s: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub k180: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub f180_hz: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub uf_volts: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub us_volts: f64,
+    pub us_found: bool,
+    pub measured_gm_db: Option<f64>,
+}
+
+impl From<&tuner::outcome::Identified> for Ident {
+    fn from(i: &tuner::outcome::Identified) -> Self {
+        Ident {
+            alpha: i.alpha,
+            alpha_relay: i.alpha_relay,
+            alpha_rls: i.alpha_rls,
+            alpha_probe: i.alpha_probe,
+            beta: i.beta,
+            delay_s: i.delay_s,
+            k180: i.k180,
+            f180_hz: i.f180_hz,
+            uf_volts: i.uf_volts,
+            us_volts: i.us_volts,
+            us_found: i.us_found,
+            measured_gm_db: i.measured_gm_db,
+        }
+    }
+}
+
+/// The chosen controller.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Gains {
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub k: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub ti_s: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub td_s: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub n: f64,
 }
 
 /// One tuned loop of one director.
@@ -206,9 +281,9 @@ pub struct LoopResult {
     pub axis: String,
     pub truth: Truth,
     /// What the tuner identified (absent if it stopped before identifying).
-    pub identified: Option<tuner::outcome::Identified>,
+    pub identified: Option<Ident>,
     /// The chosen controller (absent if there was none).
-    pub gains: Option<tuner::outcome::ChosenGains>,
+    pub gains: Option<Gains>,
     /// The margins the tuner reported for it, on its identified model.
     pub reported: Option<Margins>,
     /// The margins measured on the axis by the verification's closed-loop check.
@@ -224,6 +299,7 @@ pub struct LoopResult {
     pub saved: bool,
     pub error: Option<String>,
     pub warnings: Vec<String>,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub plant_time_s: f64,
 }
 
@@ -428,8 +504,13 @@ fn judge(
     LoopResult {
         axis: axis.name().into(),
         truth,
-        identified: Some(o.identified),
-        gains: Some(o.gains),
+        identified: Some(Ident::from(&o.identified)),
+        gains: Some(Gains {
+            k: o.gains.k,
+            ti_s: o.gains.ti_s,
+            td_s: o.gains.td_s,
+            n: o.gains.n,
+        }),
         reported,
         measured,
         true_margins: true_margins(model, &g),

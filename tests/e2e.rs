@@ -12,6 +12,8 @@ mod util;
 mod cli;
 #[path = "e2e/meta.rs"]
 mod meta;
+#[path = "e2e/montecarlo.rs"]
+mod montecarlo;
 #[path = "e2e/serial.rs"]
 mod serial;
 #[path = "e2e/vcan.rs"]

@@ -1,0 +1,141 @@
+//! `eodtune montecarlo`: a population of emulated directors tuned over the real path and
+//! judged on each one's true sampled model (docs/ROBUSTNESS.md has the N = 500 figures and
+//! the distribution); slices (`--shard K/M`) merge to exactly the whole run.
+
+use std::time::Duration;
+
+use crate::util;
+
+const T: Duration = Duration::from_secs(600);
+
+fn json(args: &[&str]) -> serde_json::Value {
+    let out = util::run(args, T);
+    assert_eq!(
+        out.code,
+        Some(0),
+        "eodtune {args:?}; stderr: {}",
+        out.stderr
+    );
+    serde_json::from_str(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", out.stdout))
+}
+
+fn count(s: &serde_json::Value, key: &str) -> (u64, u64) {
+    let c = &s[key];
+    (
+        c["count"].as_u64().unwrap_or_else(|| panic!("{key}: {c}")),
+        c["of"].as_u64().unwrap_or_else(|| panic!("{key}: {c}")),
+    )
+}
+
+/// N = 50 of the default distribution (App. A tolerances, J ±25 %, friction ×0.5–2, noise
+/// ×1–10, delay 2–5 samples, resonances in 30 % of axes, …). What must hold: no controller
+/// that is unstable on its director's true plant, none run with a measured gain margin below
+/// 4 dB, and the margins of the others (the targets of docs/ROBUSTNESS.md, with room for
+/// 100 loops instead of 1000).
+#[test]
+fn a_population_of_fifty_directors_is_tuned_safely() {
+    let v = json(&["montecarlo", "--n", "50", "--seed", "1", "--json"]);
+    assert_eq!(v["schema_version"], 1);
+    assert_eq!(v["draws"], 50);
+    let s = &v["summary"];
+    assert_eq!(s["loops"], 100);
+    let (unstable, designed) = count(s, "unstable");
+    assert_eq!(unstable, 0, "{s:#}");
+    assert!(designed >= 95, "{s:#}");
+    let (ok, of) = count(s, "margins_ok");
+    assert!(
+        ok * 100 >= 95 * of,
+        "true GM >= 4 dB and PM >= 30°: {ok}/{of}"
+    );
+    let (saved, of) = count(s, "saved_non_resonant");
+    assert!(
+        saved * 100 >= 90 * of,
+        "non-resonant loops with saved gains: {saved}/{of}"
+    );
+    assert!(s["passed_bad_margins"].as_u64().unwrap() <= 1, "{s:#}");
+}
+
+/// Director i depends only on (seed, i): two slices merged give exactly the whole run.
+#[test]
+fn slices_merge_to_the_whole_run() {
+    let dir = util::tempdir();
+    let p = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
+    let (a, b, all) = (p("a.json"), p("b.json"), p("all.json"));
+    for (shard, out) in [("0/2", &a), ("1/2", &b)] {
+        json(&[
+            "montecarlo",
+            "--n",
+            "12",
+            "--shard",
+            shard,
+            "--out",
+            out,
+            "--json",
+        ]);
+    }
+    json(&["montecarlo", "--n", "12", "--out", &all, "--json"]);
+    let merged = json(&["montecarlo", "merge", &a, &b, "--json"]);
+    let whole = json(&["montecarlo", "--n", "12", "--json"]);
+    assert_eq!(merged["summary"], whole["summary"]);
+    assert_eq!(merged["draws"], 12);
+    let read = |f: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(f).unwrap()).unwrap()
+    };
+    let (ra, rall) = (read(&a), read(&all));
+    let draws_a = ra["draws"].as_array().unwrap();
+    assert!(
+        draws_a
+            .iter()
+            .all(|d| d["index"].as_u64().unwrap() % 2 == 0)
+    );
+    let idx = |d: &serde_json::Value| d["index"].as_u64().unwrap() as usize;
+    for d in draws_a {
+        assert_eq!(*d, rall["draws"][idx(d)]);
+    }
+    // A slice twice is refused, and so is a file that is not a result.
+    let out = util::run(&["montecarlo", "merge", &a, &a], T);
+    assert_eq!(out.code, Some(1), "{}", out.stderr);
+    assert!(out.stderr.contains("more than one slice"), "{}", out.stderr);
+    let bad = util::write(dir.path(), "bad.json", "{}");
+    let out = util::run(&["montecarlo", "merge", bad.to_str().unwrap()], T);
+    assert_eq!(out.code, Some(1), "{}", out.stderr);
+    assert!(
+        out.stderr.contains("not a montecarlo result file"),
+        "{}",
+        out.stderr
+    );
+}
+
+/// The report names the worst cases and writes the plant file that reproduces each.
+#[test]
+fn the_report_writes_reproducible_worst_cases() {
+    let dir = util::tempdir();
+    let rep = dir.path().join("rep");
+    let out = util::run(
+        &["montecarlo", "--n", "8", "--report", rep.to_str().unwrap()],
+        T,
+    );
+    assert_eq!(out.code, Some(0), "{}", out.stderr);
+    assert!(
+        out.stdout.contains("montecarlo: 8 directors (16 loops)"),
+        "{}",
+        out.stdout
+    );
+    let md = std::fs::read_to_string(rep.join("montecarlo.md")).unwrap();
+    assert!(md.contains("## Every loop"), "{md}");
+    for line in md.lines().filter(|l| l.contains("eodtune tune --axis")) {
+        let file = line
+            .split("--plant ")
+            .nth(1)
+            .unwrap()
+            .split(' ')
+            .next()
+            .unwrap();
+        let text = std::fs::read_to_string(rep.join(file)).unwrap();
+        vcan_sim::PlantConfig::from_toml_str(&text).expect("a valid plant file");
+    }
+    let bad = util::run(&["montecarlo", "--n", "0"], T);
+    assert_eq!(bad.code, Some(2), "{}", bad.stderr);
+    let bad = util::run(&["montecarlo", "--shard", "3/2"], T);
+    assert_eq!(bad.code, Some(2), "{}", bad.stderr);
+}
