@@ -616,7 +616,21 @@ pub fn summarize(draws: &[DrawResult]) -> Summary {
         s.loops += 1;
         let resonant = l.truth.resonance_hz.is_some();
         if let Some(e) = &l.error {
-            let key: String = e.chars().take(80).collect();
+            // One row per kind of failure: numbers folded into '#'.
+            let mut key = String::with_capacity(80);
+            let mut in_num = false;
+            for c in e.chars() {
+                let num = c.is_ascii_digit() || (in_num && (c == '.' || c == 'e'));
+                if num && !in_num {
+                    key.push('#');
+                } else if !num {
+                    key.push(c);
+                }
+                in_num = num;
+                if key.chars().count() >= 90 {
+                    break;
+                }
+            }
             *s.failures.entry(key).or_default() += 1;
         }
         if let Some(id) = &l.identified {

@@ -79,6 +79,8 @@ pub struct TuneConfig {
     pub skip_verification: bool,
     /// Skip the closed-loop margin check after the verification doublet.
     pub skip_margin_check: bool,
+    /// Measure the plant at a few frequencies around f180 after the probe (resonances).
+    pub resonance_scan: bool,
     /// Derivative filter factor for PID designs.
     pub pid_n: f64,
     /// Sanity bounds at rest.
@@ -130,10 +132,11 @@ impl Default for TuneConfig {
             // the excitation (measured: 1.1° of 5° at 0.2); the band edge is 3.3σ.
             angle_rms_fraction: 0.3,
             verify_step_rad_s: 0.1,
-            verify_hold_s: 0.3,
+            verify_hold_s: 0.25,
             verify: VerifyCriteria::default(),
             skip_verification: false,
             skip_margin_check: false,
+            resonance_scan: true,
             pid_n: PidGains::DEFAULT_N,
             max_gyro_offset_rad_s: 0.05,
             max_noise_std_rad_s: 0.02,
@@ -209,8 +212,9 @@ const SINE_US_CAP_VOLTS: f64 = 6.0;
 const BETA_MAX_FRACTION_OF_W180: f64 = 0.1;
 /// RLS and probe α within this fraction of each other: the design takes the RLS α.
 const ALPHA_AGREE_FRACTION: f64 = 0.10;
-/// Measured points whose loop phase lies within this of −180° count for the measured GM.
-const PREFLIGHT_PHASE_WINDOW_DEG: f64 = 30.0;
+/// A single measured point whose loop phase lies within this of −180° counts for the
+/// measured GM as it is (a relay level: −180° of the plant plus the PI's few degrees).
+const PREFLIGHT_PHASE_WINDOW_DEG: f64 = 10.0;
 /// A design whose measured gain margin is below this is not run as designed.
 const PREFLIGHT_MIN_GM_DB: f64 = 4.0;
 /// The measured gain margin a detuned design is brought to.
@@ -230,10 +234,28 @@ enum Phase {
     Rest,
     Relay,
     Probe,
+    Scan,
     Rls,
     Verify,
     Done,
 }
+
+/// The resonance scan after the delay probe: the plant measured at a few frequencies around
+/// f180 under the probe's P hold (FRA, thesis §4.1), so the pre-flight check sees a
+/// resonance the relay and the probe miss.
+#[derive(Debug, Clone)]
+struct ScanState {
+    fra: Fra,
+    gain_v_per_rad_s: f64,
+    u_limit_volts: f64,
+    last_u: f64,
+    /// The relay result as the probe refined it, for the RLS that follows.
+    relay: RelayResult,
+}
+
+/// Where the scan measures, as multiples of the probe's f180 (a two-mass resonance at
+/// 30–60 Hz lies among them or next to one; §2.8).
+const SCAN_F180_MULTIPLES: [f64; 3] = [0.7, 1.25, 1.6];
 
 /// The verification doublet and its prediction.
 #[derive(Debug, Clone)]
@@ -276,6 +298,9 @@ pub struct AxisTuning {
     relay_result: Option<RelayResult>,
     probe: Option<DelayProbe>,
     probe_result: Option<ProbeResult>,
+    scan: Option<ScanState>,
+    /// The resonance scan's measured plant points (coherent ones only).
+    scan_points: Vec<FraPoint>,
     rls: Option<RlsExperiment>,
     rls_result: Option<RlsResult>,
     identified: Identified,
@@ -337,6 +362,8 @@ impl AxisTuning {
             relay_result: None,
             probe: None,
             probe_result: None,
+            scan: None,
+            scan_points: Vec::new(),
             rls: None,
             rls_result: None,
             identified: Identified::default(),
@@ -536,7 +563,69 @@ impl AxisTuning {
                 .warnings
                 .push("the delay probe gave no usable phase; using the relay's delay".to_string()),
         }
-        self.start_rls(&relay)?;
+        self.start_scan_or_rls(relay)?;
+        Ok(Control::Command { u_volts: 0.0 })
+    }
+
+    fn start_scan_or_rls(&mut self, relay: RelayResult) -> Result<(), TuneError> {
+        let Some(probe) = self.probe_result.filter(|_| self.cfg.resonance_scan) else {
+            return self.start_rls(&relay);
+        };
+        let f180 = probe.w_rad_s / (2.0 * std::f64::consts::PI);
+        let freqs: Vec<f64> = SCAN_F180_MULTIPLES
+            .iter()
+            .map(|m| m * f180)
+            .filter(|f| *f < 0.45 * hal::FS_HZ)
+            .collect();
+        let us = relay.us_volts.min(10.0);
+        let cfg = FraConfig {
+            amplitude_volts: probe.amplitude_volts,
+            settle_periods: 2.0,
+            settle_min_s: 0.03,
+            measure_periods: 3,
+            measure_min_s: 0.05,
+            ..FraConfig::default()
+        };
+        match Fra::with_frequencies(cfg, &freqs) {
+            Ok(fra) => {
+                self.scan = Some(ScanState {
+                    fra,
+                    gain_v_per_rad_s: 0.25 / relay.k180,
+                    u_limit_volts: us,
+                    last_u: 0.0,
+                    relay,
+                });
+                self.enter(Phase::Scan);
+                Ok(())
+            }
+            Err(_) => self.start_rls(&relay),
+        }
+    }
+
+    fn step_scan(&mut self, tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+        let y = self.fused(s);
+        let sc = self
+            .scan
+            .as_mut()
+            .ok_or(TuneError::Internal("scan missing"))?;
+        let inj = sc.fra.handle_sample(tick, y, sc.last_u);
+        let u = (-sc.gain_v_per_rad_s * y + inj).clamp(-sc.u_limit_volts, sc.u_limit_volts);
+        sc.last_u = u;
+        if !sc.fra.is_done() {
+            return Ok(Control::Command { u_volts: u });
+        }
+        let sc = self
+            .scan
+            .take()
+            .ok_or(TuneError::Internal("scan missing"))?;
+        self.scan_points = sc
+            .fra
+            .results()
+            .iter()
+            .filter(|p| p.coherence >= CHECK_MIN_COHERENCE)
+            .copied()
+            .collect();
+        self.start_rls(&sc.relay)?;
         Ok(Control::Command { u_volts: 0.0 })
     }
 
@@ -784,6 +873,14 @@ impl AxisTuning {
             }
             pts.push((p.w_rad_s / TAU, c.norm() * p.gain, ph.to_degrees()));
         }
+        for p in &self.scan_points {
+            let l = analysis::controller_response(gains, form, TAU * p.freq_hz) * p.response();
+            let mut ph = l.arg();
+            while ph > 0.0 {
+                ph -= 2.0 * PI;
+            }
+            pts.push((p.freq_hz, l.norm(), ph.to_degrees()));
+        }
         pts
     }
 
@@ -807,6 +904,9 @@ impl AxisTuning {
         if let Some(p) = self.probe_result {
             note(p.w_rad_s, p.gain);
         }
+        for p in &self.scan_points {
+            note(TAU * p.freq_hz, p.response().norm());
+        }
         worst
     }
 
@@ -825,14 +925,7 @@ impl AxisTuning {
         props: LoopProps,
         form: ControllerForm,
     ) -> Result<(PidGains, LoopProps), TuneError> {
-        let gm_of = |pts: &[(f64, f64, f64)]| {
-            pts.iter()
-                .filter(|(_, l, ph)| {
-                    l.is_finite() && *l > 0.0 && (ph + 180.0).abs() <= PREFLIGHT_PHASE_WINDOW_DEG
-                })
-                .map(|&(f, l, _)| (f, -20.0 * l.log10()))
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-        };
+        let gm_of = |pts: &[(f64, f64, f64)]| measured_gm(pts);
         let pts = self.measured_loop_points(&gains, form);
         // Where no measured point lies near −180° of the loop, the model's GM stands, scaled
         // by how much stronger the plant measured than the model at any measured point.
@@ -1049,9 +1142,11 @@ impl AxisTuning {
             let us = self.identified.us_volts.min(SINE_US_CAP_VOLTS);
             let cfg = FraConfig {
                 amplitude_volts: CHECK_AMPLITUDE_FRACTION * us,
-                settle_periods: 2.0,
-                settle_min_s: 0.03,
-                measure_periods: 3,
+                // The closed loop settles within ≈ 1/(ζ·ωc) ≈ 30 ms; a whole number of
+                // periods ≥ 0.12 s averages the gyro noise (≥ 5 periods at the GM point).
+                settle_periods: 1.0,
+                settle_min_s: 0.04,
+                measure_periods: 2,
                 measure_min_s: 0.12,
                 ..FraConfig::default()
             };
@@ -1178,6 +1273,7 @@ impl Experiment for AxisTuning {
             Phase::Rest => self.step_rest(sample),
             Phase::Relay => self.step_relay(tick, sample),
             Phase::Probe => self.step_probe(tick, sample),
+            Phase::Scan => self.step_scan(tick, sample),
             Phase::Rls => self.step_rls(tick, sample),
             Phase::Verify => self.step_verify(tick, sample),
             Phase::Done => Ok(Control::Done),
@@ -1209,11 +1305,45 @@ impl Experiment for AxisTuning {
             Phase::Rest => "rest",
             Phase::Relay => "relay",
             Phase::Probe => "probe",
+            Phase::Scan => "scan",
             Phase::Rls => "rls",
             Phase::Verify => "verify",
             Phase::Done => "done",
         }
     }
+}
+
+/// The gain margin read off measured loop points `(f Hz, |L|, arg L °)`: at every −180°
+/// crossing between two points adjacent in frequency (log|L| interpolated in phase), and at
+/// every single point within [`PREFLIGHT_PHASE_WINDOW_DEG`] of −180° (a relay level sits
+/// there by construction); the smallest, with its frequency.
+fn measured_gm(pts: &[(f64, f64, f64)]) -> Option<(f64, f64)> {
+    let mut p: Vec<(f64, f64, f64)> = pts
+        .iter()
+        .copied()
+        .filter(|(f, l, ph)| f.is_finite() && l.is_finite() && *l > 0.0 && ph.is_finite())
+        .collect();
+    p.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut best: Option<(f64, f64)> = None;
+    let mut note = |f: f64, gm: f64| {
+        if best.is_none_or(|b| gm < b.1) {
+            best = Some((f, gm));
+        }
+    };
+    for &(f, l, ph) in &p {
+        if (ph + 180.0).abs() <= PREFLIGHT_PHASE_WINDOW_DEG {
+            note(f, -20.0 * l.log10());
+        }
+    }
+    for w in p.windows(2) {
+        let ((f1, l1, p1), (f2, l2, p2)) = (w[0], w[1]);
+        if p1 > -180.0 && p2 <= -180.0 && p1 - p2 < 180.0 {
+            let t = (p1 + 180.0) / (p1 - p2);
+            let ldb = 20.0 * l1.log10() + t * 20.0 * (l2 / l1).log10();
+            note(f1 + t * (f2 - f1), -ldb);
+        }
+    }
+    best
 }
 
 /// Amplitude of the closed-loop check's sine, as a fraction of min(us, 6 V).
