@@ -24,6 +24,7 @@ pub mod frame;
 pub mod io;
 pub mod types;
 
+pub mod fault;
 pub mod gateway;
 pub mod iface;
 pub mod loopback;

@@ -12,8 +12,10 @@ use hal::{Axis, AxisSample, ErrorKind, Hal, HalError, PhaseRefs, TS_S};
 
 use crate::commutation::Commutation;
 use crate::experiment::{Control, Experiment, TuneError};
+use crate::guard::{GuardConfig, SensorCheck, SensorFault, SensorGuard};
 use crate::outcome::AxisOutcome;
 use crate::procedure::{AxisTuning, TuneConfig};
+use crate::startup::{ProbeConfig, StartupProbe};
 
 /// Elevation soft limits: a band around the start angle, never within a margin of the
 /// mechanical end stops (+85° / −35°, MODEL.md §1).
@@ -86,6 +88,16 @@ pub struct DriverConfig {
     /// Longest brake, s; it ends earlier once |rate| < `brake_rest_rad_s` for 8 ticks.
     pub brake_max_s: f64,
     pub brake_rest_rad_s: f64,
+    /// The brake gives up (zero) once the resolver angle is this far beyond the band, deg.
+    pub brake_band_overrun_deg: f64,
+    /// Sensor cross-checks (gyro vs resolver, fine vs coarse, torque vs motion).
+    pub guard: GuardConfig,
+    /// This many stale or backwards ticks in a row is an I/O node restart (or a counter
+    /// jump): abort. Fewer are a duplicate or an out-of-order frame and are skipped.
+    pub max_stale_ticks: u32,
+    /// Start-up probe of the commutation before a tune (`None`: skipped), per axis
+    /// (index 0 azimuth, 1 elevation).
+    pub probe: Option<[ProbeConfig; 2]>,
 }
 
 impl Default for DriverConfig {
@@ -100,6 +112,13 @@ impl Default for DriverConfig {
             brake_gain_v_per_rad_s: 10.0,
             brake_max_s: 0.5,
             brake_rest_rad_s: 0.01,
+            brake_band_overrun_deg: 1.0,
+            guard: GuardConfig::default(),
+            max_stale_ticks: 3,
+            probe: Some([
+                ProbeConfig::for_axis(Axis::Az),
+                ProbeConfig::for_axis(Axis::El),
+            ]),
         }
     }
 }
@@ -131,37 +150,132 @@ pub struct RunStats {
     pub brake_ticks: u32,
 }
 
-/// The rate for the brake: the fine channel while it is in range, else the coarse one.
-fn brake_rate(s: &AxisSample) -> f64 {
-    if s.gyro_fine_rad_s.abs() < 0.6 {
-        s.gyro_fine_rad_s
-    } else {
-        s.gyro_coarse_rad_s
+/// The other axis (held at zero while one is under test).
+fn other_axis(axis: Axis) -> Axis {
+    match axis {
+        Axis::Az => Axis::El,
+        Axis::El => Axis::Az,
     }
 }
 
-/// Rate-hold brake: u = −K·ω (clamped by the gateway to ±10 V; the PWM limits the rest)
-/// until the axis is at rest or `brake_max_s` passed. Returns the ticks braked.
+/// The tick bookkeeping of one run: the last tick answered, the newest tick seen (the zero
+/// on exit answers it), and the run of stale ticks.
+#[derive(Debug, Clone, Copy, Default)]
+struct Ticks {
+    last: Option<u16>,
+    newest: Option<u16>,
+    stale_run: u32,
+}
+
+/// What the driver carries through a run besides the experiment.
+#[derive(Debug)]
+struct Run {
+    ticks: Ticks,
+    guard: SensorGuard,
+}
+
+impl Run {
+    fn new(cfg: &DriverConfig) -> Self {
+        Run {
+            ticks: Ticks::default(),
+            guard: SensorGuard::new(cfg.guard),
+        }
+    }
+}
+
+/// Write `u` (commutated) on `axis` and zero on the other one, answering `tick`; the guard
+/// notes the command.
+fn command<H: Hal<Error = HalError>>(
+    hal: &mut H,
+    cfg: &DriverConfig,
+    run: &mut Run,
+    axis: Axis,
+    tick: u16,
+    u_volts: f64,
+    resolver_rad: f64,
+) -> Result<(), TuneError> {
+    hal.write_axis(
+        tick,
+        axis,
+        cfg.commutation.phase_refs(u_volts, resolver_rad),
+    )?;
+    hal.write_axis(tick, other_axis(axis), PhaseRefs::ZERO)?;
+    run.guard.handle_command(u_volts);
+    Ok(())
+}
+
+/// The next tick, checked: finite values and the sensor cross-checks on `axis`.
+fn next_checked<H: Hal<Error = HalError>>(
+    hal: &mut H,
+    cfg: &DriverConfig,
+    run: &mut Run,
+    axis: Axis,
+) -> Result<Option<(hal::TickSample, AxisSample)>, TuneError> {
+    let prev = run.ticks.last;
+    let Some(tick) = next_tick(hal, cfg, &mut run.ticks)? else {
+        return Ok(None);
+    };
+    let s = *tick.axis(axis);
+    if !(s.gyro_fine_rad_s.is_finite()
+        && s.gyro_coarse_rad_s.is_finite()
+        && s.resolver_rad.is_finite())
+    {
+        return Err(TuneError::NonFinite);
+    }
+    let gap = prev.map_or(1, |p| tick.tick.wrapping_sub(p));
+    run.guard
+        .handle_sample(gap, &s)
+        .map_err(TuneError::SensorFault)?;
+    Ok(Some((tick, s)))
+}
+
+/// Rate-hold brake after a soft-limit trip: u = −K·ω (clamped to ±10 V; the PWM limits the
+/// rest) until the axis is at rest or `brake_max_s` passed. It runs only while gyro and
+/// resolver agree (every tick through the sensor guard), and gives up — the caller writes
+/// zero — when the rate is not falling or the resolver angle runs beyond the band.
+/// Returns the ticks braked.
 fn brake<H: Hal<Error = HalError>>(
     hal: &mut H,
     axis: Axis,
     cfg: &DriverConfig,
-    last_tick: &mut Option<u16>,
+    run: &mut Run,
+    band: Option<(f64, f64)>,
 ) -> Result<u32, TuneError> {
-    let other = match axis {
-        Axis::Az => Axis::El,
-        Axis::El => Axis::Az,
-    };
+    /// The rate must have fallen over this many ticks (loop delay + current rise + margin).
+    const FALL_TICKS: usize = 16;
+    /// Below this |rate| "not falling" is noise and overshoot, harmless to coast from.
+    const FALL_FLOOR_RAD_S: f64 = 0.05;
     let max_ticks = (cfg.brake_max_s / TS_S).ceil().max(0.0) as u32;
+    let overrun = cfg.brake_band_overrun_deg.max(0.0).to_radians();
+    let mut history = std::collections::VecDeque::with_capacity(FALL_TICKS + 1);
     let (mut ticks, mut still) = (0u32, 0u32);
     while ticks < max_ticks && still < 8 {
-        let Some(tick) = next_tick(hal, cfg, last_tick)? else {
+        let Some((tick, s)) = next_checked(hal, cfg, run, axis)? else {
             continue;
         };
-        let s = *tick.axis(axis);
-        let rate = brake_rate(&s);
-        if !rate.is_finite() || !s.resolver_rad.is_finite() {
-            return Err(TuneError::NonFinite);
+        let rate = run.guard.rate_rad_s();
+        let angle = signed_angle(s.resolver_rad);
+        if let Some((lo, hi)) = band
+            && (angle < lo - overrun || angle > hi + overrun)
+        {
+            return Err(brake_failed(format!(
+                "angle {:.2}° beyond the band [{:.2}°, {:.2}°] by more than {:.1}°",
+                angle.to_degrees(),
+                lo.to_degrees(),
+                hi.to_degrees(),
+                cfg.brake_band_overrun_deg
+            )));
+        }
+        if history.len() > FALL_TICKS {
+            history.pop_front();
+        }
+        history.push_back(rate.abs());
+        if history.len() > FALL_TICKS && rate.abs() > FALL_FLOOR_RAD_S && rate.abs() >= history[0] {
+            return Err(brake_failed(format!(
+                "|rate| {:.3} rad/s not below {:.3} rad/s of {FALL_TICKS} ticks before",
+                rate.abs(),
+                history[0]
+            )));
         }
         still = if rate.abs() < cfg.brake_rest_rad_s {
             still + 1
@@ -169,16 +283,19 @@ fn brake<H: Hal<Error = HalError>>(
             0
         };
         let u = (-cfg.brake_gain_v_per_rad_s * rate).clamp(-10.0, 10.0);
-        hal.write_axis(
-            tick.tick,
-            axis,
-            cfg.commutation.phase_refs(u, s.resolver_rad),
-        )?;
-        hal.write_axis(tick.tick, other, PhaseRefs::ZERO)?;
+        command(hal, cfg, run, axis, tick.tick, u, s.resolver_rad)?;
         ticks += 1;
     }
     tracing::warn!(ticks, "braked after the soft limit");
     Ok(ticks)
+}
+
+/// The brake's own reason; [`run_experiment`] adds the soft-limit message.
+fn brake_failed(reason: String) -> TuneError {
+    TuneError::BrakeFailed {
+        soft_limit: String::new(),
+        reason,
+    }
 }
 
 /// The resolver angle as a signed angle in (−π, π].
@@ -205,21 +322,35 @@ fn read<H: Hal<Error = HalError>>(
     }
 }
 
-/// The next tick to answer: `None` for a duplicate or stale one (answered already); a gap of
-/// more than `max_tick_gap` missing ticks is an error. Updates `last_tick`.
+/// The next tick to answer: `None` for a duplicate or stale one (answered already, or one
+/// frame out of order); `max_stale_ticks` of those in a row is a restart of the node's
+/// counter (or a jump of more than half its range) and an error, as is a gap of more than
+/// `max_tick_gap` missing ticks. Updates `ticks` (the newest tick seen is what the zero on
+/// exit answers).
 fn next_tick<H: Hal<Error = HalError>>(
     hal: &mut H,
     cfg: &DriverConfig,
-    last_tick: &mut Option<u16>,
+    ticks: &mut Ticks,
 ) -> Result<Option<hal::TickSample>, TuneError> {
     let tick = read(hal, cfg.read_timeout)?;
-    if let Some(last) = *last_tick {
+    if let Some(last) = ticks.last {
         let gap = tick.tick.wrapping_sub(last);
         if gap == 0 || gap > u16::MAX / 2 {
+            ticks.stale_run += 1;
+            if ticks.stale_run >= cfg.max_stale_ticks.max(1) {
+                ticks.newest = Some(tick.tick);
+                return Err(TuneError::TickRestart {
+                    last,
+                    got: tick.tick,
+                    count: ticks.stale_run,
+                });
+            }
             return Ok(None);
         }
+        ticks.stale_run = 0;
         if gap > cfg.max_tick_gap + 1 {
-            *last_tick = Some(tick.tick);
+            ticks.last = Some(tick.tick);
+            ticks.newest = Some(tick.tick);
             return Err(TuneError::TickGap {
                 last,
                 got: tick.tick,
@@ -227,7 +358,8 @@ fn next_tick<H: Hal<Error = HalError>>(
             });
         }
     }
-    *last_tick = Some(tick.tick);
+    ticks.last = Some(tick.tick);
+    ticks.newest = Some(tick.tick);
     Ok(Some(tick))
 }
 
@@ -241,19 +373,30 @@ pub fn run_experiment<H: Hal<Error = HalError>, E: Experiment>(
 ) -> Result<RunStats, TuneError> {
     let started = Instant::now();
     let mut stats = RunStats::default();
-    let mut last_tick = None;
-    let result = run_inner(hal, axis, exp, cfg, on_tick, &mut stats, &mut last_tick);
-    if matches!(result, Err(TuneError::SoftLimit { .. })) {
-        // The guard tripped because the axis is moving towards an end stop: zero current
-        // alone lets it coast (≈2 rad/s² of friction in elevation: from 0.9 rad/s that is
-        // 12°, into the +85° stop). Hold the rate at zero first, for a bounded time.
-        match brake(hal, axis, cfg, &mut last_tick) {
+    let mut run = Run::new(cfg);
+    let mut result = run_inner(hal, axis, exp, cfg, on_tick, &mut stats, &mut run);
+    if let Err(TuneError::SoftLimit { .. }) = &result {
+        // The guard tripped because the axis is moving towards an end stop (on motion both
+        // sensors confirm): zero current alone lets it coast (≈2 rad/s² of friction in
+        // elevation: from 0.9 rad/s that is 12°, into the +85° stop). Hold the rate at zero
+        // first, for a bounded time, while it works.
+        match brake(hal, axis, cfg, &mut run, stats.band_rad) {
             Ok(ticks) => stats.brake_ticks = ticks,
-            Err(e) => tracing::warn!(error = %e, "brake after the soft limit failed"),
+            Err(e) => {
+                tracing::warn!(error = %e, "brake after the soft limit failed");
+                let soft = result.as_ref().err().map(ToString::to_string);
+                result = Err(match e {
+                    TuneError::BrakeFailed { reason, .. } => TuneError::BrakeFailed {
+                        soft_limit: soft.unwrap_or_default(),
+                        reason,
+                    },
+                    other => other,
+                });
+            }
         }
     }
-    // Every exit path: zero references, enable cleared, both axes.
-    if let Some(t) = last_tick {
+    // Every exit path: zero references, enable cleared, both axes, answering the newest tick.
+    if let Some(t) = run.ticks.newest {
         if let Err(e) = hal.write_zero(t) {
             tracing::warn!(error = %e, "could not write zero references on exit");
         }
@@ -269,12 +412,8 @@ fn run_inner<H: Hal<Error = HalError>, E: Experiment>(
     cfg: &DriverConfig,
     on_tick: &mut dyn FnMut(&TickInfo<'_>),
     stats: &mut RunStats,
-    last_tick: &mut Option<u16>,
+    run: &mut Run,
 ) -> Result<(), TuneError> {
-    let other = match axis {
-        Axis::Az => Axis::El,
-        Axis::El => Axis::Az,
-    };
     let mut start_angle = None;
     let mut band = None;
     let mut reduced_in_approach = false;
@@ -282,16 +421,9 @@ fn run_inner<H: Hal<Error = HalError>, E: Experiment>(
         if cfg.stop.load(Ordering::Relaxed) {
             return Err(TuneError::Interrupted);
         }
-        let Some(tick) = next_tick(hal, cfg, last_tick)? else {
+        let Some((tick, s)) = next_checked(hal, cfg, run, axis)? else {
             continue;
         };
-        let s = *tick.axis(axis);
-        if !(s.gyro_fine_rad_s.is_finite()
-            && s.gyro_coarse_rad_s.is_finite()
-            && s.resolver_rad.is_finite())
-        {
-            return Err(TuneError::NonFinite);
-        }
         let angle = signed_angle(s.resolver_rad);
         let start = *start_angle.get_or_insert(angle);
         if axis == Axis::El {
@@ -304,19 +436,38 @@ fn run_inner<H: Hal<Error = HalError>, E: Experiment>(
                     b
                 }
             };
-            // Where the axis would stop if the brake started now (outward motion only).
-            let rate = brake_rate(&s);
+            // Where the axis would stop if the brake started now, on the gyro's rate and
+            // on the resolver's: the outermost counts (a dead gyro does not hide motion).
             let decel = cfg.soft_limits.brake_decel_rad_s2.max(1e-3);
-            let stop = angle + rate * rate.abs() / (2.0 * decel);
-            if angle < lo || angle > hi || stop < lo || stop > hi {
+            let stop_at = |rate: f64| angle + rate * rate.abs() / (2.0 * decel);
+            let gyro = run.guard.rate_rad_s();
+            let stops = [
+                stop_at(gyro),
+                stop_at(run.guard.resolver_rate_rad_s().unwrap_or(gyro)),
+            ];
+            let out = |x: f64| x < lo || x > hi;
+            if out(angle) || stops.iter().any(|&x| out(x)) {
+                let stop = if stops[0] < lo || stops[0] > hi {
+                    stops[0]
+                } else {
+                    stops[1]
+                };
+                if !run.guard.motion_confirmed() {
+                    // The sensors disagree on the motion the trip is about: braking on
+                    // either could drive the axis; zero current and say which.
+                    return Err(TuneError::SensorFault(SensorFault {
+                        check: SensorCheck::GyroVsResolver,
+                        a_name: "gyro rad/s (window)",
+                        a: run.guard.window_gyro_rate_rad_s().unwrap_or(gyro),
+                        b_name: "resolver dφ/dt rad/s",
+                        b: run.guard.resolver_rate_rad_s().unwrap_or(f64::NAN),
+                        tol: cfg.guard.gyro_resolver_tol_rad_s,
+                        ticks: 1,
+                    }));
+                }
                 // Answer the trip tick with the first brake command (lockstep waits for it).
-                let u = (-cfg.brake_gain_v_per_rad_s * brake_rate(&s)).clamp(-10.0, 10.0);
-                hal.write_axis(
-                    tick.tick,
-                    axis,
-                    cfg.commutation.phase_refs(u, s.resolver_rad),
-                )?;
-                hal.write_axis(tick.tick, other, PhaseRefs::ZERO)?;
+                let u = (-cfg.brake_gain_v_per_rad_s * gyro).clamp(-10.0, 10.0);
+                command(hal, cfg, run, axis, tick.tick, u, s.resolver_rad)?;
                 return Err(TuneError::SoftLimit {
                     angle_deg: angle.to_degrees(),
                     stop_deg: stop.to_degrees(),
@@ -363,9 +514,7 @@ fn run_inner<H: Hal<Error = HalError>, E: Experiment>(
             sample: &s,
             u_volts: u,
         });
-        let refs = cfg.commutation.phase_refs(u, s.resolver_rad);
-        hal.write_axis(tick.tick, axis, refs)?;
-        hal.write_axis(tick.tick, other, PhaseRefs::ZERO)?;
+        command(hal, cfg, run, axis, tick.tick, u, s.resolver_rad)?;
         if stats.plant_time_s > cfg.max_plant_time_s {
             return Err(TuneError::TimeBudget(cfg.max_plant_time_s));
         }
@@ -403,7 +552,35 @@ pub fn tune_axis<H: Hal<Error = HalError>>(
             };
         }
     };
-    let result = run_experiment(hal, axis, &mut proc, cfg, on_tick);
+    // Before any relay: does +u push the axis in + on both sensors?
+    let mut probe_stats = RunStats::default();
+    if let Some(probes) = cfg.probe {
+        let probe = StartupProbe::new(probes[axis.index()])
+            .and_then(|mut p| run_experiment(hal, axis, &mut p, cfg, on_tick).map(|st| (st, p)));
+        match probe {
+            Ok((st, p)) => {
+                tracing::info!(
+                    axis = %axis,
+                    rate_rad_s = p.response.rate_rad_s,
+                    angle_rad = p.response.angle_rad,
+                    "start-up probe: torque sign confirmed"
+                );
+                probe_stats = st;
+            }
+            Err(e) => {
+                return AxisRun {
+                    result: Err(e),
+                    outcome: None,
+                };
+            }
+        }
+    }
+    let result = run_experiment(hal, axis, &mut proc, cfg, on_tick).map(|mut st| {
+        st.ticks += probe_stats.ticks;
+        st.plant_time_s += probe_stats.plant_time_s;
+        st.max_excursion_rad = st.max_excursion_rad.max(probe_stats.max_excursion_rad);
+        st
+    });
     let mut outcome = proc.take_outcome();
     if let Some(o) = outcome.as_mut() {
         o.wall_time_s = started.elapsed().as_secs_f64();

@@ -55,6 +55,17 @@ pub enum TuneError {
     SensorLoss(std::time::Duration, std::time::Duration),
     #[error("ticks missing: tick {got} after {last} (more than {max} ticks lost)")]
     TickGap { last: u16, got: u16, max: u16 },
+    #[error(
+        "tick counter went backwards: tick {got} after {last}, {count} ticks in a row \
+         (I/O node restarted or its counter jumped); zero current"
+    )]
+    TickRestart { last: u16, got: u16, count: u32 },
+    #[error("sensor fault, {0}; zero current")]
+    SensorFault(crate::guard::SensorFault),
+    #[error("start-up probe: {0}; nothing tuned, zero current")]
+    StartupProbe(crate::startup::ProbeFault),
+    #[error("{soft_limit}; the brake gave up ({reason}), zero current")]
+    BrakeFailed { soft_limit: String, reason: String },
     #[error("non-finite sensor value on the axis under test")]
     NonFinite,
     #[error(

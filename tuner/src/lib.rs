@@ -20,11 +20,13 @@ pub mod experiment;
 pub mod experiments;
 pub mod fra;
 pub mod fusion;
+pub mod guard;
 pub mod model;
 pub mod outcome;
 pub mod pid;
 pub mod procedure;
 pub mod relay;
 pub mod rls;
+pub mod startup;
 #[doc(hidden)]
 pub mod testplant;

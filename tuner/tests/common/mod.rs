@@ -5,6 +5,8 @@
 
 #![allow(dead_code)] // each test binary uses a different part of the harness
 
+pub mod truth;
+
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 

@@ -1,0 +1,434 @@
+//! Sensor cross-checks that do not trust one sensor: the gyro against the resolver's
+//! derivative, the fine gyro channel against the coarse one, and both against the commanded
+//! torque. Sans-IO: the driver feeds one sample per accepted tick and every command it
+//! writes; a disagreement beyond noise comes back as a [`SensorFault`] naming the check.
+//!
+//! ```text
+//!   sample ─▶ fine vs coarse (|fine| < 0.6 rad/s: equal; else coarse beyond fine's range)
+//!          ─▶ window of W ticks: mean gyro (trapezoid) vs Δφ/Δt of the resolver
+//!          ─▶ commands of W ticks, one loop delay earlier: sustained |u| ≥ u_check one way
+//!             while the gyro rate changes the other way
+//! ```
+//!
+//! Noise budget (docs/MODEL.md §5): the resolver's white noise (variance 2.9e-9 rad²) plus its
+//! 16-bit-per-revolution quantisation (LSB 9.6e-5 rad, variance LSB²/12) give
+//! σ(φ) ≈ 6.1e-5 rad, so Δφ over the 32-tick window (62.5 ms) has σ ≈ 8.6e-5 rad, i.e.
+//! 1.4e-3 rad/s of derivative; the gyro's white noise averages down below that. The default
+//! tolerance of 0.05 rad/s is ≈ 35σ. Ship motion is seen by the gyro only (§2.7): on a
+//! moving deck set [`GuardConfig::ship_rate_allowance_rad_s`] to the largest deck rate.
+
+use std::collections::VecDeque;
+
+use hal::{AxisSample, TS_S};
+
+/// Which cross-check found the disagreement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum SensorCheck {
+    /// The gyro's rate disagrees with the resolver's derivative.
+    GyroVsResolver,
+    /// The fine gyro channel disagrees with the coarse one.
+    FineVsCoarse,
+    /// Sustained large torque one way while the axis accelerates the other way (commutation
+    /// sign or offset wrong, or a gyro channel lying in a way both channels share).
+    TorqueVsMotion,
+}
+
+impl std::fmt::Display for SensorCheck {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            SensorCheck::GyroVsResolver => "gyro vs resolver derivative",
+            SensorCheck::FineVsCoarse => "gyro fine vs coarse channel",
+            SensorCheck::TorqueVsMotion => "commanded torque vs measured acceleration",
+        })
+    }
+}
+
+/// A disagreement between sensors beyond their noise.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error(
+    "{check}: {a_name} {a:.4} vs {b_name} {b:.4} (tolerance {tol:.4}) for {ticks} ticks; \
+     check the sensor wiring, the gyro and the commutation settings"
+)]
+pub struct SensorFault {
+    pub check: SensorCheck,
+    pub a_name: &'static str,
+    pub a: f64,
+    pub b_name: &'static str,
+    pub b: f64,
+    pub tol: f64,
+    pub ticks: u32,
+}
+
+/// Tolerances of the cross-checks.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GuardConfig {
+    /// Window of the gyro/resolver comparison, ticks (32 = 62.5 ms).
+    pub window_ticks: u32,
+    /// |mean gyro − Δφ/Δt| allowed, rad/s, plus `relative` of the rate.
+    pub gyro_resolver_tol_rad_s: f64,
+    pub gyro_resolver_relative: f64,
+    /// Largest deck rate about this axis, rad/s (the gyro sees it, the resolver does not).
+    pub ship_rate_allowance_rad_s: f64,
+    /// |fine − coarse| allowed while the fine channel is in range, rad/s.
+    pub fine_coarse_tol_rad_s: f64,
+    /// The fine channel is trusted below this |rate| (its range is ±0.65 rad/s).
+    pub fine_range_rad_s: f64,
+    /// A disagreement must last this many consecutive ticks (a single corrupted sample is
+    /// not a sensor fault).
+    pub persist_ticks: u32,
+    /// Torque check: |u| at least this for the whole window, V (above the azimuth break-away
+    /// near 5 V, MODEL.md §2.5, so friction cannot explain an opposite acceleration).
+    pub torque_check_volts: f64,
+    /// ... and the rate changing against u faster than this, rad/s².
+    pub torque_accel_tol_rad_s2: f64,
+    /// Window of the torque check, ticks.
+    pub torque_window_ticks: u32,
+    /// Ticks from a command to its effect on the rate (loop delay 2.5 ticks, rounded up).
+    pub delay_ticks: u32,
+}
+
+impl Default for GuardConfig {
+    fn default() -> Self {
+        GuardConfig {
+            window_ticks: 32,
+            gyro_resolver_tol_rad_s: 0.05,
+            gyro_resolver_relative: 0.1,
+            ship_rate_allowance_rad_s: 0.0,
+            fine_coarse_tol_rad_s: 0.03,
+            fine_range_rad_s: 0.6,
+            persist_ticks: 4,
+            torque_check_volts: 6.0,
+            torque_accel_tol_rad_s2: 1.0,
+            torque_window_ticks: 16,
+            delay_ticks: 3,
+        }
+    }
+}
+
+/// The gyro rate to use: the fine channel while it is in range, else the coarse one.
+pub fn gyro_rate(s: &AxisSample, fine_range_rad_s: f64) -> f64 {
+    if s.gyro_fine_rad_s.abs() < fine_range_rad_s {
+        s.gyro_fine_rad_s
+    } else {
+        s.gyro_coarse_rad_s
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Entry {
+    tick: u64,
+    phi_rad: f64,
+    rate_rad_s: f64,
+}
+
+/// The cross-checks of one axis. Feed every accepted tick with [`SensorGuard::handle_sample`]
+/// and every command written with [`SensorGuard::handle_command`].
+#[derive(Debug, Clone)]
+pub struct SensorGuard {
+    cfg: GuardConfig,
+    /// Unwrapped tick count of the last sample.
+    tick: u64,
+    window: VecDeque<Entry>,
+    commands: VecDeque<(u64, f64)>,
+    fine_coarse_count: u32,
+    gyro_resolver_count: u32,
+    torque_count: u32,
+    last_rate: f64,
+    resolver_rate: Option<f64>,
+    window_gyro_rate: Option<f64>,
+}
+
+impl SensorGuard {
+    pub fn new(cfg: GuardConfig) -> Self {
+        let w = cfg.window_ticks.max(2) as usize + 1;
+        let c = (cfg.torque_window_ticks + cfg.delay_ticks).max(2) as usize + 2;
+        SensorGuard {
+            cfg,
+            tick: 0,
+            window: VecDeque::with_capacity(w),
+            commands: VecDeque::with_capacity(c),
+            fine_coarse_count: 0,
+            gyro_resolver_count: 0,
+            torque_count: 0,
+            last_rate: 0.0,
+            resolver_rate: None,
+            window_gyro_rate: None,
+        }
+    }
+
+    pub fn config(&self) -> &GuardConfig {
+        &self.cfg
+    }
+
+    /// The resolver's derivative over the window, rad/s (None until the window is full).
+    pub fn resolver_rate_rad_s(&self) -> Option<f64> {
+        self.resolver_rate
+    }
+
+    /// The gyro rate averaged over the same window, rad/s.
+    pub fn window_gyro_rate_rad_s(&self) -> Option<f64> {
+        self.window_gyro_rate
+    }
+
+    /// The gyro rate of the last sample (fine in range, else coarse).
+    pub fn rate_rad_s(&self) -> f64 {
+        self.last_rate
+    }
+
+    /// Whether gyro and resolver agree now (window full and within tolerance).
+    pub fn motion_confirmed(&self) -> bool {
+        match (self.resolver_rate, self.window_gyro_rate) {
+            (Some(r), Some(g)) => (g - r).abs() <= self.gyro_resolver_tol(g, r),
+            _ => false,
+        }
+    }
+
+    fn gyro_resolver_tol(&self, g: f64, r: f64) -> f64 {
+        self.cfg.gyro_resolver_tol_rad_s
+            + self.cfg.gyro_resolver_relative * g.abs().max(r.abs())
+            + self.cfg.ship_rate_allowance_rad_s
+    }
+
+    /// Feed the sample of a tick `gap` ticks after the previous one (1 = none missing).
+    pub fn handle_sample(&mut self, gap: u16, s: &AxisSample) -> Result<(), SensorFault> {
+        self.tick += u64::from(gap.max(1));
+        let range = self.cfg.fine_range_rad_s;
+        let rate = gyro_rate(s, range);
+        self.last_rate = rate;
+
+        // Fine against coarse.
+        let tol = self.cfg.fine_coarse_tol_rad_s;
+        let (f, c) = (s.gyro_fine_rad_s, s.gyro_coarse_rad_s);
+        let bad = if f.abs() < range {
+            (f - c).abs() > tol
+        } else {
+            // Fine at (or near) its full scale: coarse must be beyond its range, same sign.
+            c.abs() < range - tol || c.signum() != f.signum()
+        };
+        self.fine_coarse_count = if bad { self.fine_coarse_count + 1 } else { 0 };
+        if self.fine_coarse_count >= self.cfg.persist_ticks {
+            return Err(SensorFault {
+                check: SensorCheck::FineVsCoarse,
+                a_name: "fine rad/s",
+                a: f,
+                b_name: "coarse rad/s",
+                b: c,
+                tol,
+                ticks: self.fine_coarse_count,
+            });
+        }
+
+        // Gyro against the resolver's derivative.
+        let phi = match self.window.back() {
+            Some(prev) => {
+                let d = (s.resolver_rad - prev.phi_rad).rem_euclid(std::f64::consts::TAU);
+                let d = if d > std::f64::consts::PI {
+                    d - std::f64::consts::TAU
+                } else {
+                    d
+                };
+                prev.phi_rad + d
+            }
+            None => s.resolver_rad,
+        };
+        if self.window.len() > self.cfg.window_ticks.max(2) as usize {
+            self.window.pop_front();
+        }
+        self.window.push_back(Entry {
+            tick: self.tick,
+            phi_rad: phi,
+            rate_rad_s: rate,
+        });
+        if self.window.len() > self.cfg.window_ticks.max(2) as usize {
+            let (first, last) = (self.window[0], self.window[self.window.len() - 1]);
+            let t = (last.tick - first.tick) as f64 * TS_S;
+            let integral: f64 = self
+                .window
+                .iter()
+                .zip(self.window.iter().skip(1))
+                .map(|(a, b)| 0.5 * (a.rate_rad_s + b.rate_rad_s) * (b.tick - a.tick) as f64)
+                .sum::<f64>()
+                * TS_S;
+            let g = integral / t;
+            let r = (last.phi_rad - first.phi_rad) / t;
+            self.resolver_rate = Some(r);
+            self.window_gyro_rate = Some(g);
+            let tol = self.gyro_resolver_tol(g, r);
+            self.gyro_resolver_count = if (g - r).abs() > tol {
+                self.gyro_resolver_count + 1
+            } else {
+                0
+            };
+            if self.gyro_resolver_count >= self.cfg.persist_ticks {
+                return Err(SensorFault {
+                    check: SensorCheck::GyroVsResolver,
+                    a_name: "gyro rad/s",
+                    a: g,
+                    b_name: "resolver dφ/dt rad/s",
+                    b: r,
+                    tol,
+                    ticks: self.gyro_resolver_count,
+                });
+            }
+        }
+
+        // Torque against motion: the commands that act on [tick − W, tick].
+        self.torque_check()
+    }
+
+    fn torque_check(&mut self) -> Result<(), SensorFault> {
+        let w = u64::from(self.cfg.torque_window_ticks.max(2));
+        let d = u64::from(self.cfg.delay_ticks);
+        let n = self.tick;
+        if n < w + d {
+            return Ok(());
+        }
+        let (from, to) = (n - w - d, n - d);
+        let mut count = 0u64;
+        let (mut min_abs, mut sign, mut sum) = (f64::INFINITY, 0.0f64, 0.0);
+        for &(t, u) in &self.commands {
+            if t >= from && t < to {
+                if sign == 0.0 {
+                    sign = u.signum();
+                }
+                if u.signum() != sign {
+                    min_abs = 0.0;
+                }
+                min_abs = min_abs.min(u.abs());
+                sum += u;
+                count += 1;
+            }
+        }
+        let since = self.window.iter().rev().find(|e| e.tick <= n - w);
+        let bad = match since {
+            Some(e) if count >= w - 1 && min_abs >= self.cfg.torque_check_volts => {
+                let accel = (self.last_rate - e.rate_rad_s) / ((n - e.tick) as f64 * TS_S);
+                sign * accel < -self.cfg.torque_accel_tol_rad_s2
+            }
+            _ => false,
+        };
+        self.torque_count = if bad { self.torque_count + 1 } else { 0 };
+        if self.torque_count >= self.cfg.persist_ticks {
+            return Err(SensorFault {
+                check: SensorCheck::TorqueVsMotion,
+                a_name: "mean u V",
+                a: sum / count.max(1) as f64,
+                b_name: "gyro rate change rad/s",
+                b: since.map_or(0.0, |e| self.last_rate - e.rate_rad_s),
+                tol: self.cfg.torque_accel_tol_rad_s2,
+                ticks: self.torque_count,
+            });
+        }
+        Ok(())
+    }
+
+    /// Note the control signal written for the last sample's tick, V (before commutation).
+    pub fn handle_command(&mut self, u_volts: f64) {
+        let keep = (self.cfg.torque_window_ticks + self.cfg.delay_ticks).max(2) as usize + 1;
+        if self.commands.len() >= keep {
+            self.commands.pop_front();
+        }
+        self.commands.push_back((self.tick, u_volts));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(rate: f64, phi: f64) -> AxisSample {
+        AxisSample {
+            gyro_fine_rad_s: rate.clamp(-0.65, 0.65),
+            gyro_coarse_rad_s: rate.clamp(-2.6, 2.6),
+            resolver_rad: phi.rem_euclid(std::f64::consts::TAU),
+        }
+    }
+
+    /// A consistent ramp (constant acceleration, u along it) never trips, across the 2π wrap.
+    #[test]
+    fn consistent_motion_passes() {
+        let mut g = SensorGuard::new(GuardConfig::default());
+        let (mut phi, mut w) = (6.2, -1.0);
+        for _ in 0..2000 {
+            w += 2.0 * TS_S;
+            phi += w * TS_S;
+            g.handle_sample(1, &sample(w, phi)).expect("consistent");
+            g.handle_command(8.0);
+        }
+        assert!(g.motion_confirmed());
+    }
+
+    /// Gyro stuck at full scale with the resolver at rest trips the fine/coarse or the
+    /// gyro/resolver check within the window plus the persistence.
+    #[test]
+    fn stuck_gyro_trips() {
+        let mut g = SensorGuard::new(GuardConfig::default());
+        let s = AxisSample {
+            gyro_fine_rad_s: 0.65,
+            gyro_coarse_rad_s: 2.6,
+            resolver_rad: 0.3,
+        };
+        let n = (0..100).find(|_| g.handle_sample(1, &s).is_err());
+        assert!(n.is_some_and(|n| n <= 32 + 4), "{n:?}");
+        // Fine stuck at full scale, coarse at rest: the fine/coarse check, in 4 ticks.
+        let mut g = SensorGuard::new(GuardConfig::default());
+        let s = AxisSample {
+            gyro_fine_rad_s: 0.65,
+            gyro_coarse_rad_s: 0.0,
+            resolver_rad: 0.3,
+        };
+        let e = (0..10)
+            .find_map(|_| g.handle_sample(1, &s).err())
+            .expect("trip");
+        assert_eq!(e.check, SensorCheck::FineVsCoarse);
+        assert_eq!(e.ticks, 4);
+    }
+
+    /// A dead gyro (0) while the resolver moves at 0.1 rad/s: the gyro/resolver check.
+    #[test]
+    fn dead_gyro_trips() {
+        let mut g = SensorGuard::new(GuardConfig::default());
+        let e = (0..200)
+            .find_map(|k| {
+                g.handle_sample(1, &sample(0.0, 0.1 * k as f64 * TS_S))
+                    .err()
+            })
+            .expect("trip");
+        assert_eq!(e.check, SensorCheck::GyroVsResolver);
+        assert!((e.b - 0.1).abs() < 1e-3, "{e}");
+    }
+
+    /// +8 V held while the rate falls at 5 rad/s² (torque reversed): the torque check.
+    #[test]
+    fn reversed_torque_trips() {
+        let mut g = SensorGuard::new(GuardConfig::default());
+        let (mut phi, mut w) = (0.0, 0.0);
+        let e = (0..200)
+            .find_map(|_| {
+                w -= 5.0 * TS_S;
+                phi += w * TS_S;
+                let r = g.handle_sample(1, &sample(w, phi)).err();
+                g.handle_command(8.0);
+                r
+            })
+            .expect("trip");
+        assert_eq!(e.check, SensorCheck::TorqueVsMotion);
+    }
+
+    /// One corrupted sample is not a fault (persistence), and quantised resolver noise at
+    /// rest stays far below the tolerance.
+    #[test]
+    fn single_spike_and_quantisation_pass() {
+        let mut g = SensorGuard::new(GuardConfig::default());
+        let lsb = std::f64::consts::TAU / 65536.0;
+        for k in 0..500 {
+            let phi = ((1.0 + if k % 2 == 0 { 0.6 } else { -0.6 } * lsb) / lsb).round() * lsb;
+            let mut s = sample(0.0, phi);
+            if k == 200 {
+                s.gyro_fine_rad_s = 0.4;
+            }
+            g.handle_sample(1, &s).expect("healthy");
+        }
+    }
+}
