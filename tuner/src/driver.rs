@@ -90,8 +90,9 @@ pub struct DriverConfig {
     pub brake_rest_rad_s: f64,
     /// The brake gives up (zero) once the resolver angle is this far beyond the band, deg.
     pub brake_band_overrun_deg: f64,
-    /// Sensor cross-checks (gyro vs resolver, fine vs coarse, torque vs motion).
-    pub guard: GuardConfig,
+    /// Sensor cross-checks (gyro vs resolver, fine vs coarse, torque vs motion), per axis
+    /// (index 0 azimuth, 1 elevation).
+    pub guard: [GuardConfig; 2],
     /// This many stale or backwards ticks in a row is an I/O node restart (or a counter
     /// jump): abort. Fewer are a duplicate or an out-of-order frame and are skipped.
     pub max_stale_ticks: u32,
@@ -113,7 +114,10 @@ impl Default for DriverConfig {
             brake_max_s: 0.5,
             brake_rest_rad_s: 0.01,
             brake_band_overrun_deg: 1.0,
-            guard: GuardConfig::default(),
+            guard: [
+                GuardConfig::for_axis(Axis::Az),
+                GuardConfig::for_axis(Axis::El),
+            ],
             max_stale_ticks: 3,
             probe: Some([
                 ProbeConfig::for_axis(Axis::Az),
@@ -175,10 +179,10 @@ struct Run {
 }
 
 impl Run {
-    fn new(cfg: &DriverConfig) -> Self {
+    fn new(cfg: &DriverConfig, axis: Axis) -> Self {
         Run {
             ticks: Ticks::default(),
-            guard: SensorGuard::new(cfg.guard),
+            guard: SensorGuard::new(cfg.guard[axis.index()]),
         }
     }
 }
@@ -241,8 +245,9 @@ fn brake<H: Hal<Error = HalError>>(
     run: &mut Run,
     band: Option<(f64, f64)>,
 ) -> Result<u32, TuneError> {
-    /// The rate must have fallen over this many ticks (loop delay + current rise + margin).
-    const FALL_TICKS: usize = 16;
+    /// The rate must have fallen over this many ticks (loop delay 2.5 ticks + current rise
+    /// + margin: a working brake at ≥ 5 rad/s² takes 0.08 rad/s off in 8 ticks).
+    const FALL_TICKS: usize = 8;
     /// Below this |rate| "not falling" is noise and overshoot, harmless to coast from.
     const FALL_FLOOR_RAD_S: f64 = 0.05;
     let max_ticks = (cfg.brake_max_s / TS_S).ceil().max(0.0) as u32;
@@ -373,7 +378,7 @@ pub fn run_experiment<H: Hal<Error = HalError>, E: Experiment>(
 ) -> Result<RunStats, TuneError> {
     let started = Instant::now();
     let mut stats = RunStats::default();
-    let mut run = Run::new(cfg);
+    let mut run = Run::new(cfg, axis);
     let mut result = run_inner(hal, axis, exp, cfg, on_tick, &mut stats, &mut run);
     if let Err(TuneError::SoftLimit { .. }) = &result {
         // The guard tripped because the axis is moving towards an end stop (on motion both
@@ -461,7 +466,7 @@ fn run_inner<H: Hal<Error = HalError>, E: Experiment>(
                         a: run.guard.window_gyro_rate_rad_s().unwrap_or(gyro),
                         b_name: "resolver dφ/dt rad/s",
                         b: run.guard.resolver_rate_rad_s().unwrap_or(f64::NAN),
-                        tol: cfg.guard.gyro_resolver_tol_rad_s,
+                        tol: cfg.guard[axis.index()].gyro_resolver_tol_rad_s,
                         ticks: 1,
                     }));
                 }

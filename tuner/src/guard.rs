@@ -77,8 +77,9 @@ pub struct GuardConfig {
     /// A disagreement must last this many consecutive ticks (a single corrupted sample is
     /// not a sensor fault).
     pub persist_ticks: u32,
-    /// Torque check: |u| at least this for the whole window, V (above the azimuth break-away
-    /// near 5 V, MODEL.md §2.5, so friction cannot explain an opposite acceleration).
+    /// Torque check: |u| at least this for the whole window, V, so that friction cannot
+    /// explain an opposite acceleration: azimuth 6 V (break-away near 5 V, docs/MODEL.md
+    /// §2.5), elevation 1.5 V (u_f ≈ 0.5 V; the PWM limits it near 2 V, §4).
     pub torque_check_volts: f64,
     /// ... and the rate changing against u faster than this, rad/s².
     pub torque_accel_tol_rad_s2: f64,
@@ -88,7 +89,21 @@ pub struct GuardConfig {
     pub delay_ticks: u32,
 }
 
+impl GuardConfig {
+    /// The defaults of `axis` (they differ in the torque check's level).
+    pub fn for_axis(axis: hal::Axis) -> Self {
+        match axis {
+            hal::Axis::Az => GuardConfig::default(),
+            hal::Axis::El => GuardConfig {
+                torque_check_volts: 1.5,
+                ..GuardConfig::default()
+            },
+        }
+    }
+}
+
 impl Default for GuardConfig {
+    /// Azimuth's.
     fn default() -> Self {
         GuardConfig {
             window_ticks: 32,
@@ -105,6 +120,9 @@ impl Default for GuardConfig {
         }
     }
 }
+
+/// The coarse channel's full scale, rad/s (docs/MODEL.md §5), less one count.
+const COARSE_FULL_SCALE_RAD_S: f64 = 2.6 - 2.6 / 32768.0;
 
 /// The gyro rate to use: the fine channel while it is in range, else the coarse one.
 pub fn gyro_rate(s: &AxisSample, fine_range_rad_s: f64) -> f64 {
@@ -137,6 +155,7 @@ pub struct SensorGuard {
     last_rate: f64,
     resolver_rate: Option<f64>,
     window_gyro_rate: Option<f64>,
+    agree: bool,
 }
 
 impl SensorGuard {
@@ -154,6 +173,7 @@ impl SensorGuard {
             last_rate: 0.0,
             resolver_rate: None,
             window_gyro_rate: None,
+            agree: false,
         }
     }
 
@@ -178,10 +198,7 @@ impl SensorGuard {
 
     /// Whether gyro and resolver agree now (window full and within tolerance).
     pub fn motion_confirmed(&self) -> bool {
-        match (self.resolver_rate, self.window_gyro_rate) {
-            (Some(r), Some(g)) => (g - r).abs() <= self.gyro_resolver_tol(g, r),
-            _ => false,
-        }
+        self.agree
     }
 
     fn gyro_resolver_tol(&self, g: f64, r: f64) -> f64 {
@@ -255,7 +272,19 @@ impl SensorGuard {
             self.resolver_rate = Some(r);
             self.window_gyro_rate = Some(g);
             let tol = self.gyro_resolver_tol(g, r);
-            self.gyro_resolver_count = if (g - r).abs() > tol {
+            // A coarse sample at full scale reads less than the true rate: then only a gyro
+            // faster than the resolver (same sign) is a disagreement.
+            let saturated = self
+                .window
+                .iter()
+                .any(|e| e.rate_rad_s.abs() >= COARSE_FULL_SCALE_RAD_S);
+            let diff = if saturated && g.signum() == r.signum() {
+                (g.abs() - r.abs()).max(0.0)
+            } else {
+                (g - r).abs()
+            };
+            self.agree = diff <= tol;
+            self.gyro_resolver_count = if diff > tol {
                 self.gyro_resolver_count + 1
             } else {
                 0
@@ -345,7 +374,8 @@ mod tests {
         }
     }
 
-    /// A consistent ramp (constant acceleration, u along it) never trips, across the 2π wrap.
+    /// A consistent ramp (constant acceleration, u along it) never trips, across the 2π wrap
+    /// and past the coarse channel's 2.6 rad/s full scale.
     #[test]
     fn consistent_motion_passes() {
         let mut g = SensorGuard::new(GuardConfig::default());

@@ -5,7 +5,8 @@
 //! ```text
 //!   u:  0 (rest, R ticks) │ +A (P) │ −A (2P) │ +A (P) │ −K·ω (settle, S ticks)
 //!   judged on the rate (gyro, against its rest mean) and the angle (resolver, against its
-//!   rest mean) D ticks after the first pulse ends (D covers the loop delay)
+//!   rest mean) D ticks after the first pulse ends (D covers the loop delay); a wrong sign
+//!   or no motion aborts right there (the axis then coasts from the first pulse's rate)
 //! ```
 //!
 //! The +P −2P +P pulse train returns a double integrator to its start angle at rest, and a
@@ -218,6 +219,9 @@ impl Experiment for StartupProbe {
         if k == r + p + c.delay_ticks {
             self.response.rate_rad_s = rate - rate0;
             self.response.angle_rad = phi - phi_rest;
+            // Judge at once: with the torque reversed the rest of the train would push the
+            // wrong way too (and the damped settle would push, not damp).
+            self.judge().map_err(TuneError::StartupProbe)?;
         }
         let j = k - r;
         let a = c.amplitude_volts;
@@ -226,10 +230,6 @@ impl Experiment for StartupProbe {
         } else if j < 3 * p {
             -a
         } else if j < 4 * p + c.settle_ticks {
-            if j == 4 * p {
-                // Judge before damping: with the torque reversed, damping would push.
-                self.judge().map_err(TuneError::StartupProbe)?;
-            }
             (-c.damping_v_per_rad_s * (rate - rate0)).clamp(-a, a)
         } else {
             return Ok(Control::Done);

@@ -708,3 +708,290 @@ fn open_loop_step_from(start: f64) {
     );
     assert!(!s.gw.node_status().is_some_and(|st| st.fault_end_stop));
 }
+
+// ---------------------------------------------------------------------------------------
+// Tick restarts and jumps.
+
+/// Ticks 0..300, then the counter restarts at 0 (an I/O node reset): the driver aborts at
+/// the third backwards tick (`max_stale_ticks` = 3, 6 ms — inside the 100 ms bound) and
+/// writes zero answering the newest tick seen, the restarted counter's.
+#[test]
+fn fake_tick_restart_is_tick_restart_and_zero_at_the_newest_tick() {
+    let mut hal = FakeHal::new(|n| Ok(rest_tick(if n < 300 { n } else { n - 300 } as u16)));
+    let r = run_experiment(
+        &mut hal,
+        Axis::Az,
+        &mut pushing_loop(),
+        &fake_config(),
+        &mut |_| {},
+    );
+    match r {
+        Err(TuneError::TickRestart { last, got, count }) => {
+            assert_eq!((last, got, count), (299, 2, 3));
+        }
+        other => panic!("expected TickRestart, got {other:?}"),
+    }
+    assert_eq!(hal.reads, 303, "aborts at the third tick of the new count");
+    assert_fake_zeroed("tick restart", &hal, 300);
+    assert_eq!(
+        hal.writes.last().map(|w| w.0),
+        Some(2),
+        "zero answers the newest tick"
+    );
+}
+
+/// A jump by more than half the counter looks like backwards ticks: the same abort.
+#[test]
+fn fake_tick_jump_beyond_half_the_counter_is_tick_restart() {
+    let mut hal = FakeHal::new(|n| {
+        Ok(rest_tick(if n < 300 {
+            n as u16
+        } else {
+            (n as u16).wrapping_add(40000)
+        }))
+    });
+    let r = run_experiment(
+        &mut hal,
+        Axis::Az,
+        &mut pushing_loop(),
+        &fake_config(),
+        &mut |_| {},
+    );
+    assert!(
+        matches!(r, Err(TuneError::TickRestart { got: 40302, .. })),
+        "{r:?}"
+    );
+    assert_eq!(hal.writes.last().map(|w| w.0), Some(40302));
+}
+
+/// One duplicate and one frame out of order are skipped, not an abort.
+#[test]
+fn fake_duplicate_and_one_out_of_order_tick_are_tolerated() {
+    // ..., 199, 199 (duplicate), 200, 202, 201 (late), 203, ...; then sensor loss ends it.
+    let order: Vec<u16> = (0..200)
+        .chain([199, 200, 202, 201])
+        .chain(203..400)
+        .collect();
+    let mut hal = FakeHal::new(move |n| match order.get(n as usize) {
+        Some(&t) => Ok(rest_tick(t)),
+        None => Err(HalError::Timeout(Duration::from_millis(10))),
+    });
+    let r = run_experiment(
+        &mut hal,
+        Axis::Az,
+        &mut pushing_loop(),
+        &fake_config(),
+        &mut |_| {},
+    );
+    assert!(matches!(r, Err(TuneError::SensorLoss(..))), "{r:?}");
+    assert_eq!(hal.writes.last().map(|w| w.0), Some(399));
+}
+
+// ---------------------------------------------------------------------------------------
+// Sensor cross-checks, start-up probe and brake, judged on the emulator's true state.
+
+use common::truth::{Truth, truth_sim};
+use hal::fault::{Fault, FaultIo, GyroFault};
+use tuner::commutation::Commutation;
+use tuner::guard::SensorCheck;
+use tuner::startup::ProbeFault;
+
+/// The true angle range of `axis` from node tick `from` on (deg, relative to the angle at
+/// `from`) and the largest true current after node tick `after`.
+fn truth_range(truth: &Truth, axis: Axis, from: u64, after: u64) -> (f64, f64, f64) {
+    let t = truth.borrow();
+    let phi0 = t.log[from as usize].axes[axis.index()].phi_rad;
+    let (mut lo, mut hi, mut i_max) = (0.0f64, 0.0f64, 0.0f64);
+    for tt in &t.log[from as usize..] {
+        let d = (tt.axes[axis.index()].phi_rad - phi0).to_degrees();
+        lo = lo.min(d);
+        hi = hi.max(d);
+        if tt.tick > after {
+            i_max = i_max.max(
+                tt.axes
+                    .iter()
+                    .map(|a| a.current_a.abs())
+                    .fold(0.0, f64::max),
+            );
+        }
+    }
+    (lo, hi, i_max)
+}
+
+/// Tune `axis` on the in-thread emulator; `fault` starts 40 ticks into `phase`. Returns the
+/// result, the truth, the node tick the fault started at (0 without one) and the node tick
+/// the run ended at (after which it coasts 1 s).
+fn truth_tune(
+    plant: &PlantConfig,
+    axis: Axis,
+    drv: &DriverConfig,
+    fault: Option<(&'static str, Fault)>,
+) -> (Result<tuner::driver::RunStats, TuneError>, Truth, u64, u64) {
+    let (io, truth) = truth_sim(plant, 11);
+    let (fio, handle) = FaultIo::new(io, 11);
+    let mut gw = hal::gateway::Gateway::new(fio, GatewayConfig { require_arm: false });
+    let (mut n, mut from) = (0, 0);
+    let run = tune_axis(&mut gw, axis, &TuneConfig::default(), drv, &mut |t| {
+        if let Some((phase, f)) = fault
+            && t.phase == phase
+        {
+            n += 1;
+            if n == 40 {
+                handle.set(f, None);
+                from = truth.borrow().node.tick();
+            }
+        }
+    });
+    let end = truth.borrow().node.tick();
+    truth.borrow_mut().coast(512);
+    (run.result, truth, from, end)
+}
+
+/// The hostile tester's case: elevation gyro stuck at full scale (both channels) while the
+/// resolver still moves. Before, the soft-limit guard tripped on the gyro's predicted
+/// stopping point and the brake drove the axis 29° down. Now the cross-check aborts with
+/// zero and the true angle moves less than 0.5°.
+#[test]
+fn el_gyro_stuck_at_full_scale_is_a_sensor_fault_not_a_brake() {
+    for phase in ["relay", "rls", "verify"] {
+        let gyro = Fault::Gyro {
+            axis: Axis::El,
+            mode: GyroFault::Saturated,
+        };
+        let (r, truth, from, end) = truth_tune(
+            &el_start(0.0),
+            Axis::El,
+            &driver_config(),
+            Some((phase, gyro)),
+        );
+        let (lo, hi, i_after) = truth_range(&truth, Axis::El, from, end + 4);
+        eprintln!("el gyro saturated in {phase}: {r:?}; true angle [{lo:.3}°, {hi:.3}°]");
+        match &r {
+            Err(TuneError::SensorFault(f)) => assert_eq!(f.check, SensorCheck::GyroVsResolver),
+            other => panic!("{phase}: expected a sensor fault, got {other:?}"),
+        }
+        assert!(lo > -0.5 && hi < 0.5, "{phase}: moved to [{lo}, {hi}]°");
+        assert!(
+            i_after < 0.01,
+            "{phase}: current {i_after} A after the abort"
+        );
+    }
+}
+
+/// A dead gyro (reads 0) during the RLS: before, the axis coasted 10.9° against a ±5° band;
+/// now the resolver's derivative disagrees within the 62.5 ms window and the axis stops
+/// within a degree.
+#[test]
+fn el_dead_gyro_is_a_sensor_fault_within_a_degree() {
+    let dead = Fault::Gyro {
+        axis: Axis::El,
+        mode: GyroFault::Dead,
+    };
+    let (r, truth, from, end) = truth_tune(
+        &el_start(0.0),
+        Axis::El,
+        &driver_config(),
+        Some(("rls", dead)),
+    );
+    let (lo, hi, i_after) = truth_range(&truth, Axis::El, from, end + 4);
+    eprintln!("el gyro dead in rls: {r:?}; true angle [{lo:.3}°, {hi:.3}°]");
+    assert!(
+        matches!(&r, Err(TuneError::SensorFault(f)) if f.check == SensorCheck::GyroVsResolver),
+        "{r:?}"
+    );
+    assert!(lo > -1.0 && hi < 1.0, "moved to [{lo}, {hi}]°");
+    assert!(i_after < 0.01);
+}
+
+/// Commutation offset π reverses the torque, ±90° kills it (cos ε, docs/MODEL.md §2.1): the
+/// start-up probe refuses the tune on both axes before any relay, and its pulse train leaves
+/// the axis within 1.5° of where it was (true angle), with zero current.
+#[test]
+fn start_up_probe_refuses_a_reversed_or_dead_commutation() {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    for axis in Axis::ALL {
+        for offset in [PI, FRAC_PI_2, -FRAC_PI_2] {
+            let drv = DriverConfig {
+                commutation: Commutation {
+                    pole_pairs: 8,
+                    offset_rad: offset,
+                },
+                ..driver_config()
+            };
+            let (r, truth, _, end) = truth_tune(&PlantConfig::default(), axis, &drv, None);
+            let (lo, hi, i_after) = truth_range(&truth, axis, 0, end + 4);
+            eprintln!("{axis} offset {offset:+.3}: {r:?}; true angle [{lo:.3}°, {hi:.3}°]");
+            match (&r, offset == PI) {
+                (Err(TuneError::StartupProbe(ProbeFault::Reversed { .. })), true) => {}
+                (Err(TuneError::StartupProbe(ProbeFault::NoTorque { .. })), false) => {}
+                other => panic!("{axis} offset {offset}: {other:?}"),
+            }
+            assert!(lo > -1.5 && hi < 1.5, "{axis}: moved to [{lo}, {hi}]°");
+            assert!(i_after < 0.01);
+            // Nothing ran but the probe: 16 + 4·16 ticks at most before the verdict.
+            assert!(end <= 16 + 4 * 16 + 1, "{axis}: ran {end} ticks");
+        }
+    }
+}
+
+/// The probe passes on the default plant (both axes) and the tune completes.
+#[test]
+fn start_up_probe_passes_on_the_default_plant() {
+    for axis in Axis::ALL {
+        let (r, truth, _, _) = truth_tune(&PlantConfig::default(), axis, &driver_config(), None);
+        let (lo, hi, _) = truth_range(&truth, axis, 0, 0);
+        eprintln!(
+            "{axis}: {:?}, true range [{lo:.3}°, {hi:.3}°]",
+            r.as_ref().map(|s| s.plant_time_s)
+        );
+        assert!(r.is_ok(), "{axis}: {r:?}");
+    }
+}
+
+/// With the commutation reversed (offset π, no probe: an open-loop step), braking would
+/// accelerate the axis. The brake sees the rate not falling (or the torque check sees u
+/// against the motion) and gives up with zero: the axis never reaches the end stop and
+/// stays within 1° of the band.
+#[test]
+fn brake_with_reversed_torque_gives_up_with_zero() {
+    for start in [0.0, -25.0] {
+        let drv = DriverConfig {
+            commutation: Commutation {
+                pole_pairs: 8,
+                offset_rad: std::f64::consts::PI,
+            },
+            ..driver_config()
+        };
+        let (io, truth) = truth_sim(&el_start(start), 12);
+        let mut gw = hal::gateway::Gateway::new(io, GatewayConfig { require_arm: false });
+        let mut exp = OpenLoop::new(
+            Waveform::Step {
+                amplitude_volts: 5.0,
+            },
+            5.0,
+        )
+        .expect("step");
+        let r = run_experiment(&mut gw, Axis::El, &mut exp, &drv, &mut |_| {});
+        let end = truth.borrow().node.tick();
+        truth.borrow_mut().coast(512);
+        let (lo, hi, i_after) = truth_range(&truth, Axis::El, 0, end + 4);
+        eprintln!("el from {start}°, torque reversed, +5 V: {r:?}; true [{lo:.3}°, {hi:.3}°]");
+        assert!(
+            matches!(
+                &r,
+                Err(TuneError::BrakeFailed { .. })
+                    | Err(TuneError::SensorFault(tuner::guard::SensorFault {
+                        check: SensorCheck::TorqueVsMotion,
+                        ..
+                    }))
+            ),
+            "{r:?}"
+        );
+        assert!(
+            lo > -HALF_WIDTH_DEG - 1.0 && hi < HALF_WIDTH_DEG + 1.0,
+            "[{lo}, {hi}]"
+        );
+        assert!(i_after < 0.01);
+        assert!(!truth.borrow().log.iter().any(|t| t.axes[1].end_stop_hit));
+    }
+}
