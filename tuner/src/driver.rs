@@ -127,6 +127,17 @@ impl Default for DriverConfig {
     }
 }
 
+impl DriverConfig {
+    /// Allow the gyro to read up to `rad_s` more than the resolver's derivative on both axes
+    /// (ship motion: the gyro sees the deck's rate, the resolver does not, docs/MODEL.md §2.7).
+    pub fn with_ship_rate_allowance(mut self, rad_s: f64) -> Self {
+        for g in &mut self.guard {
+            g.ship_rate_allowance_rad_s = rad_s;
+        }
+        self
+    }
+}
+
 /// What the driver saw of one tick, for progress output and traces.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TickInfo<'a> {

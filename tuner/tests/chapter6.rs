@@ -443,7 +443,9 @@ fn ship_motion(axis: Axis) {
             ..SoftLimits::default()
         },
         ..driver_config()
-    };
+    }
+    // The gyro sees the deck's 0.5 rad/s, the resolver does not (guard cross-check).
+    .with_ship_rate_allowance(0.55);
     let lm = linear_model(&cfg, axis);
     let g2 = SecondOrderDelay {
         num: lm.numerator,
