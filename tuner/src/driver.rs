@@ -1,7 +1,10 @@
 //! The driver: runs any [`Experiment`] against any [`Hal`] backend, one tick at a time, and
-//! owns the guards that sit below the algorithm — sensor loss, tick gaps, non-finite data,
-//! the elevation soft limits, Ctrl-C, a plant-time budget. Every exit path, success or error,
-//! writes zero references with enable cleared on both axes.
+//! owns the guards that sit below the algorithm — sensor loss, tick gaps and restarts,
+//! non-finite data, the sensor cross-checks of [`crate::guard`] (no single sensor is
+//! trusted), the elevation soft limits with a brake that runs only on motion both sensors
+//! confirm, Ctrl-C, a plant-time budget — and, before a tune, the start-up commutation probe
+//! of [`crate::startup`]. Every exit path, success or error, writes zero references with
+//! enable cleared on both axes, answering the newest tick seen (docs/RELIABILITY.md).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};

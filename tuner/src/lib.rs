@@ -8,7 +8,8 @@
 //! ```text
 //!   AxisSample ─▶ fusion ─▶ procedure: rest → relay → rls → design → verify ─▶ u_volts
 //!                                                                        │
-//!   driver: guards (soft limits, gaps, NaN, Ctrl-C) ─ commutation ─▶ Hal::write_axis
+//!   driver: start-up probe; guards (sensor cross-checks, soft limits + brake, gaps,
+//!           restarts, NaN, Ctrl-C) ─ commutation ─▶ Hal::write_axis
 //! ```
 
 pub mod analysis;
