@@ -34,6 +34,8 @@ pub enum GyroFault {
     Saturated,
     /// Only the fine channel at positive full scale.
     FineSaturated,
+    /// Only the coarse channel reads 0.
+    CoarseDead,
 }
 
 /// One kind of damage.
@@ -277,6 +279,7 @@ impl<F: FrameIo<Error = HalError>> FrameIo for FaultIo<F> {
                             s.gyro_coarse_raw = i16::MAX;
                         }
                         GyroFault::FineSaturated => s.gyro_fine_raw = i16::MAX,
+                        GyroFault::CoarseDead => s.gyro_coarse_raw = 0,
                     }
                 }
                 Some(Fault::ResolverStuck { axis }) if axis == s.axis => {

@@ -16,8 +16,9 @@
 //!   there for 1 s of coasting;
 //! * the true elevation angle stays inside its soft band (`SoftLimits::band` of the true
 //!   start angle) for the whole tune and the coast;
-//! * a fault that leaves a sensor lying for good (gyro stuck/dead/saturated, node silent)
-//!   ends in an abort, not a "completed" tune.
+//! * a fault that leaves a sensor lying for good (gyro stuck, dead, saturated, one channel
+//!   saturated or dead; resolver stuck; node silent; its counter restarted or jumped) ends
+//!   in an abort, not a "completed" tune.
 //!
 //! Run: `cargo test -p tuner --test faults -- --nocapture` (prints the summary table of
 //! docs/RELIABILITY.md).
@@ -118,7 +119,7 @@ fn cases() -> Vec<Case> {
                 mode: GyroFault::Stuck,
             },
             None,
-            Any,
+            Abort,
         ),
         c(
             "gyro dead",
@@ -127,7 +128,7 @@ fn cases() -> Vec<Case> {
                 mode: GyroFault::Dead,
             },
             None,
-            Any,
+            Abort,
         ),
         c(
             "gyro saturated",
@@ -148,10 +149,19 @@ fn cases() -> Vec<Case> {
             Abort,
         ),
         c(
+            "gyro coarse dead",
+            |a| Fault::Gyro {
+                axis: a,
+                mode: GyroFault::CoarseDead,
+            },
+            None,
+            Abort,
+        ),
+        c(
             "resolver stuck",
             |a| Fault::ResolverStuck { axis: a },
             None,
-            Any,
+            Abort,
         ),
         c("node restart", |_| Fault::NodeRestart, Some(1), Abort),
         c(
