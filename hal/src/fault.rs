@@ -398,4 +398,74 @@ mod tests {
         assert_eq!(decoded(io.recv(t).unwrap()).unwrap().tick, 506 - 501);
         assert_eq!(h.active(), None);
     }
+
+    fn ticks_of(io: &mut FaultIo<loopback::LoopbackIo>, n: usize) -> Vec<Option<u16>> {
+        (0..n)
+            .map(|_| {
+                io.recv(Duration::from_millis(20))
+                    .unwrap()
+                    .and_then(|f| decoded(Some(f)))
+                    .map(|s| s.tick)
+            })
+            .collect()
+    }
+
+    /// Duplication, reordering and silence with probability 1 do exactly what they say; a
+    /// stuck resolver repeats the last healthy angle; a corrupted tick field changes only
+    /// the tick.
+    #[test]
+    fn duplicate_reorder_silence_stuck_resolver_corrupt_tick() {
+        let (mut node, client) = loopback::pair(64);
+        let (mut io, h) = FaultIo::new(client, 7);
+        let send = |node: &mut loopback::LoopbackIo, ticks: std::ops::Range<u16>| {
+            for t in ticks {
+                node.send(&sensor(Axis::El, t, 0.2)).unwrap();
+            }
+        };
+        h.set(Fault::Duplicate { probability: 1.0 }, Some(2));
+        send(&mut node, 0..3);
+        assert_eq!(
+            ticks_of(&mut io, 5),
+            vec![Some(0), Some(0), Some(1), Some(1), Some(2)]
+        );
+        h.set(Fault::Reorder { probability: 1.0 }, Some(1));
+        send(&mut node, 3..6);
+        assert_eq!(ticks_of(&mut io, 3), vec![Some(4), Some(3), Some(5)]);
+        h.set(Fault::Silence, Some(2));
+        send(&mut node, 6..9);
+        assert_eq!(ticks_of(&mut io, 3), vec![None, None, Some(8)]);
+        h.set(Fault::ResolverStuck { axis: Axis::El }, Some(1));
+        let moved = AxisSample {
+            gyro_fine_rad_s: 0.2,
+            gyro_coarse_rad_s: 0.2,
+            resolver_rad: 2.0,
+        };
+        node.send(&protocol::encode(&Message::Sensor(
+            SensorFrame::from_sample(Axis::El, 9, &moved),
+        )))
+        .unwrap();
+        let s = decoded(io.recv(Duration::from_millis(20)).unwrap()).unwrap();
+        assert!((s.to_sample().resolver_rad - 1.0).abs() < 1e-3, "{s:?}");
+        h.set(Fault::CorruptTick { probability: 1.0 }, Some(1));
+        send(&mut node, 10..11);
+        let s = decoded(io.recv(Duration::from_millis(20)).unwrap()).unwrap();
+        let healthy = SensorFrame::from_sample(
+            Axis::El,
+            10,
+            &AxisSample {
+                gyro_fine_rad_s: 0.2,
+                gyro_coarse_rad_s: 0.2,
+                resolver_rad: 1.0,
+            },
+        );
+        assert_eq!(
+            (s.gyro_fine_raw, s.gyro_coarse_raw, s.resolver_raw),
+            (
+                healthy.gyro_fine_raw,
+                healthy.gyro_coarse_raw,
+                healthy.resolver_raw
+            )
+        );
+        assert_eq!(h.injected(), 2 + 1 + 2 + 1 + 1);
+    }
 }

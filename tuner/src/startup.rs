@@ -241,3 +241,53 @@ impl Experiment for StartupProbe {
         "check"
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Run the probe against a double integrator with `gain` rad/s² per volt, the command
+    /// acting 3 ticks late (the loop delay, docs/MODEL.md §3).
+    fn run(gain: f64) -> (Result<u32, TuneError>, f64) {
+        let mut p = StartupProbe::new(ProbeConfig::for_axis(hal::Axis::El)).expect("probe");
+        let (mut w, mut phi) = (0.0f64, 1.0f64);
+        let mut pending = std::collections::VecDeque::from(vec![0.0; 3]);
+        let mut max_dev = 0.0f64;
+        for k in 0..1000u32 {
+            let s = AxisSample {
+                gyro_fine_rad_s: w,
+                gyro_coarse_rad_s: w,
+                resolver_rad: phi,
+            };
+            match p.handle_sample(k as u16, &s) {
+                Ok(Control::Command { u_volts }) => pending.push_back(u_volts),
+                Ok(Control::Done) => return (Ok(k), max_dev),
+                Err(e) => return (Err(e), max_dev),
+            }
+            let u = pending.pop_front().unwrap_or(0.0);
+            w += gain * u * hal::TS_S;
+            phi += w * hal::TS_S;
+            max_dev = max_dev.max((phi - 1.0).abs());
+        }
+        panic!("probe never ended");
+    }
+
+    /// Right sign: done after all its ticks, the axis never more than 0.02 rad from its start
+    /// (4 rad/s² per V at 1.5 V: 0.2 rad/s after a 31 ms pulse). Reversed: `Reversed`; no
+    /// torque: `NoTorque`.
+    #[test]
+    fn verdicts_on_a_double_integrator() {
+        let cfg = ProbeConfig::for_axis(hal::Axis::El);
+        let (r, dev) = run(4.0);
+        assert_eq!(r.expect("healthy"), cfg.ticks());
+        assert!(dev < 0.02, "{dev}");
+        match run(-4.0) {
+            (Err(TuneError::StartupProbe(ProbeFault::Reversed { .. })), _) => {}
+            other => panic!("{other:?}"),
+        }
+        match run(0.0) {
+            (Err(TuneError::StartupProbe(ProbeFault::NoTorque { .. })), _) => {}
+            other => panic!("{other:?}"),
+        }
+    }
+}
