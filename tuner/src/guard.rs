@@ -181,7 +181,7 @@ impl SensorGuard {
         &self.cfg
     }
 
-    /// The resolver's derivative over the window, rad/s (None until the window is full).
+    /// The resolver's derivative over the window, rad/s (None until half of it is there).
     pub fn resolver_rate_rad_s(&self) -> Option<f64> {
         self.resolver_rate
     }
@@ -257,7 +257,9 @@ impl SensorGuard {
             phi_rad: phi,
             rate_rad_s: rate,
         });
-        if self.window.len() > self.cfg.window_ticks.max(2) as usize {
+        // Compare from half a window on (σ of the derivative ≈ 2.8e-3 rad/s over 16 ticks),
+        // so a soft-limit trip early in a run still has a confirmation to go on.
+        if self.window.len() > (self.cfg.window_ticks.max(2) / 2) as usize {
             let (first, last) = (self.window[0], self.window[self.window.len() - 1]);
             let t = (last.tick - first.tick) as f64 * TS_S;
             let integral: f64 = self
