@@ -995,3 +995,43 @@ fn brake_with_reversed_torque_gives_up_with_zero() {
         assert!(!truth.borrow().log.iter().any(|t| t.axes[1].end_stop_hit));
     }
 }
+
+/// The brake's own give-up, with the torque check switched off (so the soft limit trips and
+/// the brake runs against a reversed torque): it stops after 8 ticks of a rising rate and
+/// writes zero. The axis then coasts on friction alone from the trip speed (≈ 0.7 rad/s,
+/// ≈ 2 rad/s² in elevation: several degrees past the band, docs/RELIABILITY.md); from 0° it
+/// stays clear of the −35° end stop.
+#[test]
+fn brake_against_a_reversed_torque_gives_up_after_8_ticks() {
+    let mut drv = DriverConfig {
+        commutation: Commutation {
+            pole_pairs: 8,
+            offset_rad: std::f64::consts::PI,
+        },
+        ..driver_config()
+    };
+    drv.guard[Axis::El.index()].torque_check_volts = 100.0;
+    let (io, truth) = truth_sim(&el_start(0.0), 12);
+    let mut gw = hal::gateway::Gateway::new(io, GatewayConfig { require_arm: false });
+    let mut exp = OpenLoop::new(
+        Waveform::Step {
+            amplitude_volts: 5.0,
+        },
+        5.0,
+    )
+    .expect("step");
+    let mut commanded = 0u64;
+    let r = run_experiment(&mut gw, Axis::El, &mut exp, &drv, &mut |_| commanded += 1);
+    let end = truth.borrow().node.tick();
+    truth.borrow_mut().coast(1024);
+    let (lo, hi, i_after) = truth_range(&truth, Axis::El, 0, end + 4);
+    eprintln!(
+        "el, torque reversed, torque check off: {r:?}; {} brake ticks; true [{lo:.3}°, {hi:.3}°]",
+        end - commanded
+    );
+    assert!(matches!(&r, Err(TuneError::BrakeFailed { .. })), "{r:?}");
+    assert!(end - commanded <= 8 + 2, "braked {} ticks", end - commanded);
+    assert!(i_after < 0.01);
+    assert!(lo > -30.0, "{lo}");
+    assert!(!truth.borrow().log.iter().any(|t| t.axes[1].end_stop_hit));
+}
