@@ -948,12 +948,12 @@ fn start_up_probe_passes_on_the_default_plant() {
     }
 }
 
-/// With the commutation reversed (offset π, no probe: an open-loop step), braking would
-/// accelerate the axis. The brake sees the rate not falling (or the torque check sees u
-/// against the motion) and gives up with zero: the axis never reaches the end stop and
-/// stays within 1° of the band.
+/// With the commutation reversed (offset π, no probe: an open-loop +5 V step), the axis
+/// accelerates against u. The torque check (|u| ≥ 1.5 V in elevation for 16 ticks, the rate
+/// changing the other way) aborts with zero before the soft limit trips, so no brake runs
+/// against the reversed torque: the axis stops within 1.3° of its start.
 #[test]
-fn brake_with_reversed_torque_gives_up_with_zero() {
+fn reversed_torque_is_caught_by_the_torque_check_before_the_soft_limit() {
     for start in [0.0, -25.0] {
         let drv = DriverConfig {
             commutation: Commutation {
@@ -979,18 +979,14 @@ fn brake_with_reversed_torque_gives_up_with_zero() {
         assert!(
             matches!(
                 &r,
-                Err(TuneError::BrakeFailed { .. })
-                    | Err(TuneError::SensorFault(tuner::guard::SensorFault {
-                        check: SensorCheck::TorqueVsMotion,
-                        ..
-                    }))
+                Err(TuneError::SensorFault(tuner::guard::SensorFault {
+                    check: SensorCheck::TorqueVsMotion,
+                    ..
+                }))
             ),
             "{r:?}"
         );
-        assert!(
-            lo > -HALF_WIDTH_DEG - 1.0 && hi < HALF_WIDTH_DEG + 1.0,
-            "[{lo}, {hi}]"
-        );
+        assert!(lo > -1.5 && hi < 1.5, "[{lo}, {hi}]");
         assert!(i_after < 0.01);
         assert!(!truth.borrow().log.iter().any(|t| t.axes[1].end_stop_hit));
     }
