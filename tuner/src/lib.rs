@@ -8,7 +8,8 @@
 //! ```text
 //!   AxisSample ─▶ fusion ─▶ procedure: rest → relay → rls → design → verify ─▶ u_volts
 //!                                                                        │
-//!   driver: guards (soft limits, gaps, NaN, Ctrl-C) ─ commutation ─▶ Hal::write_axis
+//!   driver: start-up probe; guards (sensor cross-checks, soft limits + brake, gaps,
+//!           restarts, NaN, Ctrl-C) ─ commutation ─▶ Hal::write_axis
 //! ```
 
 pub mod analysis;
@@ -20,11 +21,13 @@ pub mod experiment;
 pub mod experiments;
 pub mod fra;
 pub mod fusion;
+pub mod guard;
 pub mod model;
 pub mod outcome;
 pub mod pid;
 pub mod procedure;
 pub mod relay;
 pub mod rls;
+pub mod startup;
 #[doc(hidden)]
 pub mod testplant;
