@@ -78,8 +78,10 @@ pub struct GuardConfig {
     /// not a sensor fault).
     pub persist_ticks: u32,
     /// Torque check: |u| at least this for the whole window, V, so that friction cannot
-    /// explain an opposite acceleration: azimuth 6 V (break-away near 5 V, docs/MODEL.md
-    /// §2.5), elevation 1.5 V (u_f ≈ 0.5 V; the PWM limits it near 2 V, §4).
+    /// explain an opposite acceleration: azimuth 9.5 V (break-away near 5 V, docs/MODEL.md
+    /// §2.5, and up to twice that on a stiff director: at 6 V a population with friction
+    /// ×0.5–2 tripped it on healthy axes), elevation 1.5 V (u_f ≈ 0.5 V, ×2 = 1 V; the PWM
+    /// limits it near 2 V, §4).
     pub torque_check_volts: f64,
     /// ... and the rate changing against u faster than this, rad/s².
     pub torque_accel_tol_rad_s2: f64,
@@ -110,16 +112,19 @@ impl Default for GuardConfig {
             gyro_resolver_tol_rad_s: 0.05,
             gyro_resolver_relative: 0.1,
             ship_rate_allowance_rad_s: 0.0,
-            fine_coarse_tol_rad_s: 0.03,
+            fine_coarse_tol_rad_s: 0.04,
             fine_range_rad_s: 0.6,
             persist_ticks: 4,
-            torque_check_volts: 6.0,
+            torque_check_volts: 9.5,
             torque_accel_tol_rad_s2: 1.0,
             torque_window_ticks: 16,
             delay_ticks: 3,
         }
     }
 }
+
+/// Ticks the fine − coarse difference is averaged over.
+const FINE_COARSE_MEAN_TICKS: usize = 8;
 
 /// The coarse channel's full scale, rad/s (docs/MODEL.md §5), less one count.
 const COARSE_FULL_SCALE_RAD_S: f64 = 2.6 - 2.6 / 32768.0;
@@ -150,6 +155,7 @@ pub struct SensorGuard {
     window: VecDeque<Entry>,
     commands: VecDeque<(u64, f64)>,
     fine_coarse_count: u32,
+    fine_coarse_diffs: VecDeque<f64>,
     gyro_resolver_count: u32,
     torque_count: u32,
     last_rate: f64,
@@ -168,6 +174,7 @@ impl SensorGuard {
             window: VecDeque::with_capacity(w),
             commands: VecDeque::with_capacity(c),
             fine_coarse_count: 0,
+            fine_coarse_diffs: VecDeque::with_capacity(FINE_COARSE_MEAN_TICKS),
             gyro_resolver_count: 0,
             torque_count: 0,
             last_rate: 0.0,
@@ -214,11 +221,19 @@ impl SensorGuard {
         let rate = gyro_rate(s, range);
         self.last_rate = rate;
 
-        // Fine against coarse.
+        // Fine against coarse: the difference averaged over FINE_COARSE_MEAN_TICKS (each
+        // channel's own white noise and its 49 Hz part average out; gyro noise ten times
+        // Table 2.1 puts single-sample differences of 0.05 rad/s within 3σ).
         let tol = self.cfg.fine_coarse_tol_rad_s;
         let (f, c) = (s.gyro_fine_rad_s, s.gyro_coarse_rad_s);
+        if self.fine_coarse_diffs.len() >= FINE_COARSE_MEAN_TICKS {
+            self.fine_coarse_diffs.pop_front();
+        }
+        self.fine_coarse_diffs.push_back(f - c);
+        let mean_diff =
+            self.fine_coarse_diffs.iter().sum::<f64>() / self.fine_coarse_diffs.len() as f64;
         let bad = if f.abs() < range {
-            (f - c).abs() > tol
+            mean_diff.abs() > tol
         } else {
             // Fine at (or near) its full scale: coarse must be beyond its range, same sign.
             c.abs() < range - tol || c.signum() != f.signum()
@@ -334,7 +349,25 @@ impl SensorGuard {
         let since = self.window.iter().rev().find(|e| e.tick <= n - w);
         let bad = match since {
             Some(e) if count >= w - 1 && min_abs >= self.cfg.torque_check_volts => {
-                let accel = (self.last_rate - e.rate_rad_s) / ((n - e.tick) as f64 * TS_S);
+                // The least-squares slope of the rate over [tick − W, tick]: its noise is
+                // ≈ σ·√(12/W³)/Ts (0.13 rad/s² for W = 32 at ten times Table 2.1), where
+                // the difference of two samples would be 1 rad/s².
+                let pts = self.window.iter().filter(|x| x.tick >= e.tick);
+                let (mut n_, mut st, mut sy, mut stt, mut sty) = (0.0, 0.0, 0.0, 0.0, 0.0);
+                for x in pts {
+                    let t = (x.tick - e.tick) as f64 * TS_S;
+                    n_ += 1.0;
+                    st += t;
+                    sy += x.rate_rad_s;
+                    stt += t * t;
+                    sty += t * x.rate_rad_s;
+                }
+                let den = n_ * stt - st * st;
+                let accel = if n_ >= 3.0 && den > 0.0 {
+                    (n_ * sty - st * sy) / den
+                } else {
+                    0.0
+                };
                 sign * accel < -self.cfg.torque_accel_tol_rad_s2
             }
             _ => false,

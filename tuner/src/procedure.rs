@@ -139,7 +139,9 @@ impl Default for TuneConfig {
             resonance_scan: true,
             pid_n: PidGains::DEFAULT_N,
             max_gyro_offset_rad_s: 0.05,
-            max_noise_std_rad_s: 0.02,
+            // A wiring or grounding fault, not a noisy gyro: 35× the σ of Table 2.1 (a gyro
+            // ten times as noisy, σ ≈ 0.015 rad/s, still tunes).
+            max_noise_std_rad_s: 0.05,
             alpha_warn_fraction: 0.15,
             probe_fraction: 0.25,
             probe_samples: 320,
@@ -212,6 +214,8 @@ const SINE_US_CAP_VOLTS: f64 = 6.0;
 const BETA_MAX_FRACTION_OF_W180: f64 = 0.1;
 /// RLS and probe α within this fraction of each other: the design takes the RLS α.
 const ALPHA_AGREE_FRACTION: f64 = 0.10;
+/// A measured point this far above the identified model is reported as a likely resonance.
+const RESONANCE_EXCESS_DB: f64 = 2.0;
 /// A single measured point whose loop phase lies within this of −180° counts for the
 /// measured GM as it is (a relay level: −180° of the plant plus the PI's few degrees).
 const PREFLIGHT_PHASE_WINDOW_DEG: f64 = 10.0;
@@ -301,6 +305,8 @@ pub struct AxisTuning {
     scan: Option<ScanState>,
     /// The resonance scan's measured plant points (coherent ones only).
     scan_points: Vec<FraPoint>,
+    /// Set by the pre-flight when a measured point is well above the model.
+    resonance_note: Option<String>,
     rls: Option<RlsExperiment>,
     rls_result: Option<RlsResult>,
     identified: Identified,
@@ -364,6 +370,7 @@ impl AxisTuning {
             probe_result: None,
             scan: None,
             scan_points: Vec::new(),
+            resonance_note: None,
             rls: None,
             rls_result: None,
             identified: Identified::default(),
@@ -884,16 +891,20 @@ impl AxisTuning {
         pts
     }
 
-    /// How much stronger the plant measured than `model` says, at the worst measured point
-    /// (relay levels used, the probe), dB; negative if weaker everywhere.
-    fn model_excess_db(&self, model: &FirstOrderDelay) -> f64 {
+    /// How much stronger the plant measured than `model` says at the worst measured point
+    /// (relay levels used, the probe, the scan), dB (negative if weaker everywhere), and
+    /// that point's frequency, Hz.
+    fn model_excess(&self, model: &FirstOrderDelay) -> (f64, f64) {
         use crate::model::FrequencyResponse;
         use std::f64::consts::TAU;
-        let mut worst = f64::NEG_INFINITY;
+        let mut worst = (f64::NEG_INFINITY, f64::NAN);
         let mut note = |w: f64, g: f64| {
             let m = model.freq_response(w).norm();
             if g.is_finite() && g > 0.0 && m > 0.0 {
-                worst = worst.max(20.0 * (g / m).log10());
+                let db = 20.0 * (g / m).log10();
+                if db > worst.0 {
+                    worst = (db, w / TAU);
+                }
             }
         };
         if let Some(r) = &self.relay_result {
@@ -929,7 +940,15 @@ impl AxisTuning {
         let pts = self.measured_loop_points(&gains, form);
         // Where no measured point lies near −180° of the loop, the model's GM stands, scaled
         // by how much stronger the plant measured than the model at any measured point.
-        let excess_db = self.model_excess_db(model);
+        let (excess_db, excess_hz) = self.model_excess(model);
+        if excess_db > RESONANCE_EXCESS_DB {
+            let note = format!(
+                "the plant measured {excess_db:.1} dB above the identified model at \
+                 {excess_hz:.1} Hz: a resonance there?"
+            );
+            self.warnings.push(note.clone());
+            self.resonance_note = Some(note);
+        }
         let corrected = props.gm_db.is_finite().then(|| {
             (
                 props.w_gm_rad_s / (2.0 * std::f64::consts::PI),
@@ -1258,7 +1277,12 @@ impl AxisTuning {
         };
         self.enter(Phase::Done);
         if !reasons.is_empty() {
-            let why = reasons.join("; ");
+            let mut why = reasons.join("; ");
+            if let Some(n) = &self.resonance_note {
+                why.push_str(" (");
+                why.push_str(n);
+                why.push(')');
+            }
             self.outcome = Some(outcome);
             return Err(TuneError::VerificationFailed(why));
         }

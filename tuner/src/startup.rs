@@ -42,8 +42,8 @@ pub struct ProbeConfig {
 }
 
 impl ProbeConfig {
-    /// Azimuth: 3 V, damped settle; elevation 1.5 V (below its ≈ 2 V PWM limit,
-    /// docs/MODEL.md §4), undamped settle.
+    /// Azimuth: 3 V; elevation 1.5 V (below its ≈ 2 V PWM limit, docs/MODEL.md §4); both
+    /// with a damped settle.
     pub fn for_axis(axis: hal::Axis) -> Self {
         let base = ProbeConfig {
             amplitude_volts: 3.0,
@@ -57,12 +57,13 @@ impl ProbeConfig {
         };
         match axis {
             hal::Axis::Az => base,
-            // Elevation slides (no ringing to damp); measured on the emulator, damping it
-            // left the friction's pre-sliding state such that the verification step rose 2–3×
-            // slower than predicted (seeds 1 and 3), undamped it passes.
+            // Elevation slides after the pulses; undamped it may still be moving when the
+            // tune's rest phase measures the gyro noise (σ 0.03–0.05 rad/s of motion seen
+            // across a population with friction ×0.5–2 and an unbalance torque), so it is
+            // damped too, more gently than azimuth (α ≈ 3.75: loop crossover ≈ 6 Hz).
             hal::Axis::El => ProbeConfig {
                 amplitude_volts: 1.5,
-                damping_v_per_rad_s: 0.0,
+                damping_v_per_rad_s: 8.0,
                 ..base
             },
         }
