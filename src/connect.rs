@@ -147,6 +147,12 @@ pub fn open(args: &IfaceArgs) -> Result<Connection> {
             require_arm: iface.requires_arm(),
         },
     );
+    if iface != Iface::Sim {
+        // Whatever is queued already (an adapter's or the kernel's backlog) is stale: the first
+        // tick answered must be a fresh one. (The in-process emulator sends tick 0 once and
+        // waits for its answer, so it must not be flushed.)
+        hal.resync().context("resynchronising with the I/O node")?;
+    }
     if args.arm || iface == Iface::Sim {
         use hal::Hal as _;
         hal.arm()?;

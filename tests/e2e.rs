@@ -10,6 +10,8 @@ mod util;
 
 #[path = "e2e/cli.rs"]
 mod cli;
+#[path = "e2e/link.rs"]
+mod link;
 #[path = "e2e/serial.rs"]
 mod serial;
 #[path = "e2e/vcan.rs"]

@@ -14,6 +14,14 @@
 //! command frames and malformed frames (counted) do not extend it. A tick is delivered only
 //! when both axes' sensor frames of the same tick counter have arrived; a newer tick drops an
 //! incomplete older one (counted in `incomplete_ticks`).
+//!
+//! Corruption and restarts: each tick is assembled in its own slot, so a frame whose tick
+//! field is garbage cannot displace the tick really being assembled, and it can never complete
+//! a tick on its own. A complete tick within [`FORWARD_WINDOW_TICKS`] after the last one
+//! continues the sequence; any other complete tick (backwards: a restarted I/O node; far
+//! ahead) is a discontinuity, followed only after [`CONFIRM_TICKS`] complete ticks in a row
+//! continue it (counted in `discontinuities_followed` / `discontinuities_rejected`).
+//! [`Gateway::resync`] drops a stale backlog when a link is opened.
 
 use std::time::{Duration, Instant};
 
@@ -22,15 +30,28 @@ use crate::io::{FrameIo, RxFrame};
 use crate::protocol::{self, CommandFrame, Message, SensorFrame, StatsFrame};
 use crate::types::{Axis, AxisSample, Hal, HalStats, NodeStatus, PhaseRefs, TickSample};
 
-/// A sensor frame up to this many ticks older than the tick being assembled (or the last one
-/// delivered) is a stale straggler and is discarded; anything further away is taken as the
-/// I/O node having restarted its counter, and assembly starts over at the new tick.
-const STALE_WINDOW_TICKS: i16 = 64;
+/// A complete tick up to this many ticks *ahead* of the last one delivered continues the
+/// sequence and is delivered at once (the driver judges the gap).
+pub const FORWARD_WINDOW_TICKS: i16 = 64;
+
+/// A discontinuity — a complete tick outside the windows above, e.g. a restarted I/O node
+/// whose counter starts again at 0 — is followed only once this many complete ticks in a row
+/// continue the new sequence (each the same tick re-sent or at most 2 ticks after the
+/// previous one). A single frame with a corrupted tick field can never complete a tick, and
+/// one odd complete tick is not enough to move the gateway.
+pub const CONFIRM_TICKS: u32 = 3;
+
+/// Ticks being assembled at once. More than two lets a frame with a garbage tick sit in its
+/// own slot without evicting the tick that is really being assembled.
+const ASSEMBLY_SLOTS: usize = 6;
 
 /// Frames already queued when the deadline passes are still looked at, up to this many, so
 /// `read_tick(Duration::ZERO)` can pick up a tick that is waiting; a flood cannot hold the
 /// caller past the deadline for longer than that.
 const MAX_FRAMES_AFTER_DEADLINE: u32 = 32;
+
+/// [`Gateway::resync`] discards at most this many queued frames (a flood cannot hold it).
+const MAX_RESYNC_FRAMES: u32 = 4096;
 
 /// How the gateway treats drive enable.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -44,6 +65,17 @@ pub struct GatewayConfig {
 struct PartialTick {
     tick: u16,
     axes: [Option<AxisSample>; 2],
+    /// Insertion order, for eviction.
+    seq: u64,
+}
+
+/// A discontinuity seen but not yet confirmed.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    /// The newest complete tick of the new sequence.
+    tick: u16,
+    /// Complete ticks seen continuing it.
+    seen: u32,
 }
 
 /// [`Hal`] over a raw frame backend. See the module docs.
@@ -56,7 +88,9 @@ pub struct Gateway<F: FrameIo<Error = HalError>> {
     stats: HalStats,
     node_status: Option<NodeStatus>,
     node_stats: Option<StatsFrame>,
-    partial: Option<PartialTick>,
+    slots: [Option<PartialTick>; ASSEMBLY_SLOTS],
+    next_seq: u64,
+    candidate: Option<Candidate>,
     last_tick: Option<u16>,
 }
 
@@ -65,9 +99,9 @@ fn tick_diff(a: u16, b: u16) -> i16 {
     a.wrapping_sub(b) as i16
 }
 
-fn is_stale(tick: u16, reference: u16) -> bool {
-    let d = tick_diff(tick, reference);
-    (-STALE_WINDOW_TICKS..0).contains(&d)
+/// Whether `tick` continues the sequence whose last delivered tick is `last`.
+fn in_forward_window(tick: u16, last: u16) -> bool {
+    (1..=FORWARD_WINDOW_TICKS).contains(&tick_diff(tick, last))
 }
 
 impl<F: FrameIo<Error = HalError>> Gateway<F> {
@@ -81,7 +115,9 @@ impl<F: FrameIo<Error = HalError>> Gateway<F> {
             stats: HalStats::default(),
             node_status: None,
             node_stats: None,
-            partial: None,
+            slots: [None; ASSEMBLY_SLOTS],
+            next_seq: 0,
+            candidate: None,
             last_tick: None,
         }
     }
@@ -139,54 +175,181 @@ impl<F: FrameIo<Error = HalError>> Gateway<F> {
         az.and(el)
     }
 
-    /// Feed one sensor frame into tick assembly; a complete tick comes back out.
-    fn accept_sensor(&mut self, s: SensorFrame, rx: &RxFrame) -> Option<TickSample> {
-        if let Some(last) = self.last_tick
-            && (s.tick == last || is_stale(s.tick, last))
-        {
-            tracing::trace!(tick = s.tick, last, "stale sensor frame discarded");
-            return None;
-        }
-        let mut partial = match self.partial.take() {
-            Some(p) if p.tick == s.tick => p,
-            Some(p) if is_stale(s.tick, p.tick) => {
-                tracing::trace!(
-                    tick = s.tick,
-                    assembling = p.tick,
-                    "stale sensor frame discarded"
-                );
-                self.partial = Some(p);
-                return None;
+    /// Forget the tick sequence and discard every frame already queued (up to
+    /// [`MAX_RESYNC_FRAMES`]; status and statistics frames are still read): the next complete
+    /// tick that arrives starts a new sequence. Call it when a link is (re)opened, so a backlog
+    /// buffered by the OS or the adapter is never answered as if it were fresh.
+    pub fn resync(&mut self) -> Result<u32, HalError> {
+        self.slots = [None; ASSEMBLY_SLOTS];
+        self.candidate = None;
+        self.last_tick = None;
+        let mut discarded = 0u32;
+        while discarded < MAX_RESYNC_FRAMES {
+            let Some(rx) = self.io.recv(Duration::ZERO)? else {
+                break;
+            };
+            self.stats.frames_received += 1;
+            match protocol::decode(&rx.frame) {
+                Ok(Message::Sensor(_)) => {
+                    self.stats.stale_frames += 1;
+                    discarded += 1;
+                }
+                Ok(Message::Status(st)) => self.node_status = Some(st),
+                Ok(Message::Stats(st)) => self.node_stats = Some(st),
+                Ok(Message::Command(_)) => {}
+                Err(_) => self.stats.malformed_frames += 1,
             }
-            Some(p) => {
-                self.stats.incomplete_ticks += 1;
-                tracing::debug!(dropped = p.tick, new = s.tick, "incomplete tick dropped");
-                PartialTick {
+        }
+        if discarded > 0 {
+            tracing::debug!(discarded, "resync: queued sensor frames discarded");
+        }
+        Ok(discarded)
+    }
+
+    /// Put one sensor frame into its tick's slot; the tick comes back out once complete.
+    fn assemble(&mut self, s: &SensorFrame) -> Option<[AxisSample; 2]> {
+        let idx = match self
+            .slots
+            .iter()
+            .position(|p| p.is_some_and(|p| p.tick == s.tick))
+        {
+            Some(i) => i,
+            None => {
+                let i = self.free_slot();
+                self.slots[i] = Some(PartialTick {
                     tick: s.tick,
                     axes: [None, None],
-                }
+                    seq: self.next_seq,
+                });
+                self.next_seq += 1;
+                i
             }
-            None => PartialTick {
-                tick: s.tick,
-                axes: [None, None],
-            },
         };
-        partial.axes[s.axis.index()] = Some(s.to_sample());
-        match partial.axes {
+        let slot = self.slots[idx].as_mut()?;
+        // A second frame for the same axis and tick (a re-send, or a corrupted tick field
+        // that happened to name this tick): the newer one wins.
+        slot.axes[s.axis.index()] = Some(s.to_sample());
+        match slot.axes {
             [Some(az), Some(el)] => {
-                self.last_tick = Some(partial.tick);
-                Some(TickSample {
-                    tick: partial.tick,
-                    az,
-                    el,
-                    rx_time: rx.timestamp,
-                })
+                self.slots[idx] = None;
+                Some([az, el])
             }
-            _ => {
-                self.partial = Some(partial);
-                None
-            }
+            _ => None,
         }
+    }
+
+    /// A free slot, evicting one if all are taken: first whatever lies outside the current
+    /// sequence's forward window (garbage ticks, stragglers), oldest first; else the oldest.
+    fn free_slot(&mut self) -> usize {
+        if let Some(i) = self.slots.iter().position(Option::is_none) {
+            return i;
+        }
+        let last = self.last_tick;
+        let ahead = |p: &PartialTick| last.is_none_or(|l| in_forward_window(p.tick, l));
+        let pick = |want_ahead: bool| {
+            self.slots
+                .iter()
+                .enumerate()
+                .filter_map(|(i, p)| p.map(|p| (i, p)))
+                .filter(|(_, p)| ahead(p) == want_ahead)
+                .min_by_key(|(_, p)| p.seq)
+        };
+        let Some((i, p)) = pick(false).or_else(|| pick(true)) else {
+            return 0; // unreachable: every slot is taken
+        };
+        if ahead(&p) {
+            self.stats.incomplete_ticks += 1;
+            tracing::debug!(dropped = p.tick, "incomplete tick evicted");
+        } else {
+            self.stats.stale_frames += p.axes.iter().flatten().count() as u64;
+        }
+        self.slots[i] = None;
+        i
+    }
+
+    /// Make `tick` the last delivered tick: partial ticks it overtakes are dropped (counted as
+    /// incomplete if they were ahead of the old last tick).
+    fn deliver(&mut self, tick: u16, axes: [AxisSample; 2], rx: &RxFrame) -> TickSample {
+        let old = self.last_tick;
+        for slot in self.slots.iter_mut() {
+            let Some(p) = *slot else { continue };
+            if tick_diff(p.tick, tick) > 0 && tick_diff(p.tick, tick) <= FORWARD_WINDOW_TICKS {
+                continue; // still ahead: may complete later
+            }
+            if old.is_none_or(|l| in_forward_window(p.tick, l)) {
+                self.stats.incomplete_ticks += 1;
+                tracing::debug!(dropped = p.tick, new = tick, "incomplete tick dropped");
+            } else {
+                self.stats.stale_frames += p.axes.iter().flatten().count() as u64;
+            }
+            *slot = None;
+        }
+        self.last_tick = Some(tick);
+        TickSample {
+            tick,
+            az: axes[0],
+            el: axes[1],
+            rx_time: rx.timestamp,
+        }
+    }
+
+    /// Feed one sensor frame into tick assembly; a tick to deliver comes back out.
+    fn accept_sensor(&mut self, s: SensorFrame, rx: &RxFrame) -> Option<TickSample> {
+        if self.last_tick == Some(s.tick) {
+            // The tick just delivered, again (lockstep re-sends it until answered).
+            self.stats.stale_frames += 1;
+            tracing::trace!(tick = s.tick, "duplicate sensor frame discarded");
+            return None;
+        }
+        let axes = self.assemble(&s)?;
+        let Some(last) = self.last_tick else {
+            return Some(self.deliver(s.tick, axes, rx));
+        };
+        if in_forward_window(s.tick, last) {
+            if let Some(c) = self.candidate.take() {
+                self.stats.discontinuities_rejected += 1;
+                tracing::debug!(
+                    candidate = c.tick,
+                    seen = c.seen,
+                    "discontinuity not confirmed"
+                );
+            }
+            return Some(self.deliver(s.tick, axes, rx));
+        }
+        // A complete tick outside the sequence: a restarted node, or garbage.
+        let continues = |c: &Candidate| (0..=2).contains(&tick_diff(s.tick, c.tick));
+        let seen = match self.candidate {
+            Some(c) if continues(&c) => c.seen + 1,
+            Some(c) => {
+                self.stats.discontinuities_rejected += 1;
+                tracing::debug!(
+                    candidate = c.tick,
+                    new = s.tick,
+                    "discontinuity not confirmed"
+                );
+                1
+            }
+            None => 1,
+        };
+        if seen < CONFIRM_TICKS {
+            tracing::debug!(
+                tick = s.tick,
+                last,
+                seen,
+                "tick outside the sequence held back"
+            );
+            self.candidate = Some(Candidate { tick: s.tick, seen });
+            return None;
+        }
+        self.candidate = None;
+        self.stats.discontinuities_followed += 1;
+        tracing::warn!(
+            from = last,
+            to = s.tick,
+            "tick counter discontinuity confirmed (I/O node restarted?): following it"
+        );
+        self.slots = [None; ASSEMBLY_SLOTS];
+        Some(self.deliver(s.tick, axes, rx))
     }
 }
 

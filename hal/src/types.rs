@@ -127,6 +127,14 @@ pub struct HalStats {
     pub malformed_frames: u64,
     /// Ticks abandoned because one axis' sensor frame never arrived.
     pub incomplete_ticks: u64,
+    /// Sensor frames discarded as duplicates of the tick just delivered, stragglers, or
+    /// backlog flushed by a resync.
+    pub stale_frames: u64,
+    /// Tick-counter discontinuities (e.g. a restarted I/O node) confirmed and followed.
+    pub discontinuities_followed: u64,
+    /// Complete ticks outside the sequence that were not confirmed and were discarded
+    /// (corruption that happened to complete a tick, a single odd tick).
+    pub discontinuities_rejected: u64,
     pub frames_sent: u64,
     pub frames_received: u64,
 }

@@ -96,12 +96,24 @@ fn a_newer_tick_drops_the_incomplete_older_one() {
     assert_eq!(t.tick, 101);
     assert_eq!(gw.stats().incomplete_ticks, 1);
 
-    // Across the u16 wrap: 65535 (AZ only) then 0 complete.
+    // Across the u16 wrap: 65534, 65535 (AZ only), then 0 complete. Getting to 65534 from 101
+    // is a discontinuity, followed after CONFIRM_TICKS complete ticks in a row.
+    for tick in [65532u16, 65533] {
+        send_tick(&mut peer, tick);
+    }
+    send_tick(&mut peer, 65534);
+    assert_eq!(gw.read_tick(SHORT).expect("jump confirmed").tick, 65534);
     send_sensor(&mut peer, Axis::Az, 65535);
     send_sensor(&mut peer, Axis::Az, 0);
     send_sensor(&mut peer, Axis::El, 0);
     assert_eq!(gw.read_tick(SHORT).expect("tick 0").tick, 0);
     assert_eq!(gw.stats().incomplete_ticks, 2);
+    assert_eq!(gw.stats().discontinuities_followed, 1);
+}
+
+fn send_tick(peer: &mut LoopbackIo, tick: u16) {
+    send_sensor(peer, Axis::Az, tick);
+    send_sensor(peer, Axis::El, tick);
 }
 
 #[test]
@@ -117,18 +129,124 @@ fn stale_duplicates_are_discarded_but_a_counter_restart_is_followed() {
     send_sensor(&mut peer, Axis::Az, 11);
     assert_eq!(gw.read_tick(SHORT).expect("tick 11").tick, 11);
     assert_eq!(gw.stats().incomplete_ticks, 0);
-    // The I/O node restarts: its counter jumps far back, to 0; that is followed at once.
+    // The I/O node restarts: its counter jumps back; that is followed once confirmed.
     gw_read_after_restart(&mut gw, &mut peer);
 }
 
 fn gw_read_after_restart(gw: &mut Gateway<LoopbackIo>, peer: &mut LoopbackIo) {
-    let t0 = 40_000u16;
-    send_sensor(peer, Axis::Az, t0);
-    send_sensor(peer, Axis::El, t0);
-    assert_eq!(gw.read_tick(SHORT).expect("jump forward").tick, t0);
-    send_sensor(peer, Axis::Az, 0);
-    send_sensor(peer, Axis::El, 0);
+    // Far ahead (the node was restarted long ago and ran on): three in a row are followed.
+    for tick in [40_000u16, 40_001, 40_002] {
+        send_tick(peer, tick);
+    }
+    assert_eq!(gw.read_tick(SHORT).expect("jump forward").tick, 40_002);
+    // Back to 0, as a lockstep node that holds tick 0 and re-sends it until answered.
+    for _ in 0..3 {
+        send_tick(peer, 0);
+    }
     assert_eq!(gw.read_tick(SHORT).expect("restart at 0").tick, 0);
+    send_tick(peer, 1);
+    assert_eq!(gw.read_tick(SHORT).expect("the new sequence").tick, 1);
+    let s = gw.stats();
+    assert_eq!(
+        (s.discontinuities_followed, s.discontinuities_rejected),
+        (2, 0)
+    );
+}
+
+/// A corrupted tick field (a hex digit hit on the serial line) must not move the gateway:
+/// before, one SENS frame with tick 1030 while tick 1001 was being assembled made every real
+/// frame of 1001..1029 a "straggler", so the link stalled (lockstep) or was lost (realtime).
+#[test]
+fn a_single_corrupted_tick_field_neither_stalls_nor_moves_the_sequence() {
+    let (mut gw, mut peer) = setup(false);
+    send_tick(&mut peer, 1000);
+    assert_eq!(gw.read_tick(SHORT).expect("tick 1000").tick, 1000);
+    // Far ahead, a real future tick (1006), far away, behind, the tick just delivered (1008).
+    for bad in [1030u16, 1006, 60_000, 990, 1008] {
+        // The AZ frame of the next tick arrives with its tick field corrupted to `bad`.
+        let next = gw.last_tick().expect("running").wrapping_add(1);
+        send_sensor(&mut peer, Axis::Az, bad);
+        send_sensor(&mut peer, Axis::El, next);
+        // Tick `next` is incomplete (its AZ frame is the corrupted one); the one after is not.
+        send_tick(&mut peer, next + 1);
+        assert_eq!(
+            gw.read_tick(SHORT).expect("the sequence goes on").tick,
+            next + 1,
+            "corrupted tick {bad}"
+        );
+    }
+    send_tick(&mut peer, 1011);
+    assert_eq!(gw.read_tick(SHORT).expect("tick 1011").tick, 1011);
+    let s = gw.stats();
+    // Ticks 1001, 1003, 1005, 1007, 1009 lost their AZ frame.
+    assert_eq!(s.incomplete_ticks, 5);
+    assert_eq!(s.discontinuities_followed, 0);
+    assert_eq!(s.discontinuities_rejected, 0);
+}
+
+/// A complete tick outside the sequence (both frames corrupted alike, or one odd tick) is not
+/// followed unless the next ticks continue it.
+#[test]
+fn an_unconfirmed_discontinuity_is_rejected_and_counted() {
+    let (mut gw, mut peer) = setup(false);
+    send_tick(&mut peer, 500);
+    assert_eq!(gw.read_tick(SHORT).expect("tick 500").tick, 500);
+    send_tick(&mut peer, 7); // odd complete tick, backwards
+    send_tick(&mut peer, 8); // …even continued once
+    send_tick(&mut peer, 501);
+    assert_eq!(gw.read_tick(SHORT).expect("the sequence goes on").tick, 501);
+    send_tick(&mut peer, 20_000);
+    send_tick(&mut peer, 9_000);
+    send_tick(&mut peer, 502);
+    assert_eq!(gw.read_tick(SHORT).expect("still the sequence").tick, 502);
+    let s = gw.stats();
+    // 7→8 broken by 501; 20000 replaced by 9000; 9000 broken by 502.
+    assert_eq!(
+        (s.discontinuities_followed, s.discontinuities_rejected),
+        (0, 3)
+    );
+    // Only held back, never delivered: a read now times out.
+    assert_eq!(
+        gw.read_tick(Duration::from_millis(5))
+            .map(|t| t.tick)
+            .map_err(|e| e.kind()),
+        Err(ErrorKind::Timeout)
+    );
+}
+
+/// A restarted realtime node counts 0, 1, 2, …: followed at the third tick, then normal.
+#[test]
+fn a_restart_close_to_the_old_tick_is_followed_after_three_consecutive_ticks() {
+    let (mut gw, mut peer) = setup(false);
+    for tick in 20..=30u16 {
+        send_tick(&mut peer, tick);
+        assert_eq!(gw.read_tick(SHORT).expect("tick").tick, tick);
+    }
+    for tick in 0..=3u16 {
+        send_tick(&mut peer, tick);
+    }
+    assert_eq!(gw.read_tick(SHORT).expect("restart followed").tick, 2);
+    assert_eq!(gw.read_tick(SHORT).expect("then normal").tick, 3);
+    assert_eq!(gw.stats().discontinuities_followed, 1);
+}
+
+/// `resync` drops whatever was queued before it (a backlog from before the link was opened)
+/// but keeps the node's status; the next fresh tick starts the sequence.
+#[test]
+fn resync_discards_the_backlog_and_starts_a_new_sequence() {
+    let (mut gw, mut peer) = setup(false);
+    send_tick(&mut peer, 4430);
+    assert_eq!(gw.read_tick(SHORT).expect("tick").tick, 4430);
+    for tick in 4431..4441u16 {
+        send_tick(&mut peer, tick);
+    }
+    send(&mut peer, Message::Status(NodeStatus::default()));
+    assert_eq!(gw.resync().expect("resync"), 20);
+    assert_eq!(gw.last_tick(), None);
+    assert_eq!(gw.node_status(), Some(NodeStatus::default()));
+    send_tick(&mut peer, 4455);
+    assert_eq!(gw.read_tick(SHORT).expect("fresh tick").tick, 4455);
+    assert_eq!(gw.stats().stale_frames, 20);
 }
 
 #[test]

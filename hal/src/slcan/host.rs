@@ -145,6 +145,10 @@ impl SlcanIo {
     fn open_sequence(&mut self) -> Result<(), HalError> {
         let bitrate = SlcanCommand::Bitrate(self.cfg.bitrate);
         self.command(SlcanCommand::Close)?;
+        // The channel is closed now: whatever is still buffered (by the OS, or lines an
+        // adapter streamed to a previous client) is stale. Drop it, so the first frames `recv`
+        // returns are ones sent after the open.
+        self.discard_input();
         if self.command(bitrate)? == Reply::Error {
             self.command(SlcanCommand::Close)?;
             if self.command(bitrate)? == Reply::Error {
@@ -172,6 +176,17 @@ impl SlcanIo {
         tracing::debug!(port = ?self.port.name(), bitrate = self.cfg.bitrate.bits_per_s(),
             timestamps = self.cfg.timestamps, "SLCAN channel open");
         Ok(())
+    }
+
+    /// Forget every byte received so far: the OS input queue, our buffer, a half line.
+    fn discard_input(&mut self) {
+        if let Err(e) = self.port.clear(serialport::ClearBuffer::Input) {
+            tracing::debug!(error = %e, "could not flush the SLCAN input queue");
+        }
+        self.rx_pos = 0;
+        self.rx_len = 0;
+        self.parser = LineParser::new();
+        self.pending = None;
     }
 
     fn command(&mut self, cmd: SlcanCommand) -> Result<Reply, HalError> {

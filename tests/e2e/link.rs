@@ -1,0 +1,114 @@
+//! The link survives what a bench throws at it: an I/O node that restarts mid-stream, and a
+//! serial line that corrupts bytes (so now and then a tick field).
+
+use std::time::Duration;
+
+use hal::gateway::{Gateway, GatewayConfig};
+use hal::{Axis, Hal, PhaseRefs};
+use vcan_sim::config::PlantConfig;
+use vcan_sim::node::{IoNode, NodeConfig};
+use vcan_sim::plant::Plant;
+use vcan_sim::server::{self, Mode, ServeConfig};
+
+use crate::util;
+
+fn node(seed: u64) -> IoNode {
+    let plant = Plant::new(&PlantConfig::default(), seed).expect("default plant");
+    IoNode::new(
+        plant,
+        NodeConfig {
+            seed,
+            ..NodeConfig::default()
+        },
+    )
+}
+
+/// Answer `n` ticks with zero; return the ticks seen.
+fn answer<G: Hal<Error = hal::HalError>>(gw: &mut G, n: usize, timeout: Duration) -> Vec<u16> {
+    let mut seen = Vec::with_capacity(n);
+    for _ in 0..n {
+        let t = gw
+            .read_tick(timeout)
+            .unwrap_or_else(|e| panic!("after {seen:?}: {e}"));
+        gw.write_zero(t.tick).expect("write");
+        seen.push(t.tick);
+    }
+    seen
+}
+
+/// The node restarts behind the same link (same loopback, a fresh node and counter): the
+/// gateway follows the new sequence once it is confirmed — within a few lockstep re-sends —
+/// and counts the discontinuity, so the driver above sees a tick counter going backwards.
+#[test]
+fn a_restarted_node_is_followed_after_confirmation() {
+    let (client, mut server_end) = hal::loopback::pair(64);
+    let mut gw = Gateway::new(client, GatewayConfig { require_arm: false });
+    let lockstep = Mode::Lockstep {
+        timeout: Duration::from_secs(2),
+    };
+    let serve_for = move |mut n: IoNode, io: &mut hal::loopback::LoopbackIo, s: f64| {
+        let mut cfg = ServeConfig::new(lockstep);
+        cfg.duration_s = Some(s);
+        server::serve(&mut n, io, &cfg).expect("serve")
+    };
+    let first = std::thread::spawn(move || {
+        // 300 ticks of the first node, then "power cycle": a new node on the same link.
+        let a = serve_for(node(1), &mut server_end, 300.0 / hal::FS_HZ);
+        let b = serve_for(node(2), &mut server_end, 200.0 / hal::FS_HZ);
+        (a, b)
+    });
+    // Ticks 0..=300: the first node ends right after sending tick 300.
+    let before = answer(&mut gw, 301, Duration::from_millis(500));
+    assert_eq!((before.first(), before.last()), (Some(&0), Some(&300)));
+    assert!(before.windows(2).all(|w| w[1] == w[0] + 1), "{before:?}");
+    // The restarted node holds tick 0 and re-sends it every 2 ms until answered: followed
+    // after CONFIRM_TICKS (3) complete copies, ≈ 4–6 ms, inside the driver's 10 ms bound.
+    let started = std::time::Instant::now();
+    let after = answer(&mut gw, 150, Duration::from_millis(500));
+    let followed_in = started.elapsed();
+    assert_eq!(after.first(), Some(&0), "{after:?}");
+    assert!(after.windows(2).all(|w| w[1] == w[0] + 1), "{after:?}");
+    let s = gw.stats();
+    assert_eq!(s.discontinuities_followed, 1);
+    assert_eq!(s.discontinuities_rejected, 0);
+    eprintln!("restart followed; 150 ticks of the new node in {followed_in:?}");
+    drop(gw);
+    let (a, _b) = first.join().expect("server thread");
+    assert_eq!(a.ticks, 300);
+}
+
+/// Heavy corruption on the serial line (1 % of bytes): in lockstep every tick must still be
+/// delivered in order, none skipped, no read stalled. Before, one corrupted tick field made
+/// the gateway drop the real frames after it as stragglers: a stall until the node's lockstep
+/// timeout (tune: "no sensor data for 10 ms").
+#[test]
+fn garbage_on_the_line_never_stalls_or_skips_a_lockstep_tick() {
+    let (sim, path) = util::spawn_serial_sim(&[
+        "--mode",
+        "lockstep",
+        "--fault",
+        "garbage=0.01",
+        "--seed",
+        "11",
+    ]);
+    let io = hal::slcan::SlcanIo::open(&path, 115_200, hal::slcan::SlcanConfig::default())
+        .expect("open the SLCAN pty");
+    let mut gw = Gateway::new(io, GatewayConfig { require_arm: true });
+    gw.resync().expect("resync");
+    gw.arm().expect("arm");
+    // Generous per-read bound for a loaded machine; a stall lasts the node's 200 ms timeout.
+    let seen = answer(&mut gw, 3000, Duration::from_millis(150));
+    let gaps: Vec<_> = seen
+        .windows(2)
+        .filter(|w| w[1] != w[0].wrapping_add(1))
+        .collect();
+    assert!(gaps.is_empty(), "ticks skipped: {gaps:?}");
+    let s = gw.stats();
+    let garbage = gw.io_mut().counters().garbage_bytes;
+    eprintln!("garbage=0.01, 3000 ticks: {garbage} garbage bytes skipped, {s:?}");
+    assert!(garbage > 300, "the fault was active: {garbage}");
+    assert_eq!(s.discontinuities_followed, 0, "{s:?}");
+    gw.write_axis(0, Axis::Az, PhaseRefs::ZERO).ok();
+    drop(gw);
+    drop(sim);
+}
