@@ -105,8 +105,8 @@ pub struct TuneArgs {
     pub axis: AxesArg,
     #[arg(long, value_enum, default_value_t = RuleArg::Margin)]
     pub rule: RuleArg,
-    /// Requested phase margin for the margin rule, degrees.
-    #[arg(long, default_value_t = 45.0)]
+    /// Requested phase margin for the margin rule, degrees (0 < pm < 90).
+    #[arg(long, default_value_t = 45.0, value_parser = phase_margin_deg)]
     pub pm: f64,
     /// Print one JSON object with the results (no progress output).
     #[arg(long)]
@@ -135,11 +135,11 @@ pub struct SimArgs {
     pub serial: bool,
     #[arg(long, value_enum, default_value_t = ModeArg::Realtime)]
     pub mode: ModeArg,
-    /// Lockstep: how long to wait for the commands of a tick before applying zero, ms.
-    #[arg(long, default_value_t = 200)]
+    /// Lockstep: how long to wait for the commands of a tick before applying zero, ms (1..=60000).
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=60_000))]
     pub lockstep_timeout_ms: u64,
-    /// Watchdog: no valid enabled command for this long zeroes the current, ms.
-    #[arg(long, default_value_t = 10.0)]
+    /// Watchdog: no valid enabled command for this long zeroes the current, ms (2..=1000).
+    #[arg(long, default_value_t = 10.0, value_parser = watchdog_ms)]
     pub watchdog_ms: f64,
     #[arg(long)]
     pub plant: Option<PathBuf>,
@@ -148,8 +148,8 @@ pub struct SimArgs {
     /// Fault injection: loss=P, silence_after=S, garbage=P (repeatable).
     #[arg(long = "fault")]
     pub faults: Vec<String>,
-    /// Stop after this many seconds of plant time (default: run until killed).
-    #[arg(long)]
+    /// Stop after this many seconds of plant time (default: run until killed; at most a week).
+    #[arg(long, value_parser = listen_s)]
     pub duration: Option<f64>,
 }
 
@@ -159,11 +159,11 @@ pub struct StepArgs {
     pub iface: IfaceArgs,
     #[arg(long, value_enum)]
     pub axis: AxisArg,
-    /// Step size on u, volts.
-    #[arg(long)]
+    /// Step size on u, volts (−10..=10).
+    #[arg(long, allow_negative_numbers = true, value_parser = signed_volts)]
     pub amplitude: f64,
-    /// Duration, s.
-    #[arg(long, default_value_t = 0.5)]
+    /// Duration, s (0 < d ≤ 600).
+    #[arg(long, default_value_t = 0.5, value_parser = experiment_s)]
     pub duration: f64,
     #[arg(long)]
     pub csv: PathBuf,
@@ -175,14 +175,14 @@ pub struct TriangleArgs {
     pub iface: IfaceArgs,
     #[arg(long, value_enum)]
     pub axis: AxisArg,
-    /// Peak of the triangle on u, volts.
-    #[arg(long)]
+    /// Peak of the triangle on u, volts (0 < a ≤ 10).
+    #[arg(long, value_parser = positive_volts)]
     pub amplitude: f64,
-    /// Period, s.
-    #[arg(long, default_value_t = 8.0)]
+    /// Period, s (0 < T ≤ 600).
+    #[arg(long, default_value_t = 8.0, value_parser = experiment_s)]
     pub period: f64,
-    /// Duration, s.
-    #[arg(long, default_value_t = 16.0)]
+    /// Duration, s (0 < d ≤ 600).
+    #[arg(long, default_value_t = 16.0, value_parser = experiment_s)]
     pub duration: f64,
     #[arg(long)]
     pub csv: PathBuf,
@@ -194,11 +194,11 @@ pub struct RelayArgs {
     pub iface: IfaceArgs,
     #[arg(long, value_enum)]
     pub axis: AxisArg,
-    /// Relay amplitude d, volts.
-    #[arg(long)]
+    /// Relay amplitude d, volts (0 < d ≤ 10).
+    #[arg(long, value_parser = positive_volts)]
     pub amplitude: f64,
-    /// Duration, s.
-    #[arg(long, default_value_t = 2.0)]
+    /// Duration, s (0 < d ≤ 600).
+    #[arg(long, default_value_t = 2.0, value_parser = experiment_s)]
     pub duration: f64,
     #[arg(long)]
     pub json: bool,
@@ -225,17 +225,17 @@ pub struct FraArgs {
     /// Controller file (from `tune --gains-out`) closing the loop during the measurement.
     #[arg(long)]
     pub gains: Option<PathBuf>,
-    /// Injection amplitude, volts.
-    #[arg(long, default_value_t = 0.5)]
+    /// Injection amplitude, volts (0 < a ≤ 10).
+    #[arg(long, default_value_t = 0.5, value_parser = positive_volts)]
     pub amplitude: f64,
-    /// Lowest and highest frequency, Hz.
-    #[arg(long, default_value_t = 1.0)]
+    /// Lowest and highest frequency, Hz (0 < f < 256, the Nyquist frequency at 512 Hz).
+    #[arg(long, default_value_t = 1.0, value_parser = frequency_hz)]
     pub f_min: f64,
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, default_value_t = 100.0, value_parser = frequency_hz)]
     pub f_max: f64,
-    /// Number of log-spaced frequencies.
-    #[arg(long, default_value_t = 12)]
-    pub points: usize,
+    /// Number of log-spaced frequencies (2..=200).
+    #[arg(long, default_value_t = 12, value_parser = clap::value_parser!(u16).range(2..=200))]
+    pub points: u16,
     #[arg(long)]
     pub csv: Option<PathBuf>,
     #[arg(long)]
@@ -251,11 +251,11 @@ pub struct RunArgs {
     pub gains: PathBuf,
     #[arg(long, value_enum)]
     pub axis: AxisArg,
-    /// Rate reference, rad/s (a step at t = 0).
-    #[arg(long)]
+    /// Rate reference, rad/s (a step at t = 0; within ±2.6, the gyro's range).
+    #[arg(long, allow_negative_numbers = true, value_parser = rate_rad_s)]
     pub reference: f64,
-    /// Duration, s.
-    #[arg(long, default_value_t = 1.0)]
+    /// Duration, s (0 < d ≤ 600).
+    #[arg(long, default_value_t = 1.0, value_parser = experiment_s)]
     pub duration: f64,
     #[arg(long)]
     pub csv: PathBuf,
@@ -271,8 +271,8 @@ pub struct RecordArgs {
     pub iface: String,
     #[arg(long)]
     pub out: PathBuf,
-    /// Stop after this many seconds (default: until Ctrl-C).
-    #[arg(long)]
+    /// Stop after this many seconds (default: until Ctrl-C; at most a week).
+    #[arg(long, value_parser = listen_s)]
     pub duration: Option<f64>,
 }
 
@@ -281,10 +281,112 @@ pub struct MonitorArgs {
     /// Interface: can:IFNAME or slcan:PATH[@BAUD] (or sim for a loopback demo).
     #[arg(long)]
     pub iface: String,
-    /// Stop after this many seconds (default: until Ctrl-C).
-    #[arg(long)]
+    /// Stop after this many seconds (default: until Ctrl-C; at most a week).
+    #[arg(long, value_parser = listen_s)]
     pub duration: Option<f64>,
-    /// Stop after this many frames.
-    #[arg(long)]
+    /// Stop after this many frames (≥ 1).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub count: Option<u64>,
+}
+
+// Range-checked numbers: each refusal names the value and the allowed range (clap adds the
+// option name), and exits with code 2 before anything is opened.
+
+/// Longest single experiment, s of plant time: the driver's budget is raised to match it.
+pub const MAX_EXPERIMENT_S: f64 = 600.0;
+/// Longest `record` / `monitor` / `sim --duration`, s: one week.
+pub const MAX_LISTEN_S: f64 = 7.0 * 24.0 * 3600.0;
+
+/// Parse a finite number within `lo < v ≤ hi` (`lo_open`) or `lo ≤ v ≤ hi`.
+fn number_in(
+    s: &str,
+    lo: f64,
+    lo_open: bool,
+    hi: f64,
+    hi_open: bool,
+    unit: &str,
+) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a number"))?;
+    let ok_lo = if lo_open { v > lo } else { v >= lo };
+    let ok_hi = if hi_open { v < hi } else { v <= hi };
+    if ok_lo && ok_hi {
+        return Ok(v);
+    }
+    let (a, b) = (
+        if lo_open { '(' } else { '[' },
+        if hi_open { ')' } else { ']' },
+    );
+    Err(format!(
+        "{v} is outside the allowed range {a}{lo}, {hi}{b} {unit}"
+    ))
+}
+
+fn experiment_s(s: &str) -> Result<f64, String> {
+    number_in(s, 0.0, true, MAX_EXPERIMENT_S, false, "s")
+}
+
+fn listen_s(s: &str) -> Result<f64, String> {
+    number_in(s, 0.0, true, MAX_LISTEN_S, false, "s (one week at most)")
+}
+
+fn positive_volts(s: &str) -> Result<f64, String> {
+    number_in(s, 0.0, true, 10.0, false, "V (the ±10 V D/A range)")
+}
+
+fn signed_volts(s: &str) -> Result<f64, String> {
+    number_in(s, -10.0, false, 10.0, false, "V (the ±10 V D/A range)")
+}
+
+fn rate_rad_s(s: &str) -> Result<f64, String> {
+    number_in(
+        s,
+        -2.6,
+        false,
+        2.6,
+        false,
+        "rad/s (the gyro's coarse range)",
+    )
+}
+
+fn frequency_hz(s: &str) -> Result<f64, String> {
+    number_in(
+        s,
+        0.0,
+        true,
+        hal::FS_HZ / 2.0,
+        true,
+        "Hz (below the 256 Hz Nyquist frequency)",
+    )
+}
+
+fn phase_margin_deg(s: &str) -> Result<f64, String> {
+    number_in(s, 0.0, true, 90.0, true, "degrees").map_err(|e| format!("phase margin {e}"))
+}
+
+fn watchdog_ms(s: &str) -> Result<f64, String> {
+    number_in(s, 2.0, false, 1000.0, false, "ms")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_outside_their_range_are_refused_with_the_range() {
+        assert_eq!(experiment_s("600"), Ok(600.0));
+        let e = experiment_s("601").expect_err("too long");
+        assert!(e.contains("(0, 600] s"), "{e}");
+        for bad in ["0", "-1", "nan", "inf", "1e19", "x"] {
+            assert!(experiment_s(bad).is_err(), "{bad}");
+            assert!(listen_s(bad).is_err(), "{bad}");
+        }
+        assert!(signed_volts("-10").is_ok() && signed_volts("10.5").is_err());
+        assert!(positive_volts("0").is_err() && positive_volts("10").is_ok());
+        assert!(frequency_hz("256").is_err() && frequency_hz("255.9").is_ok());
+        assert!(rate_rad_s("-2.6").is_ok() && rate_rad_s("3").is_err());
+        assert!(phase_margin_deg("90").is_err() && watchdog_ms("1").is_err());
+    }
 }

@@ -77,15 +77,24 @@ pub fn open_hw_io(iface: &Iface) -> Result<DynIo> {
             )
             .with_context(|| format!("opening SocketCAN interface {ifname}"))?,
         ),
-        Iface::Slcan { path, baud } => Box::new(
+        Iface::Slcan { path, baud } => Box::new({
+            // A named port that does not exist is refused like any other bad input (exit 2),
+            // as SocketCAN refuses an interface that does not exist.
+            let resolved = std::fs::canonicalize(path).map_err(|e| {
+                crate::BadInput::msg(format!(
+                    "serial port {}: {e} (is the adapter plugged in?)",
+                    path.display()
+                ))
+            })?;
+            hal::iface::check_serial_baud(&resolved, *baud)?;
             hal::slcan::SlcanIo::open(
                 path.to_str()
                     .with_context(|| format!("serial path {} is not UTF-8", path.display()))?,
                 *baud,
                 hal::slcan::SlcanConfig::default(),
             )
-            .with_context(|| format!("opening SLCAN adapter {}", path.display()))?,
-        ),
+            .with_context(|| format!("opening SLCAN adapter {}", path.display()))?
+        }),
     })
 }
 
@@ -109,11 +118,24 @@ pub fn log_name(iface: &Iface) -> String {
     }
 }
 
+/// Refuse, before anything is opened, a command that moves the axes on hardware without
+/// `--arm` (`what` names the command).
+pub fn require_arm_for(args: &IfaceArgs, what: &str) -> Result<()> {
+    let iface: Iface = args.iface.parse()?;
+    if iface.requires_arm() && !args.arm {
+        crate::bad_input!("{what} moves the axes: pass --arm to enable the drive on {iface}");
+    }
+    Ok(())
+}
+
 /// Open `args.iface` as a HAL; `sim` starts the emulator with `args.plant` and `args.seed`.
 pub fn open(args: &IfaceArgs) -> Result<Connection> {
     let iface: Iface = args.iface.parse()?;
     if iface != Iface::Sim && (args.plant.is_some()) {
-        bail!("--plant only applies to --iface sim (the built-in emulator)");
+        crate::bad_input!("--plant only applies to --iface sim (the built-in emulator)");
+    }
+    if let Some(path) = &args.log_frames {
+        crate::output::check_file(path, "--log-frames")?;
     }
     let (io, sim): (DynIo, _) = match &iface {
         Iface::Sim => {

@@ -1,9 +1,15 @@
 //! `eodtune` — a thin shell: parse → validate → run → exit code.
+//!
+//! Exit codes: 0 success; 1 the run failed (link lost, a guard tripped, verification failed,
+//! an output could not be written); 2 usage or bad input (a command-line value, interface
+//! string, configuration, plant or controller file refused before anything moved; clap's own
+//! usage errors also exit 2).
 
 mod cli;
 mod commands;
 mod connect;
 mod gains;
+mod output;
 mod report;
 mod signals;
 
@@ -11,6 +17,68 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use cli::{Cli, Command};
+use hal::error::Error as _;
+
+/// Exit code for a failed run.
+const EXIT_FAILED: u8 = 1;
+/// Exit code for usage errors and refused input.
+const EXIT_BAD_INPUT: u8 = 2;
+
+/// Marks an error as bad input (exit code 2): attach it with `.context(BadInput)` or return
+/// `Err(BadInput::msg(..))`.
+#[derive(Debug)]
+pub struct BadInput(pub String);
+
+impl BadInput {
+    pub fn msg(text: impl Into<String>) -> anyhow::Error {
+        anyhow::Error::new(BadInput(text.into()))
+    }
+}
+
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadInput {}
+
+/// `bail!` for bad input: exit code 2.
+#[macro_export]
+macro_rules! bad_input {
+    ($($arg:tt)*) => {
+        return Err($crate::BadInput::msg(format!($($arg)*)))
+    };
+}
+
+/// Whether an error chain says the input was refused (rather than the run failing).
+fn is_bad_input(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<BadInput>().is_some()
+            || c.downcast_ref::<hal::HalError>()
+                .is_some_and(|h| h.kind() == hal::ErrorKind::InvalidInput)
+            || c.downcast_ref::<vcan_sim::ConfigError>().is_some()
+            || c.downcast_ref::<tuner::experiment::TuneError>()
+                .is_some_and(|t| matches!(t, tuner::experiment::TuneError::Config(_)))
+    })
+}
+
+/// The error chain on one line, each cause once: a cause whose text is already part of the
+/// message before it (an `io::Error` a wrapper printed as well) is left out.
+pub fn chain_text(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if text.is_empty() || out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
+}
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -37,8 +105,12 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("eodtune: error: {e:#}");
-            ExitCode::from(1)
+            eprintln!("eodtune: error: {}", chain_text(&e));
+            ExitCode::from(if is_bad_input(&e) {
+                EXIT_BAD_INPUT
+            } else {
+                EXIT_FAILED
+            })
         }
     }
 }

@@ -92,6 +92,9 @@ pub struct Gateway<F: FrameIo<Error = HalError>> {
     next_seq: u64,
     candidate: Option<Candidate>,
     last_tick: Option<u16>,
+    /// Per axis: whether the last command frame was zero with enable cleared *and* went out
+    /// (None: nothing was ever sent).
+    zero_out: [Option<bool>; 2],
 }
 
 /// `a − b` on the wrapping 16-bit tick counter, as a signed distance.
@@ -119,6 +122,7 @@ impl<F: FrameIo<Error = HalError>> Gateway<F> {
             next_seq: 0,
             candidate: None,
             last_tick: None,
+            zero_out: [None; 2],
         }
     }
 
@@ -150,9 +154,19 @@ impl<F: FrameIo<Error = HalError>> Gateway<F> {
 
     fn send_command(&mut self, frame: CommandFrame) -> Result<(), HalError> {
         let can = protocol::encode(&Message::Command(frame));
-        self.io.send(&can)?;
+        let zero = !frame.enable && frame.i_r_ref_raw == 0 && frame.i_s_ref_raw == 0;
+        let sent = self.io.send(&can);
+        self.zero_out[frame.axis.index()] = Some(zero && sent.is_ok());
+        sent?;
         self.stats.frames_sent += 1;
         Ok(())
+    }
+
+    /// Whether both axes' last command frames were zero references with enable cleared and
+    /// were handed to the backend without error (true if nothing was ever sent). When false,
+    /// only the I/O node's watchdog stands between the drive and the last reference sent.
+    pub fn zero_sent(&self) -> bool {
+        self.zero_out.iter().all(|z| z.is_none_or(|ok| ok))
     }
 
     fn send_zero(&mut self, tick: u16, axis: Axis) -> Result<(), HalError> {

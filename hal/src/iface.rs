@@ -29,6 +29,41 @@ pub enum Iface {
     Slcan { path: PathBuf, baud: u32 },
 }
 
+/// Slowest UART baud rate that carries the 512 Hz stream: node → host is up to 1044 lines/s
+/// of 26 bytes (with `Z1` stamps) = 271 kbit/s at 8N1, host → node 1024 lines of 22 bytes =
+/// 225 kbit/s (docs/protocol.md, "SLCAN framing"); the next standard rate above is 460800.
+pub const MIN_UART_BAUD: u32 = 460_800;
+
+/// Whether a serial device ignores the baud rate: pseudo-terminals (`/dev/pts/N`) and USB CDC
+/// ACM adapters (`/dev/ttyACM*` on Linux, `cu.usbmodem*`/`tty.usbmodem*` on macOS: CANable,
+/// CANtact, candleLight with slcan firmware) move bytes at USB speed whatever is set. A real
+/// UART (`/dev/ttyS*`, `/dev/ttyUSB*` FTDI/CP210x bridges, `/dev/ttyAMA*`, …) does not.
+/// Give the resolved path (symlinks such as `/dev/serial/by-id/…` followed).
+pub fn ignores_baud(resolved_path: &std::path::Path) -> bool {
+    let p = resolved_path.to_string_lossy();
+    let name = resolved_path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    p.starts_with("/dev/pts/")
+        || name.starts_with("ttyACM")
+        || name.starts_with("cu.usbmodem")
+        || name.starts_with("tty.usbmodem")
+}
+
+/// Refuse a UART baud rate that cannot carry the stream (see [`MIN_UART_BAUD`]).
+pub fn check_serial_baud(resolved_path: &std::path::Path, baud: u32) -> Result<(), HalError> {
+    if baud >= MIN_UART_BAUD || ignores_baud(resolved_path) {
+        return Ok(());
+    }
+    Err(HalError::InvalidInput(format!(
+        "slcan:{}@{baud}: a UART at {baud} baud cannot carry the 512 Hz stream (it needs \
+         ≈271 kbit/s from the I/O node and ≈225 kbit/s to it): use @{MIN_UART_BAUD} or faster, \
+         or a USB CDC adapter (/dev/ttyACM*), which ignores the baud rate",
+        resolved_path.display()
+    )))
+}
+
 impl Iface {
     /// True for backends that drive real hardware (`can:`, `slcan:`): they refuse drive enable
     /// until armed explicitly.
@@ -199,6 +234,32 @@ mod tests {
                 .to_string()
                 .contains("empty")
         );
+    }
+
+    #[test]
+    fn slow_uarts_are_refused_usb_cdc_and_ptys_are_not() {
+        use std::path::Path;
+        for (path, baud, ok) in [
+            ("/dev/ttyUSB0", 115_200, false),
+            ("/dev/ttyS1", 230_400, false),
+            ("/dev/ttyAMA0", 57_600, false),
+            ("/dev/ttyUSB0", 460_800, true),
+            ("/dev/ttyUSB0", 921_600, true),
+            ("/dev/ttyACM0", 115_200, true),
+            ("/dev/pts/7", 9_600, true),
+            ("/dev/cu.usbmodem1101", 115_200, true),
+        ] {
+            let r = check_serial_baud(Path::new(path), baud);
+            assert_eq!(r.is_ok(), ok, "{path}@{baud}: {r:?}");
+            if let Err(e) = r {
+                assert_eq!(e.kind(), ErrorKind::InvalidInput);
+                let msg = e.to_string();
+                assert!(
+                    msg.contains("460800") && msg.contains("271 kbit/s"),
+                    "{msg}"
+                );
+            }
+        }
     }
 
     #[test]

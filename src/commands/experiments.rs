@@ -17,6 +17,7 @@ use crate::cli::{
 use crate::commands::tune::{TunerFile, axes_of, driver_config};
 use crate::connect::{self, Connection};
 use crate::gains::GainsFile;
+use crate::output;
 
 pub fn axis_of(a: AxisArg) -> Axis {
     match a {
@@ -26,30 +27,30 @@ pub fn axis_of(a: AxisArg) -> Axis {
 }
 
 fn open_moving(iface: &IfaceArgs, what: &str) -> Result<Connection> {
-    let conn = connect::open(iface)?;
-    if !conn.is_sim() && !iface.arm {
-        bail!(
-            "{what} moves the axes: pass --arm to enable the drive on {}",
-            conn.iface
-        );
-    }
-    Ok(conn)
+    connect::require_arm_for(iface, what)?;
+    connect::open(iface)
 }
 
 /// Run one experiment on `axis`; the connection is closed (zero current) whatever happens.
+/// `duration_s` is the plant time the experiment was asked to run: the driver's time budget
+/// is raised to honour it (a duration that is accepted is never cut short by the budget).
 fn run_exp<E: Experiment>(
     mut conn: Connection,
     axis: Axis,
     exp: &mut E,
+    duration_s: Option<f64>,
 ) -> Result<tuner::driver::RunStats> {
-    let drv = driver_config(conn.is_sim(), &TunerFile::default())?;
+    let mut drv = driver_config(conn.is_sim(), &TunerFile::default())?;
+    if let Some(d) = duration_s {
+        drv.max_plant_time_s = drv.max_plant_time_s.max(d + 1.0);
+    }
     let r = driver::run_experiment(&mut conn.hal, axis, exp, &drv, &mut |_: &TickInfo<'_>| {});
     let _ = conn.close();
     Ok(r?)
 }
 
 fn write_csv(path: &Path, trace: &Trace) -> Result<()> {
-    std::fs::write(path, trace.to_csv()).with_context(|| format!("writing {}", path.display()))
+    output::write_atomic(path, trace.to_csv().as_bytes())
 }
 
 pub fn step(args: &StepArgs) -> Result<()> {
@@ -59,8 +60,9 @@ pub fn step(args: &StepArgs) -> Result<()> {
         },
         args.duration,
     )?;
+    output::check_file(&args.csv, "--csv")?;
     let conn = open_moving(&args.iface, "step")?;
-    let res = run_exp(conn, axis_of(args.axis), &mut exp);
+    let res = run_exp(conn, axis_of(args.axis), &mut exp, Some(args.duration));
     write_csv(&args.csv, &exp.trace)?;
     res.map(|s| {
         eprintln!(
@@ -78,8 +80,9 @@ pub fn triangle(args: &TriangleArgs) -> Result<()> {
         period_s: args.period,
     };
     let mut exp = OpenLoop::new(wave, args.duration)?;
+    output::check_file(&args.csv, "--csv")?;
     let conn = open_moving(&args.iface, "triangle")?;
-    let res = run_exp(conn, axis_of(args.axis), &mut exp);
+    let res = run_exp(conn, axis_of(args.axis), &mut exp, Some(args.duration));
     write_csv(&args.csv, &exp.trace)?;
     res.map(|s| {
         eprintln!(
@@ -93,8 +96,11 @@ pub fn triangle(args: &TriangleArgs) -> Result<()> {
 
 pub fn relay(args: &RelayArgs) -> Result<()> {
     let mut exp = RelayOnly::new(args.amplitude, args.duration)?;
+    if let Some(csv) = &args.csv {
+        output::check_file(csv, "--csv")?;
+    }
     let conn = open_moving(&args.iface, "relay")?;
-    let res = run_exp(conn, axis_of(args.axis), &mut exp);
+    let res = run_exp(conn, axis_of(args.axis), &mut exp, Some(args.duration));
     if let Some(csv) = &args.csv {
         write_csv(csv, &exp.trace)?;
     }
@@ -144,7 +150,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let axis = axis_of(args.axis);
     let gains = GainsFile::load(&args.gains)?;
     let Some(g) = gains.axis(axis) else {
-        bail!(
+        crate::bad_input!(
             "controller file {} has no [{}] section",
             args.gains.display(),
             axis.name()
@@ -156,8 +162,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
         Reference::Step(args.reference),
         args.duration,
     )?;
+    output::check_file(&args.csv, "--csv")?;
     let conn = open_moving(&args.iface, "run")?;
-    let res = run_exp(conn, axis, &mut exp);
+    let res = run_exp(conn, axis, &mut exp, Some(args.duration));
     write_csv(&args.csv, &exp.trace)?;
     res.map(|s| {
         eprintln!(
@@ -183,7 +190,7 @@ pub fn fra(args: &FraArgs) -> Result<()> {
             })?;
             (a.pid(), a.pid_config(true))
         }
-        None => bail!(
+        None => crate::bad_input!(
             "fra closes the loop during the measurement: pass --gains FILE (from `eodtune tune --gains-out`)"
         ),
     };
@@ -193,7 +200,12 @@ pub fn fra(args: &FraArgs) -> Result<()> {
         && args.points >= 2
         && args.points <= 200)
     {
-        bail!("fra: need 0 < f_min < f_max < 256 Hz and 2..=200 points");
+        crate::bad_input!(
+            "fra: need 0 < f_min < f_max < 256 Hz and 2..=200 points (got f_min {} Hz, f_max {} Hz, {} points)",
+            args.f_min,
+            args.f_max,
+            args.points
+        );
     }
     let freqs: Vec<f64> = (0..args.points)
         .map(|i| args.f_min * (args.f_max / args.f_min).powf(i as f64 / (args.points - 1) as f64))
@@ -203,8 +215,11 @@ pub fn fra(args: &FraArgs) -> Result<()> {
         ..FraConfig::default()
     };
     let mut exp = FraRun::new(pid, pid_cfg, cfg, &freqs)?;
+    if let Some(csv) = &args.csv {
+        output::check_file(csv, "--csv")?;
+    }
     let conn = open_moving(&args.iface, "fra")?;
-    run_exp(conn, axis, &mut exp)?;
+    run_exp(conn, axis, &mut exp, None)?;
     let pts = exp.results();
     if let Some(csv) = &args.csv {
         let mut s = String::from("freq_hz,gain_db,phase_deg,coherence\n");
@@ -214,7 +229,7 @@ pub fn fra(args: &FraArgs) -> Result<()> {
                 p.freq_hz, p.gain_db, p.phase_deg, p.coherence
             ));
         }
-        std::fs::write(csv, s).with_context(|| format!("writing {}", csv.display()))?;
+        output::write_atomic(csv, s.as_bytes())?;
     }
     if args.json {
         println!(

@@ -78,13 +78,20 @@ pub fn describe(frame: &CanFrame) -> String {
     }
 }
 
+/// Longest `--duration` of `record` / `monitor`: one week.
+const MAX_LISTEN_S: f64 = 7.0 * 24.0 * 3600.0;
+
 fn deadline(duration: Option<f64>) -> Result<Option<Instant>> {
     match duration {
         None => Ok(None),
-        Some(d) if d.is_finite() && d > 0.0 => {
-            Ok(Some(Instant::now() + Duration::from_secs_f64(d)))
-        }
-        Some(d) => anyhow::bail!("--duration {d}: must be a positive number of seconds"),
+        Some(d) if d.is_finite() && d > 0.0 && d <= MAX_LISTEN_S => Duration::try_from_secs_f64(d)
+            .ok()
+            .and_then(|d| Instant::now().checked_add(d))
+            .map(Some)
+            .ok_or_else(|| crate::BadInput::msg(format!("--duration {d}: too long"))),
+        Some(d) => crate::bad_input!(
+            "--duration {d}: must be a number of seconds within (0, {MAX_LISTEN_S}] (one week)"
+        ),
     }
 }
 
@@ -119,6 +126,7 @@ pub fn monitor(args: &MonitorArgs) -> Result<()> {
 pub fn record(args: &RecordArgs) -> Result<()> {
     let iface: Iface = args.iface.parse()?;
     let end = deadline(args.duration)?;
+    crate::output::check_file(&args.out, "--out")?;
     let (io, sim) = open_listen(&iface)?;
     let mut rec = Recorder::create(io, &connect::log_name(&iface), &args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

@@ -3,7 +3,7 @@
 use std::io::Write;
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use hal::iface::Iface;
 use vcan_sim::config::DEFAULT_PLANT_TOML;
 use vcan_sim::node::{Faults, IoNode, NodeConfig, watchdog_ticks_for};
@@ -22,17 +22,17 @@ pub fn run(args: &SimArgs) -> Result<()> {
     }
     let mut faults = Faults::default();
     for f in &args.faults {
-        faults.apply_arg(f).map_err(anyhow::Error::msg)?;
+        faults.apply_arg(f).map_err(crate::BadInput::msg)?;
     }
     if !(args.watchdog_ms.is_finite() && args.watchdog_ms > 0.0) {
-        bail!(
+        crate::bad_input!(
             "--watchdog-ms {}: must be a positive number of milliseconds",
             args.watchdog_ms
         );
     }
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
-            bail!("--duration {d}: must be a positive number of seconds");
+            crate::bad_input!("--duration {d}: must be a positive number of seconds");
         }
     }
     let plant_cfg = load_plant(args.plant.as_deref())?;
@@ -48,7 +48,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
         ModeArg::Realtime => Mode::Realtime,
         ModeArg::Lockstep => {
             if args.lockstep_timeout_ms == 0 {
-                bail!("--lockstep-timeout-ms must be at least 1");
+                crate::bad_input!("--lockstep-timeout-ms must be at least 1");
             }
             Mode::Lockstep {
                 timeout: Duration::from_millis(args.lockstep_timeout_ms),
@@ -77,19 +77,19 @@ pub fn run(args: &SimArgs) -> Result<()> {
         summary
     } else {
         let Some(iface) = &args.iface else {
-            bail!(
+            crate::bad_input!(
                 "sim needs a transport: --iface can:IFNAME (e.g. can:vcan0) or --serial \
                  (every other command reaches the built-in emulator in-process with --iface sim)"
             );
         };
         let ifname = match iface.parse::<Iface>()? {
             Iface::Can { ifname } => ifname,
-            other => bail!(
+            other => crate::bad_input!(
                 "sim --iface {other}: the emulator serves SocketCAN (can:IFNAME) or, with --serial, a pty"
             ),
         };
         if faults.garbage_probability > 0.0 {
-            bail!("--fault garbage=P applies to the serial line (--serial) only");
+            crate::bad_input!("--fault garbage=P applies to the serial line (--serial) only");
         }
         let mut io = hal::socketcan::SocketCanIo::open_with_filters(
             &ifname,

@@ -12,10 +12,13 @@ use tuner::design::Rule;
 use tuner::driver::{self, DriverConfig, SoftLimits, TickInfo};
 use tuner::outcome::AxisOutcome;
 use tuner::procedure::{TuneConfig, VerifyCriteria};
+use tuner::validate::{Bound::Closed, Bound::Open, RangeError, check_range};
 
+use crate::BadInput;
 use crate::cli::{AxesArg, RuleArg, TuneArgs};
 use crate::connect;
 use crate::gains::{AxisGains, GainsFile};
+use crate::output;
 use crate::report;
 use crate::signals::stop_flag;
 
@@ -86,14 +89,79 @@ impl Default for CommutationFile {
     }
 }
 
+/// Longest sensor-loss bound a configuration may set, ms: beyond it a dead link would go
+/// unnoticed for longer than anyone would wait at a bench.
+pub const MAX_SENSOR_TIMEOUT_MS: f64 = 5000.0;
+
 impl TunerFile {
+    /// Read and check a configuration file (none: the defaults). Every refusal names the
+    /// file, the field, the value and the allowed range, and exits with code 2.
     pub fn load(path: Option<&Path>) -> Result<Self> {
         let Some(path) = path else {
             return Ok(TunerFile::default());
         };
         let text = std::fs::read_to_string(path)
-            .with_context(|| format!("reading tuner config {}", path.display()))?;
-        toml::from_str(&text).with_context(|| format!("tuner config {}", path.display()))
+            .map_err(|e| BadInput::msg(format!("reading tuner config {}: {e}", path.display())))?;
+        let file: TunerFile = toml::from_str(&text)
+            .map_err(|e| BadInput::msg(format!("tuner config {}: {e}", path.display())))?;
+        file.validate()
+            .map_err(|e| BadInput::msg(format!("tuner config {}: {e}", path.display())))?;
+        Ok(file)
+    }
+
+    /// Every number in range (see `tuner::validate`).
+    pub fn validate(&self) -> Result<(), RangeError> {
+        self.soft_limits.validate("soft_limits.")?;
+        self.verify.validate("verify.")?;
+        let r = &self.relay;
+        check_range(
+            "relay.d_start_volts",
+            r.d_start_volts,
+            (0.0, Open),
+            (10.0, Closed),
+            "V",
+        )?;
+        check_range("relay.d_factor", r.d_factor, (1.0, Open), (4.0, Closed), "")?;
+        check_range(
+            "relay.d_max_volts",
+            r.d_max_volts,
+            (r.d_start_volts, Closed),
+            (10.0, Closed),
+            "V (at least d_start_volts)",
+        )?;
+        check_range(
+            "excitation.rms_rad_s",
+            self.excitation.rms_rad_s,
+            (0.0, Open),
+            (0.5, Closed),
+            "rad/s",
+        )?;
+        check_range(
+            "commutation.pole_pairs",
+            f64::from(self.commutation.pole_pairs),
+            (1.0, Closed),
+            (64.0, Closed),
+            "",
+        )?;
+        let tau = std::f64::consts::TAU;
+        check_range(
+            "commutation.offset_rad",
+            self.commutation.offset_rad,
+            (-tau, Closed),
+            (tau, Closed),
+            "rad",
+        )?;
+        if let Some(ms) = self.sensor_timeout_ms {
+            // Below one tick (1.95 ms) every read would time out.
+            check_range(
+                "sensor_timeout_ms",
+                ms,
+                (2.0, Closed),
+                (MAX_SENSOR_TIMEOUT_MS, Closed),
+                "ms",
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -119,10 +187,9 @@ pub fn driver_config(is_sim: bool, file: &TunerFile) -> Result<DriverConfig> {
         stop: stop_flag(),
         ..DriverConfig::default()
     };
+    file.validate()
+        .map_err(|e| BadInput::msg(format!("tuner config: {e}")))?;
     cfg.soft_limits = file.soft_limits;
-    if file.commutation.pole_pairs == 0 || !file.commutation.offset_rad.is_finite() {
-        bail!("tuner config: commutation pole_pairs must be ≥ 1 and offset_rad finite");
-    }
     cfg.commutation = Commutation {
         pole_pairs: file.commutation.pole_pairs,
         offset_rad: file.commutation.offset_rad,
@@ -132,11 +199,7 @@ pub fn driver_config(is_sim: bool, file: &TunerFile) -> Result<DriverConfig> {
         // dead emulator thread. Tick gaps are still checked in plant time.
         Duration::from_secs(2)
     } else {
-        let ms = file.sensor_timeout_ms.unwrap_or(10.0);
-        if !(ms.is_finite() && ms > 0.0) {
-            bail!("tuner config: sensor_timeout_ms must be > 0");
-        }
-        Duration::from_secs_f64(ms / 1000.0)
+        Duration::from_secs_f64(file.sensor_timeout_ms.unwrap_or(10.0) / 1000.0)
     };
     Ok(cfg)
 }
@@ -147,7 +210,7 @@ pub fn tune_config(args: &TuneArgs, file: &TunerFile) -> Result<TuneConfig> {
         ..TuneConfig::default()
     };
     if !(args.pm.is_finite() && args.pm > 0.0 && args.pm < 90.0) {
-        bail!(
+        crate::bad_input!(
             "--pm {}: the requested phase margin must be within (0, 90) degrees",
             args.pm
         );
@@ -263,16 +326,31 @@ fn print_summary(axis: Axis, o: &AxisOutcome) {
     );
 }
 
+/// Check every output of `tune` before anything moves.
+pub fn check_outputs(args: &TuneArgs) -> Result<()> {
+    if let Some(dir) = &args.report {
+        output::check_dir(dir, "--report")?;
+    }
+    if let Some(path) = &args.gains_out {
+        output::check_file(path, "--gains-out")?;
+    }
+    Ok(())
+}
+
+/// What `tune` learnt of one axis: the outcome (when the procedure got that far, also for a
+/// failed verification) and the error that ended it, if any.
+struct AxisResult {
+    axis: Axis,
+    outcome: Option<AxisOutcome>,
+    error: Option<String>,
+}
+
 pub fn run(args: &TuneArgs) -> Result<()> {
     let file = TunerFile::load(args.config.as_deref())?;
     let tune = tune_config(args, &file)?;
+    check_outputs(args)?;
+    connect::require_arm_for(&args.iface, "tune")?;
     let mut conn = connect::open(&args.iface)?;
-    if !conn.is_sim() && !args.iface.arm {
-        bail!(
-            "tune moves the axes: pass --arm to enable the drive on {}",
-            conn.iface
-        );
-    }
     let drv = driver_config(conn.is_sim(), &file)?;
     let quiet = args.json;
     if !quiet && conn.is_sim() {
@@ -281,39 +359,52 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         );
     }
     let started = Instant::now();
-    let mut results: Vec<(Axis, AxisOutcome)> = Vec::new();
-    let mut errors: BTreeMap<String, String> = BTreeMap::new();
+    let mut axes: Vec<AxisResult> = Vec::new();
     let mut progress = Progress::new(quiet);
     for axis in axes_of(args.axis) {
         let run = driver::tune_axis(&mut conn.hal, axis, &tune, &drv, &mut |i| {
             progress.tick(axis, i)
         });
-        if let Err(e) = &run.result {
-            errors.insert(axis.name().into(), e.to_string());
-        }
-        if let Some(o) = run.outcome {
+        if let Some(o) = &run.outcome {
             if !quiet {
                 progress.finish();
-                print_summary(axis, &o);
+                print_summary(axis, o);
             }
-            results.push((axis, o));
         }
-        if matches!(run.result, Err(tuner::experiment::TuneError::Interrupted)) {
+        let interrupted = matches!(run.result, Err(tuner::experiment::TuneError::Interrupted));
+        axes.push(AxisResult {
+            axis,
+            outcome: run.outcome,
+            error: run.result.err().map(|e| e.to_string()),
+        });
+        if interrupted {
             break;
         }
     }
     progress.finish();
     let iface_name = conn.iface.to_string();
-    let stats = {
+    let (stats, zeroed) = {
         use hal::Hal as _;
-        conn.hal.stats()
+        (conn.hal.stats(), conn.hal.zero_sent())
     };
     let _ = conn.close();
 
+    // Every output is attempted, whatever happened to the others: a failed report must not
+    // lose the gains or the JSON.
+    let mut write_errors: Vec<String> = Vec::new();
+    let errors: BTreeMap<String, String> = axes
+        .iter()
+        .filter_map(|a| a.error.clone().map(|e| (a.axis.name().to_string(), e)))
+        .collect();
+    let results: Vec<(Axis, AxisOutcome)> = axes
+        .iter()
+        .filter_map(|a| a.outcome.clone().map(|o| (a.axis, o)))
+        .collect();
     if let Some(dir) = &args.report {
-        let path = report::write_report(dir, "eodtune tune report", &iface_name, &results)?;
-        if !quiet {
-            eprintln!("report: {}", path.display());
+        match write_full_report(dir, &iface_name, &results, &axes) {
+            Ok(path) if !quiet => eprintln!("report: {}", path.display()),
+            Ok(_) => {}
+            Err(e) => write_errors.push(format!("report: {}", crate::chain_text(&e))),
         }
     }
     if let Some(path) = &args.gains_out {
@@ -335,32 +426,84 @@ pub fn run(args: &TuneArgs) -> Result<()> {
             }
         }
         if g.az.is_some() || g.el.is_some() {
-            g.save(path)?;
-            if !quiet {
-                eprintln!("gains: {}", path.display());
+            match g.save(path) {
+                Ok(()) if !quiet => eprintln!("gains: {}", path.display()),
+                Ok(()) => {}
+                Err(e) => write_errors.push(format!("gains: {}", crate::chain_text(&e))),
             }
         }
     }
     if args.json {
-        let mut axes = serde_json::Map::new();
+        let mut out_axes = serde_json::Map::new();
         for (axis, o) in &results {
-            axes.insert(axis.name().into(), serde_json::to_value(o)?);
+            out_axes.insert(axis.name().into(), serde_json::to_value(o)?);
         }
         let v = serde_json::json!({
             "iface": iface_name,
-            "axes": axes,
+            "axes": out_axes,
             "errors": errors,
+            "write_errors": write_errors,
+            "zero_sent": zeroed,
             "clamped_refs": stats.clamped_refs,
+            "link": {
+                "malformed_frames": stats.malformed_frames,
+                "incomplete_ticks": stats.incomplete_ticks,
+                "stale_frames": stats.stale_frames,
+                "discontinuities_followed": stats.discontinuities_followed,
+                "discontinuities_rejected": stats.discontinuities_rejected,
+            },
             "wall_time_s": started.elapsed().as_secs_f64(),
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     }
-    if !errors.is_empty() {
-        let list: Vec<String> = errors.iter().map(|(a, e)| format!("{a}: {e}")).collect();
-        bail!(
-            "tune failed (the axes were left at zero current): {}",
-            list.join("; ")
-        );
+    let zero_note = if zeroed {
+        "the axes were left at zero current"
+    } else {
+        "WARNING: zero references could not be sent; the I/O node's watchdog must have cut          the drive — check the axes"
+    };
+    if !errors.is_empty() || !write_errors.is_empty() {
+        let mut list: Vec<String> = errors.iter().map(|(a, e)| format!("{a}: {e}")).collect();
+        list.extend(write_errors.iter().cloned());
+        bail!("tune failed ({zero_note}): {}", list.join("; "));
+    }
+    if !zeroed {
+        bail!("tune finished, but {zero_note}");
     }
     Ok(())
+}
+
+/// The Markdown report for the axes that have an outcome, plus a section naming every axis
+/// that failed, why, and what had been measured by then.
+fn write_full_report(
+    dir: &Path,
+    iface: &str,
+    results: &[(Axis, AxisOutcome)],
+    axes: &[AxisResult],
+) -> Result<std::path::PathBuf> {
+    let path = report::write_report(dir, "eodtune tune report", iface, results)?;
+    let failed: Vec<&AxisResult> = axes.iter().filter(|a| a.error.is_some()).collect();
+    if failed.is_empty() {
+        return Ok(path);
+    }
+    let mut md = std::fs::read_to_string(&path)
+        .with_context(|| format!("reading back {}", path.display()))?;
+    md.push_str("\n## Failed axes\n\n");
+    for a in failed {
+        let error = a.error.as_deref().unwrap_or_default();
+        let measured = match &a.outcome {
+            Some(o) => format!(
+                "{:.2} s of plant time; identified α = {:.4}, L = {:.2} ms (sections above)",
+                o.plant_time_s,
+                o.identified.alpha,
+                o.identified.delay_s * 1e3
+            ),
+            None => "nothing: it stopped before the identification finished".to_string(),
+        };
+        md.push_str(&format!(
+            "- **{}**: {error}. Measured before the failure: {measured}.\n",
+            a.axis
+        ));
+    }
+    output::write_atomic(&path, md.as_bytes())?;
+    Ok(path)
 }

@@ -1,5 +1,5 @@
-//! The command line end to end: bad input gives a clear message and exit code 1, never a
-//! panic; the tune's JSON, report and gains files; `sim --print-config`; `monitor`.
+//! The command line end to end: bad input gives a clear message and exit code 2 before
+//! anything moves, a failed run exit code 1, never a panic; nothing measured is lost; the tune's JSON, report and gains files; `sim --print-config`; `monitor`.
 
 use std::time::Duration;
 
@@ -23,10 +23,10 @@ fn bad_iface_strings_are_clear_errors() {
     ] {
         let out = eodtune(&["tune", "--iface", bad, "--arm"]);
         // hal::iface lists the accepted forms.
-        out.assert_clean_failure("can:<ifname>");
+        out.assert_bad_input("can:<ifname>");
     }
     let out = eodtune(&["monitor", "--iface", "socketcan:can0", "--count", "1"]);
-    out.assert_clean_failure("slcan:<path>");
+    out.assert_bad_input("slcan:<path>");
 }
 
 #[test]
@@ -34,15 +34,15 @@ fn plant_file_problems_are_clear_errors() {
     let dir = util::tempdir();
     let missing = dir.path().join("nope.toml");
     let out = eodtune(&["tune", "--plant", missing.to_str().expect("utf-8")]);
-    out.assert_clean_failure("nope.toml");
+    out.assert_bad_input("nope.toml");
 
     let garbage = util::write(dir.path(), "garbage.toml", "this is = = not toml [[[\n");
     let out = eodtune(&["tune", "--plant", garbage.to_str().expect("utf-8")]);
-    out.assert_clean_failure("garbage.toml");
+    out.assert_bad_input("garbage.toml");
 
     let unknown = util::write(dir.path(), "unknown.toml", "[az]\nr_ohmm = 5.0\n");
     let out = eodtune(&["tune", "--plant", unknown.to_str().expect("utf-8")]);
-    out.assert_clean_failure("r_ohmm");
+    out.assert_bad_input("r_ohmm");
 
     // The emulator refuses it too, before printing its pty.
     let out = eodtune(&[
@@ -51,7 +51,7 @@ fn plant_file_problems_are_clear_errors() {
         "--plant",
         unknown.to_str().expect("utf-8"),
     ]);
-    out.assert_clean_failure("r_ohmm");
+    out.assert_bad_input("r_ohmm");
     assert!(!out.stdout.contains("SLCAN"), "{}", out.stdout);
 
     // --plant is for the built-in emulator only.
@@ -63,25 +63,25 @@ fn plant_file_problems_are_clear_errors() {
         "--plant",
         garbage.to_str().expect("utf-8"),
     ]);
-    out.assert_clean_failure("--plant only applies");
+    out.assert_bad_input("--plant only applies");
 }
 
 #[test]
 fn bad_numbers_are_clear_errors() {
-    eodtune(&["tune", "--pm", "120"]).assert_clean_failure("phase margin");
-    eodtune(&["tune", "--pm", "nan"]).assert_clean_failure("phase margin");
-    eodtune(&["sim", "--serial", "--watchdog-ms", "0"]).assert_clean_failure("watchdog");
-    eodtune(&["sim", "--serial", "--fault", "loss=2"]).assert_clean_failure("probability");
-    eodtune(&["sim", "--serial", "--fault", "jitter=1"]).assert_clean_failure("unknown fault");
-    eodtune(&["sim"]).assert_clean_failure("needs a transport");
-    eodtune(&["sim", "--iface", "sim"]).assert_clean_failure("can:IFNAME");
-    eodtune(&["monitor", "--iface", "sim", "--duration=-1"]).assert_clean_failure("duration");
+    eodtune(&["tune", "--pm", "120"]).assert_bad_input("phase margin");
+    eodtune(&["tune", "--pm", "nan"]).assert_bad_input("phase margin");
+    eodtune(&["sim", "--serial", "--watchdog-ms", "0"]).assert_bad_input("watchdog");
+    eodtune(&["sim", "--serial", "--fault", "loss=2"]).assert_bad_input("probability");
+    eodtune(&["sim", "--serial", "--fault", "jitter=1"]).assert_bad_input("unknown fault");
+    eodtune(&["sim"]).assert_bad_input("needs a transport");
+    eodtune(&["sim", "--iface", "sim"]).assert_bad_input("can:IFNAME");
+    eodtune(&["monitor", "--iface", "sim", "--duration=-1"]).assert_bad_input("duration");
 }
 
 #[test]
 fn hardware_paths_that_do_not_exist_are_clear_errors() {
     let out = eodtune(&["tune", "--iface", "slcan:/dev/does-not-exist", "--arm"]);
-    out.assert_clean_failure("/dev/does-not-exist");
+    out.assert_bad_input("/dev/does-not-exist");
     let out = eodtune(&[
         "monitor",
         "--iface",
@@ -89,12 +89,13 @@ fn hardware_paths_that_do_not_exist_are_clear_errors() {
         "--count",
         "1",
     ]);
-    out.assert_clean_failure("/dev/does-not-exist");
-    // No CAN in this kernel (or no such interface on a CAN-capable one): it says which.
+    out.assert_bad_input("/dev/does-not-exist");
+    // No CAN in this kernel (or no such interface on a CAN-capable one): it says which. A
+    // named port or interface that does not exist is refused as bad input (exit 2).
     let out = eodtune(&["tune", "--iface", "can:nonexistent0", "--arm"]);
-    out.assert_clean_failure("nonexistent0");
+    out.assert_bad_input("nonexistent0");
     let out = eodtune(&["sim", "--iface", "can:nonexistent0"]);
-    out.assert_clean_failure("nonexistent0");
+    out.assert_bad_input("nonexistent0");
     let out = eodtune(&[
         "record",
         "--iface",
@@ -102,14 +103,14 @@ fn hardware_paths_that_do_not_exist_are_clear_errors() {
         "--out",
         "/dev/null",
     ]);
-    out.assert_clean_failure("nonexistent0");
+    out.assert_bad_input("nonexistent0");
 }
 
 #[test]
 fn tune_on_hardware_needs_arm() {
     let (sim, path) = util::spawn_serial_sim(&["--mode", "lockstep"]);
     let out = eodtune(&["tune", "--iface", &format!("slcan:{path}")]);
-    out.assert_clean_failure("--arm");
+    out.assert_bad_input("--arm");
     drop(sim);
 }
 
@@ -283,4 +284,310 @@ fn monitor_sim_prints_decoded_lines() {
         "{}",
         out.stdout
     );
+}
+
+/// Every number of the tuner configuration is range-checked before anything opens: the
+/// message names the field, the value and the range. Before, NaN half widths and negative
+/// margins were taken (band silently [−30°, 80°]), 1e9 ms meant link loss was never
+/// detected, and 1e300 ms panicked.
+#[test]
+fn tuner_config_values_out_of_range_are_refused_with_field_value_and_range() {
+    let dir = util::tempdir();
+    for (text, needle) in [
+        (
+            "[soft_limits]\nhalf_width_deg = nan\n",
+            "soft_limits.half_width_deg = NaN: must be within (0, 60]",
+        ),
+        (
+            "[soft_limits]\nend_stop_margin_deg = -50\n",
+            "soft_limits.end_stop_margin_deg = -50: must be within [0, 30]",
+        ),
+        (
+            "sensor_timeout_ms = 1e9\n",
+            "sensor_timeout_ms = 1e9: must be within [2, 5000] ms",
+        ),
+        ("sensor_timeout_ms = 1e300\n", "sensor_timeout_ms = 1e300"),
+        (
+            "[verify]\nmax_rise_time_ratio = 0\n",
+            "verify.max_rise_time_ratio = 0",
+        ),
+        ("[relay]\nd_factor = 1.0\n", "relay.d_factor = 1"),
+        (
+            "[commutation]\npole_pairs = 0\n",
+            "commutation.pole_pairs = 0",
+        ),
+        (
+            "[excitation]\nrms_rad_s = -1\n",
+            "excitation.rms_rad_s = -1",
+        ),
+    ] {
+        let cfg = util::write(dir.path(), "tuner.toml", text);
+        let out = eodtune(&["tune", "--config", cfg.to_str().expect("utf-8")]);
+        out.assert_bad_input(needle);
+        assert!(
+            !out.stderr.contains("relay ramp"),
+            "nothing ran: {}",
+            out.stderr
+        );
+    }
+}
+
+/// Command-line numbers are checked by the parser: field, value and range in the message,
+/// exit 2, no panic (`--duration 1e19` used to overflow `Instant` and panic).
+#[test]
+fn command_line_numbers_are_range_checked() {
+    let csv = util::tempdir();
+    let csv = csv.path().join("x.csv");
+    let csv = csv.to_str().expect("utf-8");
+    for args in [
+        vec![
+            "record",
+            "--iface",
+            "sim",
+            "--out",
+            "/dev/null",
+            "--duration",
+            "1e19",
+        ],
+        vec!["monitor", "--iface", "sim", "--duration", "1e19"],
+        vec!["monitor", "--iface", "sim", "--duration", "nan"],
+        vec!["monitor", "--iface", "sim", "--count", "0"],
+        vec![
+            "step",
+            "--axis",
+            "az",
+            "--amplitude",
+            "1",
+            "--duration",
+            "601",
+            "--csv",
+            csv,
+        ],
+        vec!["step", "--axis", "az", "--amplitude", "11", "--csv", csv],
+        vec!["triangle", "--axis", "az", "--amplitude", "0", "--csv", csv],
+        vec!["relay", "--axis", "az", "--amplitude=-1"],
+        vec!["fra", "--axis", "az", "--f-max", "300"],
+        vec!["fra", "--axis", "az", "--points", "1"],
+        vec![
+            "run",
+            "--gains",
+            "g.toml",
+            "--axis",
+            "az",
+            "--reference",
+            "5",
+            "--csv",
+            csv,
+        ],
+        vec!["sim", "--serial", "--lockstep-timeout-ms", "0"],
+    ] {
+        let out = eodtune(&args);
+        // clap names the option and the value; our parsers add the range (clap's integer
+        // ranges say "is not in 1..").
+        out.assert_bad_input("invalid value");
+        assert!(
+            out.stderr.contains("allowed range") || out.stderr.contains("is not in"),
+            "{args:?}: {}",
+            out.stderr
+        );
+    }
+}
+
+/// A duration that is accepted is honoured: before, `step --duration 600` was accepted and
+/// then aborted at 60 s of plant time ("exceeded its time budget").
+#[test]
+fn an_accepted_duration_is_not_cut_short_by_the_time_budget() {
+    let dir = util::tempdir();
+    let csv = dir.path().join("step.csv");
+    // 0.02 V on azimuth barely moves it against friction: 70 s of plant time.
+    let out = eodtune(&[
+        "step",
+        "--axis",
+        "az",
+        "--amplitude",
+        "0.02",
+        "--duration",
+        "70",
+        "--csv",
+        csv.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(out.code, Some(0), "{}", out.stderr);
+    let rows = std::fs::read_to_string(&csv).expect("csv").lines().count() - 1;
+    // 70 s at 512 Hz = 35840 samples (± the last tick).
+    assert!((35_830..=35_850).contains(&rows), "{rows} rows");
+}
+
+/// Outputs are checked before anything moves: before, `--gains-out /proc/x` failed only
+/// after the whole tune, and the results were lost.
+#[test]
+fn unwritable_outputs_are_refused_before_anything_moves() {
+    let started = std::time::Instant::now();
+    for args in [
+        vec!["tune", "--gains-out", "/proc/x/gains.toml", "--json"],
+        vec!["tune", "--report", "/proc/eodtune-report"],
+        vec!["tune", "--log-frames", "/nonexistent-dir/frames.log"],
+        vec![
+            "step",
+            "--axis",
+            "az",
+            "--amplitude",
+            "1",
+            "--csv",
+            "/nonexistent-dir/s.csv",
+        ],
+        vec![
+            "record",
+            "--iface",
+            "sim",
+            "--out",
+            "/nonexistent-dir/r.log",
+            "--duration",
+            "1",
+        ],
+    ] {
+        let out = eodtune(&args);
+        out.assert_bad_input("nothing was moved");
+        assert!(out.stdout.is_empty(), "{args:?}: {}", out.stdout);
+    }
+    // Five refusals, no tune: well under the seconds a tune takes.
+    assert!(
+        started.elapsed() < Duration::from_secs(20),
+        "{:?}",
+        started.elapsed()
+    );
+}
+
+/// An axis that fails still appears in the JSON and the report, with the reason and what
+/// was measured; gains that failed verification are never written.
+#[test]
+fn a_failed_axis_is_reported_with_its_reason_and_measurements() {
+    let dir = util::tempdir();
+    let plant = util::clean_plant(dir.path());
+    // A verification no step response can pass: 0.01 % RMS error.
+    let cfg = util::write(
+        dir.path(),
+        "tuner.toml",
+        "[verify]\nmax_rms_error_fraction = 0.0001\n",
+    );
+    let report = dir.path().join("report");
+    let gains = dir.path().join("gains.toml");
+    let out = eodtune(&[
+        "tune",
+        "--axis",
+        "az",
+        "--json",
+        "--plant",
+        plant.to_str().expect("utf-8"),
+        "--config",
+        cfg.to_str().expect("utf-8"),
+        "--report",
+        report.to_str().expect("utf-8"),
+        "--gains-out",
+        gains.to_str().expect("utf-8"),
+    ]);
+    out.assert_clean_failure("tune failed (the axes were left at zero current)");
+    let v = util::json(&out.stdout);
+    assert!(
+        v["errors"]["az"].as_str().is_some_and(|e| !e.is_empty()),
+        "{v}"
+    );
+    assert_eq!(v["axes"]["az"]["verification"]["passed"], false, "{v}");
+    assert!(v["axes"]["az"]["identified"]["alpha"].is_number(), "{v}");
+    assert_eq!(v["zero_sent"], true, "{v}");
+    let md = std::fs::read_to_string(report.join("report.md")).expect("report.md");
+    assert!(
+        md.contains("## Failed axes") && md.contains("**az**"),
+        "{md}"
+    );
+    assert!(
+        !gains.exists(),
+        "gains that failed verification are not saved"
+    );
+}
+
+/// Each cause of an error is printed once (before: "…: No such file or directory (os error
+/// 2): No such file or directory (os error 2)").
+#[test]
+fn error_causes_are_printed_once() {
+    let dir = util::tempdir();
+    let missing = dir.path().join("missing-gains.toml");
+    let out = eodtune(&[
+        "run",
+        "--gains",
+        missing.to_str().expect("utf-8"),
+        "--axis",
+        "az",
+        "--reference",
+        "0.1",
+        "--csv",
+        dir.path().join("r.csv").to_str().expect("utf-8"),
+    ]);
+    out.assert_bad_input("missing-gains.toml");
+    assert_eq!(
+        out.stderr.matches("No such file or directory").count(),
+        1,
+        "{}",
+        out.stderr
+    );
+    let out = eodtune(&["tune", "--plant", missing.to_str().expect("utf-8")]);
+    out.assert_bad_input("missing-gains.toml");
+    assert_eq!(
+        out.stderr.matches("No such file or directory").count(),
+        1,
+        "{}",
+        out.stderr
+    );
+}
+
+/// A controller file with a negative or absurd gain is refused: before, K < 0 drove
+/// azimuth at −10 V with the gyro saturated for the whole run and exited 0.
+#[test]
+fn absurd_controller_files_are_refused() {
+    let dir = util::tempdir();
+    let csv = dir.path().join("r.csv");
+    for (text, needle) in [
+        (
+            "[az]\nk = -5\nti_s = 0.04\n",
+            "k = -5: must be within (0, 394]",
+        ),
+        ("[az]\nk = 1e6\nti_s = 0.04\n", "k = 1e6"),
+        ("[az]\nk = nan\nti_s = 0.04\n", "k = NaN"),
+        ("[az]\nk = 60\nti_s = -1\n", "ti_s = -1"),
+        (
+            "[az]\nk = 60\nti_s = 0.04\nus_volts = 50\n",
+            "us_volts = 50",
+        ),
+        (
+            "[el]\nk = 200\nti_s = 0.04\n",
+            "k = 200: must be within (0, 143]",
+        ),
+    ] {
+        let g = util::write(dir.path(), "g.toml", text);
+        let axis = if text.starts_with("[el]") { "el" } else { "az" };
+        let out = eodtune(&[
+            "run",
+            "--gains",
+            g.to_str().expect("utf-8"),
+            "--axis",
+            axis,
+            "--reference",
+            "0.1",
+            "--csv",
+            csv.to_str().expect("utf-8"),
+        ]);
+        out.assert_bad_input(needle);
+        assert!(!csv.exists(), "nothing ran");
+    }
+}
+
+/// A real UART at 115200 baud cannot carry the 512 Hz stream; USB CDC adapters and ptys
+/// ignore the baud rate (hal::iface::check_serial_baud has the per-path cases).
+#[test]
+fn a_uart_too_slow_for_the_stream_is_refused() {
+    if !std::path::Path::new("/dev/ttyS0").exists() {
+        eprintln!("no /dev/ttyS0 here: the per-path cases are unit tests in hal::iface");
+        return;
+    }
+    let out = eodtune(&["tune", "--iface", "slcan:/dev/ttyS0@115200", "--arm"]);
+    out.assert_bad_input("use @460800 or faster");
 }

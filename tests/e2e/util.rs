@@ -182,12 +182,23 @@ pub struct Output {
 }
 
 impl Output {
-    /// Exit code 1, a message naming `needle` on stderr, and no panic.
+    /// Exit code 1 (the run failed), a message naming `needle` on stderr, and no panic.
     pub fn assert_clean_failure(&self, needle: &str) {
-        assert_eq!(self.code, Some(1), "exit code; stderr: {}", self.stderr);
+        self.assert_error(1, "eodtune: error:", needle);
+    }
+
+    /// Exit code 2 (usage or refused input, before anything moved), a message naming
+    /// `needle` on stderr, and no panic. Our own refusals print `eodtune: error:`, clap's
+    /// `error:`.
+    pub fn assert_bad_input(&self, needle: &str) {
+        self.assert_error(2, "error:", needle);
+    }
+
+    fn assert_error(&self, code: i32, prefix: &str, needle: &str) {
+        assert_eq!(self.code, Some(code), "exit code; stderr: {}", self.stderr);
         assert!(!self.stderr.contains("panicked"), "panic: {}", self.stderr);
         assert!(
-            self.stderr.contains("eodtune: error:"),
+            self.stderr.contains(prefix),
             "no error line: {}",
             self.stderr
         );

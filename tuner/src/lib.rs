@@ -28,3 +28,4 @@ pub mod relay;
 pub mod rls;
 #[doc(hidden)]
 pub mod testplant;
+pub mod validate;
