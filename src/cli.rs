@@ -251,7 +251,7 @@ pub struct RunArgs {
     pub gains: PathBuf,
     #[arg(long, value_enum)]
     pub axis: AxisArg,
-    /// Rate reference, rad/s (a step at t = 0; within ±2.6, the gyro's range).
+    /// Rate reference, rad/s (a step at t = 0; within ±2.5, inside the gyro's range).
     #[arg(long, allow_negative_numbers = true, value_parser = rate_rad_s)]
     pub reference: f64,
     /// Duration, s (0 < d ≤ 600).
@@ -386,7 +386,7 @@ mod tests {
         assert!(signed_volts("-10").is_ok() && signed_volts("10.5").is_err());
         assert!(positive_volts("0").is_err() && positive_volts("10").is_ok());
         assert!(frequency_hz("256").is_err() && frequency_hz("255.9").is_ok());
-        assert!(rate_rad_s("-2.6").is_ok() && rate_rad_s("3").is_err());
+        assert!(rate_rad_s("-2.5").is_ok() && rate_rad_s("2.6").is_err());
         assert!(phase_margin_deg("90").is_err() && watchdog_ms("1").is_err());
     }
 }

@@ -112,3 +112,67 @@ fn garbage_on_the_line_never_stalls_or_skips_a_lockstep_tick() {
     drop(gw);
     drop(sim);
 }
+
+/// `run` with a controller of the wrong sign on the emulator: the closed loop is aborted as
+/// a runaway within ≈ 0.3 s and left at zero current (judged on the plant's true rate and
+/// current, not on the gyro the guard reads).
+#[test]
+fn a_runaway_closed_loop_is_aborted_and_left_at_zero_current() {
+    use tuner::driver::{DriverConfig, run_experiment};
+    use tuner::experiments::{ClosedLoop, REST_S, Reference};
+    use tuner::pid::{PidConfig, PidGains};
+
+    let (client, mut server_end) = hal::loopback::pair(64);
+    let server = std::thread::spawn(move || {
+        let mut n = node(3);
+        let cfg = ServeConfig::new(Mode::Lockstep {
+            timeout: Duration::from_secs(2),
+        });
+        let summary = server::serve(&mut n, &mut server_end, &cfg).expect("serve");
+        (n, summary)
+    });
+    let mut gw = Gateway::new(client, GatewayConfig { require_arm: false });
+    // The margin PI of the nominal azimuth axis with its sign flipped (a controller file
+    // can no longer say this: the experiment is built directly).
+    let gains = PidGains {
+        k: -64.0,
+        ti_s: 0.042,
+        td_s: 0.0,
+        n: PidGains::DEFAULT_N,
+    };
+    let pid = PidConfig {
+        us_volts: 10.0,
+        anti_windup: true,
+        ..PidConfig::default()
+    };
+    let mut exp = ClosedLoop::new(gains, pid, Reference::Step(0.1), 5.0).expect("valid");
+    let drv = DriverConfig {
+        read_timeout: Duration::from_secs(2),
+        ..DriverConfig::default()
+    };
+    let err = run_experiment(&mut gw, Axis::Az, &mut exp, &drv, &mut |_| {})
+        .expect_err("a runaway is aborted");
+    assert!(err.to_string().contains("runs away"), "{err}");
+    let ran_s = exp.trace.t_s.last().copied().unwrap_or_default();
+    eprintln!("runaway aborted after {ran_s:.3} s of closed loop (+{REST_S} s rest): {err}");
+    assert!(ran_s < 0.35, "ran {ran_s} s");
+    // Let the zero command pass the loop delay, then stop the node and read the truth.
+    for _ in 0..20 {
+        let t = gw.read_tick(Duration::from_secs(2)).expect("tick");
+        gw.write_zero(t.tick).expect("zero");
+    }
+    drop(gw);
+    let (n, _) = server.join().expect("server");
+    let truth = n.plant().truth(Axis::Az);
+    assert!(
+        truth.current_a.abs() < 1e-3,
+        "current {} A",
+        truth.current_a
+    );
+    // It never reached the gyro's range: at most 13.6 rad/s² for 0.35 s.
+    assert!(
+        truth.omega_rad_s.abs() < 2.6,
+        "rate {} rad/s",
+        truth.omega_rad_s
+    );
+}

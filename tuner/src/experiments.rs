@@ -324,7 +324,80 @@ pub struct ClosedLoop {
     reference: Reference,
     k: u64,
     n: u64,
+    runaway: RunawayGuard,
     pub trace: Trace,
+}
+
+/// How long a runaway may last before the closed loop is aborted, s.
+pub const RUNAWAY_S: f64 = 0.2;
+/// The coarse gyro channel counts as saturated beyond this, rad/s (A/D range ±2.6 rad/s,
+/// docs/MODEL.md §4).
+pub const GYRO_SATURATED_RAD_S: f64 = 2.55;
+/// A growing tracking error is a runaway once it exceeds both where the growth began and the
+/// reference itself by this much, rad/s: the axis then turns the wrong way (or overshoots by
+/// more than 100 %). Below it: a stuck or slow axis, an integrator-windup overshoot (thesis
+/// Fig. 6.2: ≈ 0.54 rad/s on a 1 rad/s step), a 20 Nm torque step (Fig. 6.5: ≈ 0.1 rad/s).
+pub const RUNAWAY_GROWTH_RAD_S: f64 = 0.2;
+/// Noise allowance while the error keeps growing, rad/s.
+const RUNAWAY_NOISE_RAD_S: f64 = 0.01;
+
+/// Detects a closed loop that runs away (wrong sign of K, wrong commutation, gains far too
+/// high): the gyro saturated for [`RUNAWAY_S`], or the tracking error growing for
+/// [`RUNAWAY_S`] — never falling more than the noise allowance below its largest value since
+/// the growth began — to [`RUNAWAY_GROWTH_RAD_S`] beyond both its start and the reference. A
+/// reference step makes the error jump and then shrink, which ends the streak.
+#[derive(Debug, Clone, Copy, Default)]
+struct RunawayGuard {
+    saturated_ticks: u64,
+    streak_ticks: u64,
+    streak_start_error: f64,
+    streak_peak_error: f64,
+}
+
+impl RunawayGuard {
+    fn limit_ticks() -> u64 {
+        (RUNAWAY_S / TS_S).ceil() as u64
+    }
+
+    fn check(
+        &mut self,
+        coarse_rad_s: f64,
+        reference_rad_s: f64,
+        error_rad_s: f64,
+    ) -> Result<(), TuneError> {
+        let limit = Self::limit_ticks();
+        if coarse_rad_s.abs() >= GYRO_SATURATED_RAD_S {
+            self.saturated_ticks += 1;
+        } else {
+            self.saturated_ticks = 0;
+        }
+        if self.saturated_ticks >= limit {
+            return Err(TuneError::Design(format!(
+                "the closed loop runs away: gyro saturated (|ω| ≥ {GYRO_SATURATED_RAD_S} rad/s) \
+                 for {RUNAWAY_S} s; aborted at zero current — check the sign of K and the \
+                 commutation"
+            )));
+        }
+        let e = error_rad_s.abs();
+        if self.streak_ticks > 0 && e >= self.streak_peak_error - RUNAWAY_NOISE_RAD_S {
+            self.streak_ticks += 1;
+            self.streak_peak_error = self.streak_peak_error.max(e);
+        } else {
+            self.streak_ticks = 1;
+            self.streak_start_error = e;
+            self.streak_peak_error = e;
+        }
+        let grown = e >= self.streak_start_error.max(reference_rad_s.abs()) + RUNAWAY_GROWTH_RAD_S;
+        if self.streak_ticks >= limit && grown {
+            return Err(TuneError::Design(format!(
+                "the closed loop runs away: tracking error grew from {:.3} to {e:.3} rad/s in \
+                 {RUNAWAY_S} s without ever falling back; aborted at zero current — check the \
+                 sign of K and the commutation",
+                self.streak_start_error
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// The rate reference of a closed-loop run.
@@ -358,6 +431,7 @@ impl ClosedLoop {
             reference,
             k: 0,
             n,
+            runaway: RunawayGuard::default(),
             trace: Trace::with_capacity(n as usize),
         })
     }
@@ -375,6 +449,7 @@ impl Experiment for ClosedLoop {
             Reference::Step(r) => r,
             Reference::Zero => 0.0,
         };
+        self.runaway.check(s.gyro_coarse_rad_s, r, r - y)?;
         let u = self.pid.update(r, y);
         let t = self.k as f64 * TS_S;
         self.trace.push(t, u, y, s.resolver_rad, r);
@@ -436,5 +511,83 @@ impl Experiment for FraRun {
 
     fn phase_name(&self) -> &'static str {
         self.rest.phase("fra")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testplant::{TestPlant, TestPlantConfig};
+
+    /// Close the loop on the test plant (azimuth numbers of docs/MODEL.md §2, L = 3/512 s,
+    /// ±10 V input limit, 1e-3 rad/s gyro noise) until done, an error, or `max_s`.
+    fn run_closed(
+        k: f64,
+        reference: f64,
+        coulomb_volts: f64,
+        max_s: f64,
+    ) -> (Result<(), TuneError>, f64) {
+        let mut plant = TestPlant::new(TestPlantConfig {
+            input_limit_volts: 10.0,
+            noise_std_rad_s: 1e-3,
+            coulomb_volts,
+            ..TestPlantConfig::azimuth()
+        });
+        let gains = PidGains {
+            k,
+            ti_s: 0.042,
+            td_s: 0.0,
+            n: PidGains::DEFAULT_N,
+        };
+        let cfg = PidConfig {
+            us_volts: 10.0,
+            anti_windup: true,
+            ..PidConfig::default()
+        };
+        let mut exp =
+            ClosedLoop::new(gains, cfg, Reference::Step(reference), max_s).expect("valid");
+        let mut t = 0.0;
+        while t < max_s + 1.0 {
+            let m = plant.measure_rad_s();
+            let s = AxisSample {
+                gyro_fine_rad_s: m.clamp(-0.65, 0.65),
+                gyro_coarse_rad_s: m.clamp(-2.6, 2.6),
+                resolver_rad: plant.angle_rad().rem_euclid(std::f64::consts::TAU),
+            };
+            match exp.handle_sample(0, &s) {
+                Ok(Control::Command { u_volts }) => plant.step(u_volts.clamp(-10.0, 10.0)),
+                Ok(Control::Done) => return (Ok(()), t),
+                Err(e) => return (Err(e), t),
+            }
+            t += TS_S;
+        }
+        (Ok(()), t)
+    }
+
+    #[test]
+    fn a_negative_gain_is_aborted_as_a_runaway_within_a_quarter_second() {
+        let (r, t) = run_closed(-64.0, 0.1, 0.0, 2.0);
+        let msg = r.expect_err("runaway").to_string();
+        assert!(msg.contains("runs away"), "{msg}");
+        // After the rest phase, the error grows from 0.1 rad/s at ≈ α·10 V = 13.6 rad/s²:
+        // the 0.2 s streak ends it (plus the rest).
+        let after_rest = t - REST_S;
+        assert!(
+            (0.19..0.25).contains(&after_rest),
+            "aborted {after_rest} s after the rest"
+        );
+    }
+
+    #[test]
+    fn sound_gains_large_steps_and_a_stuck_axis_are_not_runaways() {
+        // The margin PI of the nominal azimuth axis (K 64, Ti 42 ms): 0.1 and 2.5 rad/s steps.
+        for r in [0.1, -0.1, 2.5] {
+            let (res, _) = run_closed(64.0, r, 0.0, 1.0);
+            assert!(res.is_ok(), "r = {r}: {res:?}");
+        }
+        // A gain so small that 1 V of Coulomb friction holds the axis: the error stays at
+        // the reference, it does not grow.
+        let (res, _) = run_closed(0.5, 0.1, 1.0, 1.0);
+        assert!(res.is_ok(), "{res:?}");
     }
 }
