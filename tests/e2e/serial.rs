@@ -603,3 +603,47 @@ fn a_client_killed_mid_stream_does_not_stall_the_realtime_emulator() {
     );
     assert_eq!(summary_number(&stderr, "lines dropped "), 0.0, "{stderr}");
 }
+
+/// A second client on the same emulator pty after a pause starts on fresh ticks: the lines
+/// the first client left unread (lockstep re-sends while it was not reading) are flushed when
+/// the channel is opened. Before, a second `tune` after a pause aborted in about one run of
+/// three with "ticks missing: tick 4455 after 4430" — the stale tick answered first.
+#[test]
+fn a_second_client_after_a_pause_never_starts_on_stale_ticks() {
+    let (sim, path) =
+        util::spawn_serial_sim(&["--mode", "lockstep", "--lockstep-timeout-ms", "50"]);
+    let answer = |gw: &mut Gateway<SlcanIo>, n: usize| -> Vec<u16> {
+        (0..n)
+            .map(|_| {
+                let t = gw.read_tick(Duration::from_millis(500)).expect("tick");
+                gw.write_axis(t.tick, Axis::Az, PhaseRefs::ZERO)
+                    .expect("write");
+                gw.write_axis(t.tick, Axis::El, PhaseRefs::ZERO)
+                    .expect("write");
+                t.tick
+            })
+            .collect()
+    };
+    let mut gw = open_client(&path);
+    let first = answer(&mut gw, 200);
+    // Stop answering but keep the port open: the node re-sends its tick every 2 ms into the
+    // pty (≈ 50 copies), then times out a tick every 50 ms.
+    std::thread::sleep(Duration::from_millis(100));
+    drop(gw);
+    std::thread::sleep(Duration::from_millis(500));
+    let mut gw = open_client(&path);
+    let second = answer(&mut gw, 100);
+    let last_first = *first.last().expect("ticks");
+    assert!(
+        second[0].wrapping_sub(last_first) > 1,
+        "the second client started on a stale tick: {} after {last_first}",
+        second[0]
+    );
+    assert!(
+        second.windows(2).all(|w| w[1] == w[0].wrapping_add(1)),
+        "consecutive from the start: {:?}",
+        &second[..10]
+    );
+    drop(gw);
+    stop_sim(sim);
+}
