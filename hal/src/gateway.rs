@@ -220,6 +220,15 @@ impl<F: FrameIo<Error = HalError>> Gateway<F> {
         Ok(discarded)
     }
 
+    /// Start a new tick sequence without discarding anything queued: the next complete tick is
+    /// delivered even if it repeats the last one. Call it before handing the gateway to a new
+    /// experiment: a lockstep node re-sends the tick it waits on, and if the previous reader
+    /// left that tick unanswered (it aborted on it), the repeat is the tick to answer now.
+    pub fn restart_sequence(&mut self) {
+        self.last_tick = None;
+        self.candidate = None;
+    }
+
     /// Put one sensor frame into its tick's slot; the tick comes back out once complete.
     fn assemble(&mut self, s: &SensorFrame) -> Option<[AxisSample; 2]> {
         let idx = match self

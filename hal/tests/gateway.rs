@@ -230,6 +230,22 @@ fn a_restart_close_to_the_old_tick_is_followed_after_three_consecutive_ticks() {
     assert_eq!(gw.stats().discontinuities_followed, 1);
 }
 
+/// After `restart_sequence` a repeat of the last tick (a lockstep node still waiting for its
+/// answer) is delivered again, so a new experiment can answer it.
+#[test]
+fn restart_sequence_delivers_a_repeat_of_the_unanswered_last_tick() {
+    let (mut gw, mut peer) = setup(false);
+    send_tick(&mut peer, 77);
+    assert_eq!(gw.read_tick(SHORT).expect("tick").tick, 77);
+    send_tick(&mut peer, 77); // re-sent: discarded as a duplicate…
+    assert!(gw.read_tick(Duration::from_millis(5)).is_err());
+    gw.restart_sequence();
+    send_tick(&mut peer, 77); // …but taken after restart_sequence
+    assert_eq!(gw.read_tick(SHORT).expect("repeat").tick, 77);
+    send_tick(&mut peer, 78);
+    assert_eq!(gw.read_tick(SHORT).expect("then on").tick, 78);
+}
+
 /// `resync` drops whatever was queued before it (a backlog from before the link was opened)
 /// but keeps the node's status; the next fresh tick starts the sequence.
 #[test]

@@ -263,6 +263,9 @@ pub fn identify(args: &IdentifyArgs) -> Result<()> {
     let mut out = serde_json::Map::new();
     let mut failed = Vec::new();
     for axis in axes_of(args.axis) {
+        // Each axis answers whatever tick the node is waiting on, even if the previous
+        // axis aborted on it without answering.
+        conn.hal.restart_sequence();
         let run = driver::tune_axis(&mut conn.hal, axis, &tune, &drv, &mut |_: &TickInfo<'_>| {});
         if let Err(e) = run.result {
             failed.push(format!("{axis}: {e}"));

@@ -362,6 +362,9 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     let mut axes: Vec<AxisResult> = Vec::new();
     let mut progress = Progress::new(quiet);
     for axis in axes_of(args.axis) {
+        // Each axis answers whatever tick the node is waiting on, even if the previous
+        // axis aborted on it without answering.
+        conn.hal.restart_sequence();
         let run = driver::tune_axis(&mut conn.hal, axis, &tune, &drv, &mut |i| {
             progress.tick(axis, i)
         });

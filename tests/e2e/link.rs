@@ -176,3 +176,60 @@ fn a_runaway_closed_loop_is_aborted_and_left_at_zero_current() {
         truth.omega_rad_s
     );
 }
+
+/// The I/O node restarts in the middle of the azimuth tune: that axis fails with a typed
+/// error (nothing is answered on a stale sequence) and the elevation tune that follows runs
+/// on the restarted node and passes.
+#[test]
+fn a_node_restart_mid_tune_fails_that_axis_and_the_next_axis_tunes() {
+    use tuner::driver::{DriverConfig, tune_axis};
+    use tuner::procedure::TuneConfig;
+
+    let (client, mut server_end) = hal::loopback::pair(64);
+    let server = std::thread::spawn(move || {
+        let lockstep = Mode::Lockstep {
+            timeout: Duration::from_secs(2),
+        };
+        // 1 s of plant time (inside the azimuth relay phase), then a fresh node.
+        let mut a = node(4);
+        let mut cfg = ServeConfig::new(lockstep);
+        cfg.duration_s = Some(1.0);
+        server::serve(&mut a, &mut server_end, &cfg).expect("serve a");
+        let mut b = node(5);
+        let cfg = ServeConfig::new(lockstep);
+        server::serve(&mut b, &mut server_end, &cfg).expect("serve b");
+        b
+    });
+    let mut gw = Gateway::new(client, GatewayConfig { require_arm: false });
+    let drv = DriverConfig {
+        read_timeout: Duration::from_millis(500),
+        ..DriverConfig::default()
+    };
+    let tune = TuneConfig::default();
+    let az = tune_axis(&mut gw, Axis::Az, &tune, &drv, &mut |_| {});
+    let err = az.result.expect_err("the restart ends the azimuth tune");
+    eprintln!("az after the node restart: {err}");
+    assert_eq!(gw.stats().discontinuities_followed, 1, "{:?}", gw.stats());
+    gw.restart_sequence();
+    let el = tune_axis(&mut gw, Axis::El, &tune, &drv, &mut |_| {});
+    let stats = el
+        .result
+        .unwrap_or_else(|e| panic!("elevation on the restarted node: {e}"));
+    let outcome = el.outcome.expect("outcome");
+    assert!(outcome.verification.passed, "{:?}", outcome.verification);
+    eprintln!(
+        "el tuned on the restarted node: {:.2} s plant time",
+        stats.plant_time_s
+    );
+    // Zero after the tune (the driver wrote it), through the loop delay.
+    for _ in 0..20 {
+        let t = gw.read_tick(Duration::from_secs(2)).expect("tick");
+        gw.write_zero(t.tick).expect("zero");
+    }
+    drop(gw);
+    let b = server.join().expect("server");
+    for axis in Axis::ALL {
+        let i = b.plant().truth(axis).current_a;
+        assert!(i.abs() < 1e-3, "{axis}: {i} A");
+    }
+}
