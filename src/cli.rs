@@ -343,11 +343,11 @@ fn signed_volts(s: &str) -> Result<f64, String> {
 fn rate_rad_s(s: &str) -> Result<f64, String> {
     number_in(
         s,
-        -2.6,
+        -2.5,
         false,
-        2.6,
+        2.5,
         false,
-        "rad/s (the gyro's coarse range)",
+        "rad/s (inside the gyro's ±2.6 rad/s range)",
     )
 }
 

@@ -169,6 +169,8 @@ pub fn open(args: &IfaceArgs) -> Result<Connection> {
             require_arm: iface.requires_arm(),
         },
     );
+    // A data byte hit on a serial line still decodes: refuse readings that cannot be true.
+    hal.set_sensor_check(true);
     if iface != Iface::Sim {
         // Whatever is queued already (an adapter's or the kernel's backlog) is stale: the first
         // tick answered must be a fresh one. (The in-process emulator sends tick 0 once and

@@ -41,6 +41,22 @@ pub const FORWARD_WINDOW_TICKS: i16 = 64;
 /// one odd complete tick is not enough to move the gateway.
 pub const CONFIRM_TICKS: u32 = 3;
 
+/// Sensor plausibility ([`Gateway::set_sensor_check`]): while the fine gyro channel is inside
+/// its range (below this, rad/s; it saturates at 0.65) it must agree with the coarse one…
+pub const FINE_IN_RANGE_RAD_S: f64 = 0.6;
+/// …within this, rad/s: ≈ 25σ of the channel noise and 600 coarse counts, far above any gain
+/// or offset mismatch of a working gyro, far below what a hex digit hit in the top nibbles of
+/// either channel does (≥ 0.3 rad/s coarse, ≥ 0.08 rad/s fine).
+pub const FINE_COARSE_TOLERANCE_RAD_S: f64 = 0.05;
+/// The resolver may move at most this fast between two frames of an axis, rad/s: the gyro's
+/// ±2.6 rad/s range plus ship motion, with room (a hit in its top nibbles moves it ≥ 1.4°).
+pub const MAX_RESOLVER_RATE_RAD_S: f64 = 4.0;
+/// Slack on the resolver step, rad (≈ 10 counts of quantisation and noise).
+const RESOLVER_SLACK_RAD: f64 = 1e-3;
+/// After this many resolver jumps in a row the new angle is believed (the axis really is
+/// there, e.g. after a node restart that reset the angle).
+const RESOLVER_REJECTS_BEFORE_FOLLOWING: u32 = 3;
+
 /// Ticks being assembled at once. More than two lets a frame with a garbage tick sit in its
 /// own slot without evicting the tick that is really being assembled.
 const ASSEMBLY_SLOTS: usize = 6;
@@ -95,6 +111,12 @@ pub struct Gateway<F: FrameIo<Error = HalError>> {
     /// Per axis: whether the last command frame was zero with enable cleared *and* went out
     /// (None: nothing was ever sent).
     zero_out: [Option<bool>; 2],
+    sensor_check: bool,
+    /// Per axis: last accepted resolver angle and its tick, and jumps refused since.
+    last_resolver: [Option<(u16, f64)>; 2],
+    resolver_rejects: [u32; 2],
+    /// Why the last implausible frame was refused (for the timeout error).
+    last_implausible: Option<String>,
 }
 
 /// `a − b` on the wrapping 16-bit tick counter, as a signed distance.
@@ -123,6 +145,10 @@ impl<F: FrameIo<Error = HalError>> Gateway<F> {
             candidate: None,
             last_tick: None,
             zero_out: [None; 2],
+            sensor_check: false,
+            last_resolver: [None; 2],
+            resolver_rejects: [0; 2],
+            last_implausible: None,
         }
     }
 
@@ -218,6 +244,54 @@ impl<F: FrameIo<Error = HalError>> Gateway<F> {
             tracing::debug!(discarded, "resync: queued sensor frames discarded");
         }
         Ok(discarded)
+    }
+
+    /// Refuse sensor frames whose values cannot be true (off by default): the fine and coarse
+    /// gyro channels disagreeing while the fine one is in range, or the resolver jumping
+    /// faster than the axis can move. Such a frame is what a corrupted data byte on a serial
+    /// line looks like; it is dropped (counted in `implausible_frames`) and its tick stays
+    /// incomplete — a lockstep node re-sends it, a realtime one loses that one tick.
+    pub fn set_sensor_check(&mut self, on: bool) {
+        self.sensor_check = on;
+    }
+
+    /// Why `s` cannot be a true reading, if it cannot.
+    fn implausible(&mut self, s: &SensorFrame) -> Option<String> {
+        let v = s.to_sample();
+        let i = s.axis.index();
+        let (fine, coarse) = (v.gyro_fine_rad_s, v.gyro_coarse_rad_s);
+        let channels_agree = if fine.abs() < FINE_IN_RANGE_RAD_S {
+            (fine - coarse).abs() <= FINE_COARSE_TOLERANCE_RAD_S
+        } else {
+            coarse * fine > 0.0 && coarse.abs() >= FINE_IN_RANGE_RAD_S - FINE_COARSE_TOLERANCE_RAD_S
+        };
+        if !channels_agree {
+            return Some(format!(
+                "{} tick {}: fine gyro {fine:+.4} rad/s and coarse {coarse:+.4} rad/s disagree \
+                 (by more than {FINE_COARSE_TOLERANCE_RAD_S} rad/s)",
+                s.axis, s.tick
+            ));
+        }
+        if let Some((t0, a0)) = self.last_resolver[i] {
+            let ticks = f64::from(tick_diff(s.tick, t0).unsigned_abs()).max(1.0);
+            let step = (v.resolver_rad - a0 + std::f64::consts::PI)
+                .rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            let max = MAX_RESOLVER_RATE_RAD_S * crate::types::TS_S * ticks + RESOLVER_SLACK_RAD;
+            if step.abs() > max && self.resolver_rejects[i] < RESOLVER_REJECTS_BEFORE_FOLLOWING {
+                self.resolver_rejects[i] += 1;
+                return Some(format!(
+                    "{} tick {}: resolver jumped {:+.2}° in {ticks} tick(s) (at most {:.2}°)",
+                    s.axis,
+                    s.tick,
+                    step.to_degrees(),
+                    max.to_degrees()
+                ));
+            }
+        }
+        self.resolver_rejects[i] = 0;
+        self.last_resolver[i] = Some((s.tick, v.resolver_rad));
+        None
     }
 
     /// Start a new tick sequence without discarding anything queued: the next complete tick is
@@ -376,6 +450,19 @@ impl<F: FrameIo<Error = HalError>> Gateway<F> {
     }
 }
 
+impl<F: FrameIo<Error = HalError>> Gateway<F> {
+    /// No tick in time: a plain timeout, unless sensor frames did come and every one was
+    /// refused as implausible — then say so (a gyro wiring fault must not read as link loss).
+    fn timeout_error(&mut self, timeout: Duration) -> HalError {
+        match self.last_implausible.take() {
+            Some(why) => HalError::Malformed(format!(
+                "no plausible sensor frame for {timeout:?}; the last one refused: {why}"
+            )),
+            None => HalError::Timeout(timeout),
+        }
+    }
+}
+
 impl<F: FrameIo<Error = HalError>> ErrorType for Gateway<F> {
     type Error = HalError;
 }
@@ -387,13 +474,25 @@ impl<F: FrameIo<Error = HalError>> Hal for Gateway<F> {
         loop {
             let remaining = deadline.saturating_duration_since(Instant::now());
             let Some(rx) = self.io.recv(remaining)? else {
-                return Err(HalError::Timeout(timeout));
+                return Err(self.timeout_error(timeout));
             };
             self.stats.frames_received += 1;
             match protocol::decode(&rx.frame) {
                 Ok(Message::Sensor(s)) => {
-                    if let Some(tick) = self.accept_sensor(s, &rx) {
-                        return Ok(tick);
+                    let refused = if self.sensor_check {
+                        self.implausible(&s)
+                    } else {
+                        None
+                    };
+                    if let Some(why) = refused {
+                        self.stats.implausible_frames += 1;
+                        tracing::debug!(frame = ?rx.frame, "implausible sensor frame dropped: {why}");
+                        self.last_implausible = Some(why);
+                    } else {
+                        self.last_implausible = None;
+                        if let Some(tick) = self.accept_sensor(s, &rx) {
+                            return Ok(tick);
+                        }
                     }
                 }
                 Ok(Message::Status(st)) => self.node_status = Some(st),
@@ -408,7 +507,7 @@ impl<F: FrameIo<Error = HalError>> Hal for Gateway<F> {
             if remaining.is_zero() {
                 after_deadline += 1;
                 if after_deadline >= MAX_FRAMES_AFTER_DEADLINE {
-                    return Err(HalError::Timeout(timeout));
+                    return Err(self.timeout_error(timeout));
                 }
             }
         }

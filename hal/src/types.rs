@@ -127,6 +127,9 @@ pub struct HalStats {
     pub malformed_frames: u64,
     /// Ticks abandoned because one axis' sensor frame never arrived.
     pub incomplete_ticks: u64,
+    /// Sensor frames refused as implausible (gyro channels disagreeing, resolver jumping):
+    /// corrupted on the line. Only with `Gateway::set_sensor_check`.
+    pub implausible_frames: u64,
     /// Sensor frames discarded as duplicates of the tick just delivered, stragglers, or
     /// backlog flushed by a resync.
     pub stale_frames: u64,

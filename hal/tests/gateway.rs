@@ -246,6 +246,77 @@ fn restart_sequence_delivers_a_repeat_of_the_unanswered_last_tick() {
     assert_eq!(gw.read_tick(SHORT).expect("then on").tick, 78);
 }
 
+fn send_values(peer: &mut LoopbackIo, axis: Axis, tick: u16, fine: f64, coarse: f64, res: f64) {
+    let s = AxisSample {
+        gyro_fine_rad_s: fine,
+        gyro_coarse_rad_s: coarse,
+        resolver_rad: res,
+    };
+    send(
+        peer,
+        Message::Sensor(SensorFrame::from_sample(axis, tick, &s)),
+    );
+}
+
+/// With the sensor check on, a frame whose data cannot be true (what a hex digit hit in a
+/// gyro or resolver field looks like) is dropped and its tick waits for the re-send.
+#[test]
+fn implausible_sensor_values_are_dropped_and_counted() {
+    let (mut gw, mut peer) = setup(false);
+    gw.set_sensor_check(true);
+    let ok = |peer: &mut LoopbackIo, tick: u16| {
+        for axis in Axis::ALL {
+            send_values(peer, axis, tick, 0.01, 0.011, 1.0 + 0.001 * f64::from(tick));
+        }
+    };
+    ok(&mut peer, 1);
+    assert_eq!(gw.read_tick(SHORT).expect("tick 1").tick, 1);
+    // Coarse channel hit in its top nibble: 0.011 → 0.33 rad/s while fine says 0.01.
+    send_values(&mut peer, Axis::Az, 2, 0.01, 0.33, 1.002);
+    // Fine channel hit: saturated fine with a coarse of 0.011.
+    send_values(&mut peer, Axis::Az, 2, 0.65, 0.011, 1.002);
+    // Resolver hit: 1.002 → 1.002 + 0.37 rad in one tick (max 4 rad/s · Ts + 1e-3 = 0.0088).
+    send_values(&mut peer, Axis::El, 2, 0.01, 0.011, 1.372);
+    assert!(
+        gw.read_tick(Duration::from_millis(5)).is_err(),
+        "no tick from refused frames"
+    );
+    ok(&mut peer, 2); // the re-send
+    let t = gw.read_tick(SHORT).expect("tick 2");
+    assert_eq!(t.tick, 2);
+    assert!((t.el.resolver_rad - 1.002).abs() < 1e-3);
+    assert_eq!(gw.stats().implausible_frames, 3);
+    // A saturated fine channel with a coarse one beyond its range is consistent.
+    for axis in Axis::ALL {
+        send_values(&mut peer, axis, 3, 0.65, 1.7, 1.003);
+    }
+    assert_eq!(gw.read_tick(SHORT).expect("tick 3").tick, 3);
+    // A resolver that really jumped (node restart) is believed after 3 refusals.
+    for tick in 4..=7u16 {
+        for axis in Axis::ALL {
+            send_values(&mut peer, axis, tick, 0.0, 0.0, 4.0);
+        }
+    }
+    assert_eq!(gw.read_tick(SHORT).expect("followed").tick, 7);
+    assert_eq!(gw.stats().implausible_frames, 3 + 6);
+}
+
+/// Frames refused for their values, and nothing else: the timeout says why instead of
+/// reading as link loss.
+#[test]
+fn only_implausible_frames_is_a_malformed_error_naming_the_reason() {
+    let (mut gw, mut peer) = setup(false);
+    gw.set_sensor_check(true);
+    for axis in Axis::ALL {
+        send_values(&mut peer, axis, 9, 0.2, -0.2, 0.5);
+    }
+    let err = gw
+        .read_tick(Duration::from_millis(20))
+        .expect_err("refused");
+    assert_eq!(err.kind(), ErrorKind::Malformed);
+    assert!(err.to_string().contains("disagree"), "{err}");
+}
+
 /// `resync` drops whatever was queued before it (a backlog from before the link was opened)
 /// but keeps the node's status; the next fresh tick starts the sequence.
 #[test]

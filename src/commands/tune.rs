@@ -451,6 +451,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
             "link": {
                 "malformed_frames": stats.malformed_frames,
                 "incomplete_ticks": stats.incomplete_ticks,
+                "implausible_frames": stats.implausible_frames,
                 "stale_frames": stats.stale_frames,
                 "discontinuities_followed": stats.discontinuities_followed,
                 "discontinuities_rejected": stats.discontinuities_rejected,
