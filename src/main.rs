@@ -82,8 +82,17 @@ pub fn chain_text(e: &anyhow::Error) -> String {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let filter = tracing_subscriber::EnvFilter::try_new(&cli.log)
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let filter = match tracing_subscriber::EnvFilter::try_new(&cli.log) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!(
+                "eodtune: error: --log {:?} (or EODTUNE_LOG): not a log filter ({e}); e.g. \
+                 \"info\" or \"tuner=debug\"",
+                cli.log
+            );
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+    };
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

@@ -101,10 +101,10 @@ pub fn relay(args: &RelayArgs) -> Result<()> {
     }
     let conn = open_moving(&args.iface, "relay")?;
     let res = run_exp(conn, axis_of(args.axis), &mut exp, Some(args.duration));
+    // What was measured is written whether or not the run finished.
     if let Some(csv) = &args.csv {
         write_csv(csv, &exp.trace)?;
     }
-    res?;
     let level = exp.levels.last();
     let result = exp.result();
     let amplitude = level.map_or(f64::NAN, |l| l.amplitude_rad_s);
@@ -143,7 +143,7 @@ pub fn relay(args: &RelayArgs) -> Result<()> {
             ),
         }
     }
-    Ok(())
+    res.map(|_| ())
 }
 
 pub fn run(args: &RunArgs) -> Result<()> {
@@ -219,7 +219,8 @@ pub fn fra(args: &FraArgs) -> Result<()> {
         output::check_file(csv, "--csv")?;
     }
     let conn = open_moving(&args.iface, "fra")?;
-    run_exp(conn, axis, &mut exp, None)?;
+    // The points measured are written (and printed) even if the sweep stopped early.
+    let res = run_exp(conn, axis, &mut exp, None);
     let pts = exp.results();
     if let Some(csv) = &args.csv {
         let mut s = String::from("freq_hz,gain_db,phase_deg,coherence\n");
@@ -250,7 +251,7 @@ pub fn fra(args: &FraArgs) -> Result<()> {
             );
         }
     }
-    Ok(())
+    res.map(|_| ())
 }
 
 pub fn identify(args: &IdentifyArgs) -> Result<()> {

@@ -591,3 +591,12 @@ fn a_uart_too_slow_for_the_stream_is_refused() {
     let out = eodtune(&["tune", "--iface", "slcan:/dev/ttyS0@115200", "--arm"]);
     out.assert_bad_input("use @460800 or faster");
 }
+
+/// A log filter that does not parse is refused (before, it fell back to "warn" silently).
+#[test]
+fn a_bad_log_filter_is_refused() {
+    let out = eodtune(&[
+        "--log", "a=b=c[", "monitor", "--iface", "sim", "--count", "1",
+    ]);
+    out.assert_bad_input("not a log filter");
+}
