@@ -337,6 +337,39 @@ pub fn check_outputs(args: &TuneArgs) -> Result<()> {
     Ok(())
 }
 
+/// How long `tune` waits for a lost link to come back before the next axis.
+const LINK_WAIT: Duration = Duration::from_secs(5);
+
+/// Errors that mean the link (not the axis) failed.
+fn is_link_loss(e: &tuner::experiment::TuneError) -> bool {
+    use hal::error::Error as _;
+    use tuner::experiment::TuneError as T;
+    match e {
+        T::SensorLoss(..) | T::TickGap { .. } => true,
+        T::Hal(h) => matches!(
+            h.kind(),
+            hal::ErrorKind::Disconnected | hal::ErrorKind::Timeout
+        ),
+        _ => false,
+    }
+}
+
+/// Read (and not answer) ticks until one arrives or `wait` passes; true if the link is back.
+fn wait_for_link<H: hal::Hal<Error = hal::HalError>>(hal: &mut H, wait: Duration) -> bool {
+    let end = Instant::now() + wait;
+    while Instant::now() < end {
+        if hal.read_tick(Duration::from_millis(100)).is_ok() {
+            return true;
+        }
+        // A backend that is gone fails at once: do not spin.
+        std::thread::sleep(Duration::from_millis(20));
+        if crate::signals::stop_flag().load(std::sync::atomic::Ordering::Relaxed) {
+            return false;
+        }
+    }
+    false
+}
+
 /// What `tune` learnt of one axis: the outcome (when the procedure got that far, also for a
 /// failed verification) and the error that ended it, if any.
 struct AxisResult {
@@ -361,7 +394,19 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     let started = Instant::now();
     let mut axes: Vec<AxisResult> = Vec::new();
     let mut progress = Progress::new(quiet);
+    let mut link_lost = false;
     for axis in axes_of(args.axis) {
+        if link_lost {
+            // The previous axis lost the link (adapter unplugged, node restarted): give it a
+            // moment to come back (the SLCAN backend reopens its port) before this axis.
+            if !quiet {
+                eprintln!(
+                    "{axis}: the link was lost; waiting up to {} s for the I/O node",
+                    LINK_WAIT.as_secs()
+                );
+            }
+            wait_for_link(&mut conn.hal, LINK_WAIT);
+        }
         // Each axis answers whatever tick the node is waiting on, even if the previous
         // axis aborted on it without answering.
         conn.hal.restart_sequence();
@@ -375,6 +420,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
             }
         }
         let interrupted = matches!(run.result, Err(tuner::experiment::TuneError::Interrupted));
+        link_lost = run.result.as_ref().err().is_some_and(is_link_loss);
         axes.push(AxisResult {
             axis,
             outcome: run.outcome,

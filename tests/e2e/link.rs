@@ -233,3 +233,112 @@ fn a_node_restart_mid_tune_fails_that_axis_and_the_next_axis_tunes() {
         assert!(i.abs() < 1e-3, "{axis}: {i} A");
     }
 }
+
+/// The emulator behind an SLCAN port is restarted (the port goes away and comes back under
+/// the same name, as a USB adapter re-plugged under `/dev/serial/by-id/…`): reads fail with
+/// `Disconnected` while it is gone, then the port is reopened, the channel set up again and
+/// the restarted node's ticks are followed.
+#[test]
+fn an_slcan_port_that_goes_away_and_comes_back_is_reopened() {
+    use hal::error::Error as _;
+
+    let dir = util::tempdir();
+    let link = dir.path().join("adapter");
+    let (sim_a, pts_a) = util::spawn_serial_sim(&["--mode", "lockstep", "--seed", "21"]);
+    std::os::unix::fs::symlink(&pts_a, &link).expect("symlink");
+    let io = hal::slcan::SlcanIo::open(
+        link.to_str().expect("utf-8"),
+        115_200,
+        hal::slcan::SlcanConfig::default(),
+    )
+    .expect("open via the link");
+    let mut gw = Gateway::new(io, GatewayConfig { require_arm: false });
+    gw.set_sensor_check(true);
+    let before = answer(&mut gw, 100, Duration::from_millis(500));
+    drop(sim_a); // SIGTERM: the emulator and its pty are gone
+    let mut gone = None;
+    let end = std::time::Instant::now() + Duration::from_secs(5);
+    while gone.is_none() && std::time::Instant::now() < end {
+        match gw.read_tick(Duration::from_millis(100)) {
+            Ok(t) => {
+                let _ = gw.write_zero(t.tick);
+            }
+            Err(e) => gone = Some(e.kind()),
+        }
+    }
+    assert_eq!(gone, Some(hal::ErrorKind::Disconnected));
+    let (sim_b, pts_b) = util::spawn_serial_sim(&["--mode", "lockstep", "--seed", "22"]);
+    std::fs::remove_file(&link).expect("unlink");
+    std::os::unix::fs::symlink(&pts_b, &link).expect("symlink");
+    let mut back = None;
+    let end = std::time::Instant::now() + Duration::from_secs(10);
+    while back.is_none() && std::time::Instant::now() < end {
+        match gw.read_tick(Duration::from_millis(100)) {
+            Ok(t) => back = Some(t),
+            Err(e) => assert!(
+                matches!(
+                    e.kind(),
+                    hal::ErrorKind::Disconnected | hal::ErrorKind::Timeout
+                ),
+                "{e}"
+            ),
+        }
+    }
+    let first = back.expect("ticks again after the port came back");
+    gw.write_zero(first.tick).expect("answer");
+    let after = answer(&mut gw, 50, Duration::from_millis(500));
+    assert_eq!(after[0], first.tick.wrapping_add(1), "{after:?}");
+    assert!(
+        after.windows(2).all(|w| w[1] == w[0].wrapping_add(1)),
+        "{after:?}"
+    );
+    let c = gw.io_mut().counters();
+    eprintln!(
+        "reopened after {} ticks of the first node; restarted node followed at tick {} ({:?})",
+        before.len(),
+        first.tick,
+        gw.stats()
+    );
+    assert_eq!(c.reconnects, 1, "{c:?}");
+    assert_eq!(gw.stats().discontinuities_followed, 1, "{:?}", gw.stats());
+    drop(gw);
+    drop(sim_b);
+}
+
+/// `tune` over an SLCAN port whose emulator is restarted during the azimuth tune: azimuth
+/// fails (link lost), the port is reopened, and elevation tunes on the restarted node.
+#[test]
+fn tune_survives_an_emulator_restart_between_axes() {
+    let dir = util::tempdir();
+    let link = dir.path().join("adapter");
+    let plant = util::clean_plant(dir.path());
+    let plant = plant.to_str().expect("utf-8");
+    let (sim_a, pts_a) =
+        util::spawn_serial_sim(&["--mode", "lockstep", "--plant", plant, "--log", "info"]);
+    std::os::unix::fs::symlink(&pts_a, &link).expect("symlink");
+    let iface = format!("slcan:{}", link.display());
+    let mut tune = util::Proc::eodtune(&["tune", "--iface", &iface, "--arm", "--json"]);
+    assert!(
+        sim_a.wait_stderr("opened the channel", Duration::from_secs(20)),
+        "{}",
+        sim_a.stderr()
+    );
+    // Inside the azimuth tune: it takes ≥ 4 s of plant time, ≈ 0.6–0.9 s of wall time here.
+    std::thread::sleep(Duration::from_millis(150));
+    drop(sim_a);
+    let (sim_b, pts_b) = util::spawn_serial_sim(&["--mode", "lockstep", "--plant", plant]);
+    std::fs::remove_file(&link).expect("unlink");
+    std::os::unix::fs::symlink(&pts_b, &link).expect("symlink");
+    let status = tune.wait(Duration::from_secs(120)).expect("tune finished");
+    let stderr = tune.stderr();
+    assert_eq!(status.code(), Some(1), "azimuth failed: {stderr}");
+    let v = util::json(&tune.stdout_lines().join("\n"));
+    assert!(v["errors"]["az"].is_string(), "{v}");
+    assert!(v["errors"]["el"].is_null(), "elevation tuned: {v}");
+    assert_eq!(v["axes"]["el"]["verification"]["passed"], true, "{v}");
+    eprintln!(
+        "az: {}; el tuned on the restarted emulator",
+        v["errors"]["az"]
+    );
+    drop(sim_b);
+}

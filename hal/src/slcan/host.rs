@@ -18,6 +18,8 @@ pub const DEFAULT_TTY_BAUD: u32 = 115_200;
 pub const OPEN_REPLY_WAIT: Duration = Duration::from_millis(100);
 /// How long [`SlcanIo::send`] keeps trying to write a line to an adapter that does not drain.
 pub const WRITE_TIMEOUT: Duration = Duration::from_millis(500);
+/// While the port is gone, [`SlcanIo`] opened by path tries to reopen it at most this often.
+pub const REOPEN_INTERVAL: Duration = Duration::from_millis(200);
 /// How long `Drop` tries to write `C\r`.
 const CLOSE_TIMEOUT: Duration = Duration::from_millis(20);
 
@@ -47,6 +49,8 @@ pub struct SlcanCounters {
     pub frames_rx: u64,
     /// Frames written by `send`.
     pub frames_tx: u64,
+    /// Times the port was reopened (and the channel set up again) after it went away.
+    pub reconnects: u64,
     /// The adapter's last `Z1` millisecond stamp. It wraps every 60 s, so frames carry the
     /// host's read time instead; this is for traces and diagnostics only.
     pub last_adapter_timestamp_ms: Option<u16>,
@@ -79,6 +83,10 @@ pub struct SlcanIo {
     pending: Option<RxFrame>,
     tx_buf: Vec<u8>,
     counters: SlcanCounters,
+    /// Path and baud rate to reopen (only when opened by path).
+    reopen: Option<(String, u32)>,
+    /// The port went away: when we last tried to reopen it.
+    broken: Option<Option<Instant>>,
 }
 
 impl std::fmt::Debug for SlcanIo {
@@ -103,7 +111,65 @@ impl SlcanIo {
                     io::Error::from(e),
                 )
             })?;
-        Self::from_port(Box::new(port), cfg)
+        let mut io = Self::from_port(Box::new(port), cfg)?;
+        io.reopen = Some((path.to_string(), baud));
+        Ok(io)
+    }
+
+    /// The port went away (adapter unplugged, emulator restarted): until it is back, every
+    /// call fails with `Disconnected`; a port opened by path is reopened — at most every
+    /// [`REOPEN_INTERVAL`], following symlinks such as `/dev/serial/by-id/…` anew — and the
+    /// channel set up again (counted in `reconnects`), so the caller can carry on once the
+    /// adapter is back.
+    fn mark_broken(&mut self, e: HalError) -> HalError {
+        if self.broken.is_none() {
+            tracing::warn!(port = ?self.port.name(), error = %e, "SLCAN port lost");
+            self.broken = Some(None);
+        }
+        e
+    }
+
+    /// While broken: try to reopen (rate-limited); `Ok` once the link is back.
+    fn ensure_open(&mut self) -> Result<(), HalError> {
+        let Some(last_try) = self.broken else {
+            return Ok(());
+        };
+        let gone = || {
+            HalError::Disconnected(
+                "SLCAN port is gone (adapter unplugged? waiting for it to come back)".into(),
+            )
+        };
+        let Some((path, baud)) = self.reopen.clone() else {
+            return Err(gone());
+        };
+        if last_try.is_some_and(|t| t.elapsed() < REOPEN_INTERVAL) {
+            return Err(gone());
+        }
+        self.broken = Some(Some(Instant::now()));
+        let port = match serialport::new(&path, baud)
+            .timeout(Duration::from_millis(10))
+            .open_native()
+        {
+            Ok(p) => p,
+            Err(e) => {
+                tracing::debug!(%path, error = %e, "SLCAN reopen failed");
+                return Err(gone());
+            }
+        };
+        self.port = Box::new(port);
+        self.rx_pos = 0;
+        self.rx_len = 0;
+        self.parser = LineParser::new();
+        self.pending = None;
+        self.broken = None;
+        if let Err(e) = self.open_sequence() {
+            self.broken = Some(Some(Instant::now()));
+            tracing::debug!(%path, error = %e, "SLCAN reopen: open sequence failed");
+            return Err(gone());
+        }
+        self.counters.reconnects += 1;
+        tracing::warn!(%path, "SLCAN port reopened");
+        Ok(())
     }
 
     /// Take an already open port and run the open sequence: `C\r` (reply ignored), `Sn\r`,
@@ -122,6 +188,8 @@ impl SlcanIo {
             pending: None,
             tx_buf: Vec::with_capacity(32),
             counters: SlcanCounters::default(),
+            reopen: None,
+            broken: None,
         };
         io.open_sequence()?;
         Ok(io)
@@ -369,15 +437,23 @@ impl ErrorType for SlcanIo {
 
 impl FrameIo for SlcanIo {
     fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {
+        self.ensure_open()?;
         self.tx_buf.clear();
         format_frame(frame, None, &mut self.tx_buf);
-        self.write_tx_buf()?;
+        if let Err(e) = self.write_tx_buf() {
+            return Err(if matches!(e, HalError::Disconnected(_)) {
+                self.mark_broken(e)
+            } else {
+                e
+            });
+        }
         self.counters.frames_tx += 1;
         tracing::trace!(?frame, "SLCAN tx");
         Ok(())
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, HalError> {
+        self.ensure_open()?;
         if let Some(rx) = self.pending.take() {
             self.counters.frames_rx += 1;
             return Ok(Some(rx));
@@ -401,8 +477,11 @@ impl FrameIo for SlcanIo {
                     other => self.count_skipped(&other),
                 }
             }
-            if !self.fill(deadline)? {
-                return Ok(None);
+            match self.fill(deadline) {
+                Ok(true) => {}
+                Ok(false) => return Ok(None),
+                Err(e @ HalError::Disconnected(_)) => return Err(self.mark_broken(e)),
+                Err(e) => return Err(e),
             }
         }
     }
