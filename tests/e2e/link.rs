@@ -342,3 +342,40 @@ fn tune_survives_an_emulator_restart_between_axes() {
     );
     drop(sim_b);
 }
+
+/// When the link is gone the zero references cannot be sent: the tune must not claim "the
+/// axes were left at zero current" then, but say that only the node's watchdog cut the drive.
+#[test]
+fn a_tune_that_could_not_send_zero_says_so() {
+    let dir = util::tempdir();
+    let plant = util::clean_plant(dir.path());
+    let (sim, pts) = util::spawn_serial_sim(&[
+        "--mode",
+        "lockstep",
+        "--plant",
+        plant.to_str().expect("utf-8"),
+        "--log",
+        "info",
+    ]);
+    let iface = format!("slcan:{pts}");
+    let mut tune = util::Proc::eodtune(&["tune", "--axis", "az", "--iface", &iface, "--arm"]);
+    assert!(
+        sim.wait_stderr("opened the channel", Duration::from_secs(20)),
+        "{}",
+        sim.stderr()
+    );
+    std::thread::sleep(Duration::from_millis(150));
+    drop(sim); // the emulator and its pty are gone mid-tune
+    let status = tune.wait(Duration::from_secs(60)).expect("tune finished");
+    let stderr = tune.stderr();
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("zero references could not be sent"),
+        "{stderr}"
+    );
+    assert!(
+        !stderr.contains("(the axes were left at zero current)"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
