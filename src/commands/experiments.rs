@@ -14,7 +14,9 @@ use tuner::procedure::TuneConfig;
 use crate::cli::{
     AxisArg, FraArgs, IdentifyArgs, IfaceArgs, RelayArgs, RunArgs, StepArgs, TriangleArgs,
 };
-use crate::commands::tune::{TunerFile, axes_of, driver_config};
+use crate::commands::tune::{
+    LINK_WAIT, TunerFile, axes_of, driver_config, is_link_loss, wait_for_link,
+};
 use crate::connect::{self, Connection};
 use crate::gains::GainsFile;
 use crate::output;
@@ -263,11 +265,16 @@ pub fn identify(args: &IdentifyArgs) -> Result<()> {
     let drv = driver_config(conn.is_sim(), &TunerFile::default())?;
     let mut out = serde_json::Map::new();
     let mut failed = Vec::new();
+    let mut link_lost = false;
     for axis in axes_of(args.axis) {
+        if link_lost {
+            wait_for_link(&mut conn.hal, LINK_WAIT);
+        }
         // Each axis answers whatever tick the node is waiting on, even if the previous
         // axis aborted on it without answering.
         conn.hal.restart_sequence();
         let run = driver::tune_axis(&mut conn.hal, axis, &tune, &drv, &mut |_: &TickInfo<'_>| {});
+        link_lost = run.result.as_ref().err().is_some_and(is_link_loss);
         if let Err(e) = run.result {
             failed.push(format!("{axis}: {e}"));
         }

@@ -338,10 +338,10 @@ pub fn check_outputs(args: &TuneArgs) -> Result<()> {
 }
 
 /// How long `tune` waits for a lost link to come back before the next axis.
-const LINK_WAIT: Duration = Duration::from_secs(5);
+pub const LINK_WAIT: Duration = Duration::from_secs(5);
 
 /// Errors that mean the link (not the axis) failed.
-fn is_link_loss(e: &tuner::experiment::TuneError) -> bool {
+pub fn is_link_loss(e: &tuner::experiment::TuneError) -> bool {
     use hal::error::Error as _;
     use tuner::experiment::TuneError as T;
     match e {
@@ -355,7 +355,7 @@ fn is_link_loss(e: &tuner::experiment::TuneError) -> bool {
 }
 
 /// Read (and not answer) ticks until one arrives or `wait` passes; true if the link is back.
-fn wait_for_link<H: hal::Hal<Error = hal::HalError>>(hal: &mut H, wait: Duration) -> bool {
+pub fn wait_for_link<H: hal::Hal<Error = hal::HalError>>(hal: &mut H, wait: Duration) -> bool {
     let end = Instant::now() + wait;
     while Instant::now() < end {
         if hal.read_tick(Duration::from_millis(100)).is_ok() {
