@@ -14,6 +14,8 @@ mod cli;
 mod meta;
 #[path = "e2e/montecarlo.rs"]
 mod montecarlo;
+#[path = "e2e/link.rs"]
+mod link;
 #[path = "e2e/serial.rs"]
 mod serial;
 #[path = "e2e/vcan.rs"]

@@ -31,3 +31,4 @@ pub mod rls;
 pub mod startup;
 #[doc(hidden)]
 pub mod testplant;
+pub mod validate;
