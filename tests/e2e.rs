@@ -10,12 +10,12 @@ mod util;
 
 #[path = "e2e/cli.rs"]
 mod cli;
+#[path = "e2e/link.rs"]
+mod link;
 #[path = "e2e/meta.rs"]
 mod meta;
 #[path = "e2e/montecarlo.rs"]
 mod montecarlo;
-#[path = "e2e/link.rs"]
-mod link;
 #[path = "e2e/serial.rs"]
 mod serial;
 #[path = "e2e/vcan.rs"]

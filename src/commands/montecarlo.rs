@@ -15,13 +15,20 @@ pub fn run(args: &MontecarloArgs) -> Result<()> {
     if let Some(MontecarloCommand::Merge { files, output }) = &args.command {
         let mut parts = Vec::with_capacity(files.len());
         for f in files {
-            let text =
-                std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
-            let r: Results = serde_json::from_str(&text)
-                .with_context(|| format!("{} is not a montecarlo result file", f.display()))?;
+            let text = match std::fs::read_to_string(f) {
+                Ok(t) => t,
+                Err(e) => crate::bad_input!("reading {}: {e}", f.display()),
+            };
+            let r: Results = match serde_json::from_str(&text) {
+                Ok(r) => r,
+                Err(e) => crate::bad_input!("{} is not a montecarlo result file: {e}", f.display()),
+            };
             parts.push(r);
         }
-        let all = mc::merge(parts)?;
+        let all = match mc::merge(parts) {
+            Ok(a) => a,
+            Err(e) => crate::bad_input!("{e}"),
+        };
         return emit(&all, output, None);
     }
     let o = &args.output;

@@ -94,11 +94,11 @@ fn slices_merge_to_the_whole_run() {
     }
     // A slice twice is refused, and so is a file that is not a result.
     let out = util::run(&["montecarlo", "merge", &a, &a], T);
-    assert_eq!(out.code, Some(1), "{}", out.stderr);
+    assert_eq!(out.code, Some(2), "{}", out.stderr);
     assert!(out.stderr.contains("more than one slice"), "{}", out.stderr);
     let bad = util::write(dir.path(), "bad.json", "{}");
     let out = util::run(&["montecarlo", "merge", bad.to_str().unwrap()], T);
-    assert_eq!(out.code, Some(1), "{}", out.stderr);
+    assert_eq!(out.code, Some(2), "{}", out.stderr);
     assert!(
         out.stderr.contains("not a montecarlo result file"),
         "{}",
