@@ -4,7 +4,7 @@
 //! settle → verification doublet), close. Criterion times the wall clock per tune; the plant
 //! time and the verdict of every tune are printed after each benchmark.
 //!
-//! Issue 4's target: both axes including verification in ≤ 10 s of plant time and ≤ 2 s of
+//! The target (docs/ARCHITECTURE.md P1): both axes including verification in ≤ 10 s of plant time and ≤ 2 s of
 //! wall time (release).
 //!
 //! * `tune/both_axes_default_plant`: the default plant file (friction, noise on).

@@ -1157,7 +1157,7 @@ mod tests {
 
     use super::*;
 
-    /// Nominal azimuth numbers (MODEL.md §7, Tables 5.4 and 5.6).
+    /// Nominal azimuth numbers (docs/MODEL.md §7, Tables 5.4 and 5.6).
     fn outcome(with_traces: bool) -> AxisOutcome {
         let identified = Identified {
             alpha: 1.362,

@@ -46,7 +46,7 @@ pub const FULL_SCALE_VOLTS: f64 = 10.0;
 pub const VOLTS_PER_COUNT: f64 = 10.0 / 32768.0;
 /// Fine gyro channel (×4 gain, already ÷4): ±0.65 rad/s over i16.
 pub const GYRO_FINE_RAD_S_PER_COUNT: f64 = 0.65 / 32768.0;
-/// Coarse gyro channel: ±2.6 rad/s over i16 (1 V ≈ 0.26 rad/s, MODEL.md §5).
+/// Coarse gyro channel: ±2.6 rad/s over i16 (1 V ≈ 0.26 rad/s, docs/MODEL.md §5).
 pub const GYRO_COARSE_RAD_S_PER_COUNT: f64 = 2.6 / 32768.0;
 /// Resolver: one revolution over u16.
 pub const RESOLVER_RAD_PER_COUNT: f64 = TAU / 65536.0;

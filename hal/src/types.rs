@@ -4,7 +4,7 @@ use std::time::{Duration, SystemTime};
 
 use crate::error::ErrorType;
 
-/// Controller rate, Hz (MODEL.md §1).
+/// Controller rate, Hz (docs/MODEL.md §1).
 pub const FS_HZ: f64 = 512.0;
 /// Controller period, s.
 pub const TS_S: f64 = 1.0 / FS_HZ;
@@ -55,7 +55,7 @@ impl std::str::FromStr for Axis {
 /// One axis' sensor readings at one tick, in physical units.
 ///
 /// `gyro_fine_rad_s` is the fine A/D channel already divided by its gain of 4, so both gyro
-/// fields estimate the same inertial rate (MODEL.md §5).
+/// fields estimate the same inertial rate (docs/MODEL.md §5).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AxisSample {
     pub gyro_fine_rad_s: f64,

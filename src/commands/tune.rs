@@ -31,7 +31,7 @@ pub struct TunerFile {
     pub relay: RelayFile,
     pub excitation: ExcitationFile,
     pub commutation: CommutationFile,
-    /// Sensor-loss bound on hardware interfaces, ms (issue: 10 ms).
+    /// Sensor-loss bound on hardware interfaces, ms (10 ms by default, docs/ARCHITECTURE.md T4).
     pub sensor_timeout_ms: Option<f64>,
 }
 

@@ -114,7 +114,7 @@ fn tune_on_hardware_needs_arm() {
     drop(sim);
 }
 
-/// Issue 4's JSON keys, on the noise- and friction-free plant (the default plant's accuracy
+/// The JSON keys of `tune --json` (ARCHITECTURE.md A5), on the noise- and friction-free plant (the default plant's accuracy
 /// is being worked on elsewhere; this checks the shape and the basic sanity of the numbers).
 #[test]
 fn tune_json_has_the_keys_of_issue_4() {
@@ -194,7 +194,7 @@ fn tune_report_gains_out_and_run() {
         .map(|e| e.path())
         .filter(|p| p.extension().is_some_and(|x| x == "svg"))
         .collect();
-    // Relay, RLS and Bode and verification plots for each axis: 8 SVGs (issue 4).
+    // Relay, RLS and Bode and verification plots for each axis: 8 SVGs (ARCHITECTURE.md A5).
     assert_eq!(svgs.len(), 8, "{svgs:?}");
     for svg in &svgs {
         let text = std::fs::read_to_string(svg).expect("svg");

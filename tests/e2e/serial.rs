@@ -1,5 +1,5 @@
-//! `eodtune sim --serial`: the emulator as an SLCAN adapter on a pty (issue 3 transports,
-//! timing, faults, watchdog; issue 4 "the same tune over the SLCAN pty").
+//! `eodtune sim --serial`: the emulator as an SLCAN adapter on a pty (docs/ARCHITECTURE.md T1–T3 transports,
+//! timing, faults, watchdog; A4 "the same tune over the SLCAN pty").
 
 use std::time::{Duration, Instant};
 
@@ -323,7 +323,7 @@ fn realtime_pty_streams_512_sensor_frames_per_second_and_reports_overruns() {
         "realtime over the SLCAN pty: SENS_AZ {az_hz:.1} Hz, SENS_EL {el_hz:.1} Hz, \
          NODE_STATUS {st_hz:.2} Hz"
     );
-    // The 512 Hz tick (issue 3) within 3 %; status every 51 ticks = 10.04 Hz, ±1 frame.
+    // The 512 Hz tick (ARCHITECTURE.md T1) within 3 %; status every 51 ticks = 10.04 Hz, ±1 frame.
     for hz in [az_hz, el_hz] {
         assert!(util::rel(hz, 512.0) < 0.03, "{hz} Hz");
     }
@@ -379,7 +379,7 @@ fn realtime_watchdog_over_the_pty_zeroes_the_current_and_recovers() {
         }
         last
     };
-    // 1 V on azimuth for 100 ticks: the rate ramps at α·u ≈ 1.35 rad/s² (MODEL.md §2 note).
+    // 1 V on azimuth for 100 ticks: the rate ramps at α·u ≈ 1.35 rad/s² (docs/MODEL.md §2 note).
     let last = drive(&mut gw, 100, 1.0);
     // Go silent and watch the rate: with no friction it ramps until the current is cut, then
     // holds.

@@ -280,7 +280,7 @@ pub fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs().max(1e-300)
 }
 
-/// The numbers issue 4 compares across transports: α, f180 and the chosen design's K, Ti.
+/// The numbers ARCHITECTURE.md A4 compares across transports: α, f180 and the chosen design's K, Ti.
 pub fn key_numbers(v: &serde_json::Value, axis: &str) -> [(String, f64); 4] {
     let a = &v["axes"][axis];
     let chosen = a["chosen"].as_str().expect("chosen design");
@@ -296,7 +296,7 @@ pub fn key_numbers(v: &serde_json::Value, axis: &str) -> [(String, f64); 4] {
     ]
 }
 
-/// Issue 4: the same tune over another transport gives the in-process result within 2 %.
+/// ARCHITECTURE.md A4: the same tune over another transport gives the in-process result within 2 %.
 pub fn assert_same_tune(got: &serde_json::Value, reference: &serde_json::Value, tol: f64) {
     for axis in ["az", "el"] {
         let g = key_numbers(got, axis);

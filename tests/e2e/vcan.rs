@@ -1,5 +1,5 @@
-//! The emulator and the tune over a real vcan0 (issue 3, issue 4 "within 2 %", issue 2
-//! monitor/record). Ignored in `cargo test`; `ci/vcan-tests -p eodtune` runs them, here in a
+//! The emulator and the tune over a real vcan0 (docs/ARCHITECTURE.md T2, A4 "within 2 %";
+//! monitor and record, docs/GUIDE.md). Ignored in `cargo test`; `ci/vcan-tests -p eodtune` runs them, here in a
 //! TCG VM where everything is 5–20× slower: lockstep, generous timeouts.
 
 use std::time::{Duration, Instant};

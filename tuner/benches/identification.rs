@@ -1,4 +1,4 @@
-//! Per-tick cost of the identification state machines (target ≤ 1 µs per tick, issue 4).
+//! Per-tick cost of the identification state machines (target ≤ 1 µs per tick, docs/ARCHITECTURE.md P2).
 //!
 //! `cargo bench -p tuner --bench identification -- --warm-up-time 1 --measurement-time 3`
 

@@ -1,4 +1,4 @@
-//! Commutation (thesis (2.10), MODEL.md §2.1): the controller turns its one control signal u
+//! Commutation (thesis (2.10), docs/MODEL.md §2.1): the controller turns its one control signal u
 //! into the two phase current references TR-Driv expects, from the rotor's electrical angle.
 
 use hal::PhaseRefs;
@@ -13,7 +13,7 @@ pub struct Commutation {
 }
 
 impl Default for Commutation {
-    /// p = 8, θ0 = 0 (MODEL.md §2.1 **Assume**).
+    /// p = 8, θ0 = 0 (docs/MODEL.md §2.1 **Assume**).
     fn default() -> Self {
         Commutation {
             pole_pairs: 8,

@@ -21,7 +21,7 @@ use crate::procedure::{AxisTuning, TuneConfig};
 use crate::startup::{ProbeConfig, StartupProbe};
 
 /// Elevation soft limits: a band around the start angle, never within a margin of the
-/// mechanical end stops (+85° / −35°, MODEL.md §1).
+/// mechanical end stops (+85° / −35°, docs/MODEL.md §1).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SoftLimits {
@@ -35,7 +35,7 @@ pub struct SoftLimits {
     pub reduce_at_fraction: f64,
     /// Deceleration the brake is assumed to reach, rad/s²: the guard trips as soon as the
     /// stopping point angle + ω·|ω|/(2a) would leave the band, not when the angle does.
-    /// Conservative: elevation reaches α·us ≈ 7.5 rad/s² plus friction (MODEL.md §4).
+    /// Conservative: elevation reaches α·us ≈ 7.5 rad/s² plus friction (docs/MODEL.md §4).
     pub brake_decel_rad_s2: f64,
 }
 

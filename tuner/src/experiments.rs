@@ -117,7 +117,7 @@ impl Rest {
                 .finish()
                 .map_err(|e| TuneError::Sensor(e.to_string()))?;
             self.fusion =
-                // Weights only, no offset removal: gyro drift is removed upstream (MODEL.md
+                // Weights only, no offset removal: gyro drift is removed upstream (docs/MODEL.md
                 // §5), and a "rest" under ship motion would otherwise take the deck rate for
                 // an offset and hold the axis at that inertial rate.
                 Some(

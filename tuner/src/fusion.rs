@@ -1,4 +1,4 @@
-//! Gyro channel fusion (thesis App. B, MODEL.md §5).
+//! Gyro channel fusion (thesis App. B, docs/MODEL.md §5).
 //!
 //! The gyro is read through two A/D channels: *fine* (gain 4 before the ±2.6 rad/s A/D
 //! saturation, ÷4 in software: ±0.65 rad/s) and *coarse* (±2.6 rad/s). At rest the
@@ -9,7 +9,7 @@
 
 use hal::AxisSample;
 
-/// Full scale of the fine channel after the ÷4, rad/s (MODEL.md §5).
+/// Full scale of the fine channel after the ÷4, rad/s (docs/MODEL.md §5).
 pub const FINE_FULL_SCALE_RAD_S: f64 = 0.65;
 /// The fine channel counts as saturated from `(1 − margin)·0.65` rad/s: two quantisation
 /// steps of the coarse channel (2.6/32768 rad/s each) below full scale, rounded up.
@@ -162,7 +162,7 @@ impl Fusion {
     /// The fused, offset-corrected rate, rad/s. Non-finite input gives a non-finite output
     /// (the caller checks `is_finite` and aborts).
     pub fn fuse(&self, sample: &AxisSample) -> f64 {
-        // (B.19), with the coarse channel alone while fine is saturated (MODEL.md §5)
+        // (B.19), with the coarse channel alone while fine is saturated (docs/MODEL.md §5)
         let coarse = sample.gyro_coarse_rad_s - self.offset_coarse;
         if Self::fine_saturated(sample) {
             return coarse;

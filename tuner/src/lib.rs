@@ -2,7 +2,7 @@
 //!
 //! Every algorithm is a sans-IO state machine fed one sample per 512 Hz tick
 //! (`handle_sample(tick, …)`), answering with a command and events: no I/O, no clock, no
-//! allocation per tick, bounded memory (MODEL.md §7, thesis ch. 4–5). The [`driver`] runs
+//! allocation per tick, bounded memory (docs/MODEL.md §7, thesis ch. 4–5). The [`driver`] runs
 //! them against any [`hal::Hal`] backend and owns the safety guards.
 //!
 //! ```text

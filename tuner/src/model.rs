@@ -2,7 +2,7 @@
 //! simulator of the identified model.
 //!
 //! * [`FirstOrderDelay`] is the identified model α/(s+β)·e^(−sL) (thesis (3.10)); the delay
-//!   L is the *effective* loop delay and already contains the D/A hold (MODEL.md §3).
+//!   L is the *effective* loop delay and already contains the D/A hold (docs/MODEL.md §3).
 //! * [`SecondOrderDelay`] is the full linear model (2.18) built from motor parameters, the
 //!   "true plant" designs are checked on.
 //! * [`DiscreteFotd`] samples the identified model exactly (ZOH, fractional input delay), and
@@ -153,7 +153,7 @@ pub(crate) fn bisect_increasing(f: impl Fn(f64) -> f64, mut lo: f64, mut hi: f64
     0.5 * (lo + hi)
 }
 
-/// Motor, drive and pedestal parameters of one axis (App. A, (2.13), (2.17), MODEL.md §2).
+/// Motor, drive and pedestal parameters of one axis (App. A, (2.13), (2.17), docs/MODEL.md §2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MotorParams {
     pub r_ohm: f64,
@@ -235,7 +235,7 @@ impl SecondOrderDelay {
         })
     }
 
-    /// The first-order approximation of the stiff model (MODEL.md §2): α = num/a1, β = a0/a1
+    /// The first-order approximation of the stiff model (docs/MODEL.md §2): α = num/a1, β = a0/a1
     /// (azimuth ≈ 1.36/(s+0.043), elevation ≈ 3.75/(s+0.20)).
     pub fn first_order(&self) -> FirstOrderDelay {
         FirstOrderDelay {
@@ -259,7 +259,7 @@ pub const MAX_DELAY_SAMPLES: usize = 62;
 
 /// Exact sampling of α/(s+β)·e^(−sL) with a zero-order hold: the input u(n) computed from
 /// y(n) acts on the plant from n·T + D to (n+1)·T + D with D = L − T/2 (the hold supplies the
-/// remaining half sample, MODEL.md §3), so D = (d + φ)·T and
+/// remaining half sample, docs/MODEL.md §3), so D = (d + φ)·T and
 /// `x(n+1) = a·x(n) + b1·u(n−d−1) + b2·u(n−d)`, a = e^(−βT).
 /// Fixed-size state, no allocation; inputs are clamped to ±`u_limit`.
 #[derive(Debug, Clone, Copy)]
@@ -472,7 +472,7 @@ pub fn predict_step(
 mod tests {
     use super::*;
 
-    /// MODEL.md §2: azimuth ≈ 1.36/(s+0.043), elevation ≈ 3.75/(s+0.20) from (2.18).
+    /// docs/MODEL.md §2: azimuth ≈ 1.36/(s+0.043), elevation ≈ 3.75/(s+0.20) from (2.18).
     #[test]
     fn full_model_first_order_numbers() {
         let az = SecondOrderDelay::from_motor(&MotorParams::AZIMUTH, 3.0 / 512.0).unwrap();

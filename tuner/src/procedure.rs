@@ -1,4 +1,4 @@
-//! The tuning procedure for one axis as one sans-IO state machine (MODEL.md §7):
+//! The tuning procedure for one axis as one sans-IO state machine (docs/MODEL.md §7):
 //!
 //! ```text
 //!   rest (noise, offset, sanity) → relay ramp (K180, α̂, us) → delay probe (L, f180)
@@ -70,7 +70,7 @@ pub struct TuneConfig {
     /// `angle_rms_fraction` of the room between the start angle and the nearer band edge.
     pub soft_limits: Option<crate::driver::SoftLimits>,
     pub angle_rms_fraction: f64,
-    /// Verification step size, rad/s (MODEL.md §8: 0.1 rad/s).
+    /// Verification step size, rad/s (docs/MODEL.md §8: 0.1 rad/s).
     pub verify_step_rad_s: f64,
     /// Length of each half of the verification doublet (+step, −step, then 0), s.
     pub verify_hold_s: f64,
@@ -109,7 +109,7 @@ impl Default for TuneConfig {
                 // Levels below ≈ 1 V have a signal-to-noise ratio A²/2σ² under the relay's
                 // min_snr on the emulator in both axes (az 0.5 V: 7, 1 V: 23; el 0.5 V: 35).
                 // The ramp √2, 2√2, 4√2 V (then the clipped 10 V step is skipped) puts one
-                // level below the elevation PWM limit (≈ 2 V, MODEL.md §4) and the next one
+                // level below the elevation PWM limit (≈ 2 V, docs/MODEL.md §4) and the next one
                 // clearly above it (α̂ −25 %), and reaches 5.7 V in azimuth in three levels.
                 // The delay comes from the probe (relay.rs, `DelayProbe`); the levels give
                 // K180 (the P gain of probe and RLS), α̂ (RLS start, consistency warning) and
@@ -164,7 +164,7 @@ pub const EXCITATION_RMS_MAX_RAD_S: f64 = 0.5;
 /// √3/a·r_rms, must stay below σθ. At the thesis' pole that leaves little excitation power
 /// (elevation, ±5° band: r_rms 0.047 rad/s, commanded acceleration RMS a²·σθ = 0.5 rad/s²,
 /// 0.14 V of u), and the closed-loop regression then suffers from the gyro's 49 Hz noise
-/// fed back through the P controller (MODEL.md §5; +16 % on α on the emulator before the
+/// fed back through the P controller (docs/MODEL.md §5; +16 % on α on the emulator before the
 /// instrumental variables of [`crate::rls`]). The acceleration RMS at a fixed angle RMS
 /// grows as a², so the pole is raised until the expected command RMS a²·σθ/α̂ is a sixth
 /// of the linear range us (3σ peaks plus u_f stay below the PWM saturation), within
@@ -723,7 +723,7 @@ impl AxisTuning {
         // on 2 s of elevation data, with 3σ "significance" from the IV P matrix, true 0.2).
         // AMIGO (Table 5.2) is sensitive to β·L (β = 4.7 moved the elevation Ti by −27 %).
         // So the model used for design and analysis is the integrator limit β = 0 — Table
-        // 5.3, the thesis' own small-β form (MODEL.md §7.3) — unless (4.31) sees a time
+        // 5.3, the thesis' own small-β form (docs/MODEL.md §7.3) — unless (4.31) sees a time
         // constant five times shorter than the RLS data, where β is a real, fast pole.
         // Dropping the director's true β costs < 2 % on AMIGO (β·L ≈ 0.001).
         let t_data = self.phase_ticks as f64 * TS_S;
@@ -1569,7 +1569,7 @@ pub fn measure_step(y: &[f64], step: f64, ts_s: f64) -> StepMetrics {
 /// Closed-loop step of the identified model α/(s+β)·e^{−sL} with Coulomb friction `uf`
 /// (in volts of u, model (4.33)) under the discrete controller; writes y(n) into `out`.
 /// ZOH-exact first order; the delay L − Ts/2 split into whole and fractional samples as the
-/// emulator and (MODEL.md §3) the real loop do.
+/// emulator and (docs/MODEL.md §3) the real loop do.
 pub fn predict_with_friction(
     model: &FirstOrderDelay,
     gains: &PidGains,

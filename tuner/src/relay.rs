@@ -1,4 +1,4 @@
-//! Relay feedback identification (thesis §3.3, §4.2; MODEL.md §7.1).
+//! Relay feedback identification (thesis §3.3, §4.2; docs/MODEL.md §7.1).
 //!
 //! [`RelayEstimator`] estimates the oscillation's amplitude and frequency recursively from
 //! the lag-1 and lag-2 autocorrelations (4.15)–(4.18). [`RelayExperiment`] runs the sampled
@@ -1154,7 +1154,7 @@ mod tests {
     }
 
     /// The ZOH-sampled integrator with a 2.5-sample step delay behind the D/A hold, the
-    /// emulator's loop (MODEL.md §3): y(n+1) = y(n) + α·Ts·(u(n−2) + u(n−3))/2, whose phase is
+    /// emulator's loop (docs/MODEL.md §3): y(n+1) = y(n) + α·Ts·(u(n−2) + u(n−3))/2, whose phase is
     /// exactly −π/2 − 3ω per sample, i.e. L = 3 samples. The probe returns it to rounding.
     #[test]
     fn probe_measures_the_delay_of_a_sampled_integrator() {

@@ -1,5 +1,5 @@
 //! Recursive least squares (4.24–4.26) and the closed-loop RLS identification experiment
-//! (thesis §4.3, MODEL.md §7.2).
+//! (thesis §4.3, docs/MODEL.md §7.2).
 //!
 //! [`Rls`] is a generic fixed-size estimator on nalgebra static matrices (no heap).
 //! [`RlsExperiment`] closes the loop with a P controller from the relay result, drives the
@@ -256,7 +256,7 @@ impl RlsConfig {
     /// correlates with the equation error. With 12 dB (crossover ≈ 10 Hz, still ten times
     /// the excitation's band) the elevation α of the emulator improved from +1.9 % to
     /// −0.6 % (noise on) and from −3.0 % to −2.3 % (noise off). The budget: both axes,
-    /// including relay, probe and verification, in ≤ 9.5 s of plant time (issue 4: 10 s);
+    /// including relay, probe and verification, in ≤ 9.5 s of plant time (docs/ARCHITECTURE.md P1: 10 s);
     /// azimuth converges in ≈ 1.6–1.9 s, elevation uses the whole 2 s (α within ±2 % over
     /// seeds 1–10 on the emulator, `tests/emulator.rs`).
     pub fn for_tuning(relay: &RelayResult, excitation: ExcitationConfig) -> Self {

@@ -11,7 +11,7 @@
 //!
 //! The +P −2P +P pulse train returns a double integrator to its start angle at rest, and a
 //! mirrored one too, so the probe leaves the axis where it was whatever the torque's sign.
-//! Azimuth does not break away below ≈ 5 V (MODEL.md §2.5), but at a few volts it moves
+//! Azimuth does not break away below ≈ 5 V (docs/MODEL.md §2.5), but at a few volts it moves
 //! elastically in pre-sliding (emulator: 2000 Nm/rad): 3 V gives ≈ 6e-3 rad, ≈ 60 resolver
 //! counts; elevation slides from ≈ 0.5 V.
 

@@ -2,13 +2,13 @@
 //! integration tests of the identification algorithms (not the emulator: no electrics, no
 //! commutation — just the model the tuner identifies, so tests can assert analytic numbers).
 //!
-//! Timing convention (MODEL.md §3): the command `u(n)` computed from the sample of tick `n`
+//! Timing convention (docs/MODEL.md §3): the command `u(n)` computed from the sample of tick `n`
 //! takes effect as a step at `n·Ts + D` and is held for one period, with `D = L − Ts/2`
 //! (the zero-order hold contributes the remaining half period of the effective delay `L`).
 //! `L = 3/512 s` thus reproduces the emulator's "2.5 samples + D/A hold".
 //!
 //! Options: input saturation `u_eff = clamp(u, ±us)` (the PWM saturation seen as a gain drop,
-//! MODEL.md §4), Coulomb friction expressed in volts of `u` (the model behind (4.30)/(4.32):
+//! docs/MODEL.md §4), Coulomb friction expressed in volts of `u` (the model behind (4.30)/(4.32):
 //! `dω/dt = −β·ω + α·(u − uf·sgn ω)` with sticking at ω = 0 while `|u| ≤ uf`), white
 //! measurement noise (seeded) and a constant gyro offset. Integration is exact between
 //! input changes and friction events (no step-size error).
@@ -42,7 +42,7 @@ pub struct TestPlantConfig {
 }
 
 impl TestPlantConfig {
-    /// The azimuth numbers of MODEL.md §2 (full linear model) with L = 3/512 s, no friction,
+    /// The azimuth numbers of docs/MODEL.md §2 (full linear model) with L = 3/512 s, no friction,
     /// no saturation, no noise.
     pub fn azimuth() -> Self {
         TestPlantConfig {
@@ -57,7 +57,7 @@ impl TestPlantConfig {
         }
     }
 
-    /// The elevation numbers of MODEL.md §2 with L = 3/512 s.
+    /// The elevation numbers of docs/MODEL.md §2 with L = 3/512 s.
     pub fn elevation() -> Self {
         TestPlantConfig {
             alpha: 3.75,

@@ -1,4 +1,4 @@
-//! Thesis chapter 6 (Figs. 6.1–6.8, MODEL.md §8) as integration tests: the gyro loop closed
+//! Thesis chapter 6 (Figs. 6.1–6.8, docs/MODEL.md §8) as integration tests: the gyro loop closed
 //! on the built-in emulator through the real path (IoNode in lockstep → loopback → Gateway →
 //! `driver::run_experiment` with `experiments::ClosedLoop`), with PI gains designed on the
 //! analytic model of the plant (ZN, AMIGO and the margin PI), so nothing here depends on the
@@ -151,7 +151,7 @@ fn fig_6_1_azimuth_1_rad_s_step_anti_windup() {
 #[test]
 fn fig_6_2_elevation_1_rad_s_step_anti_windup() {
     let cfg = el_low_start();
-    // MODEL.md §4: in elevation the PWM saturates at u ≈ 2 V (us of the analytic model).
+    // docs/MODEL.md §4: in elevation the PWM saturates at u ≈ 2 V (us of the analytic model).
     let us = linear_model(&cfg, Axis::El).us_volts;
     assert!((us - 2.0).abs() < 0.25, "elevation us {us} V");
     large_step(Axis::El, &cfg, &wide_limits(), 1.5);
@@ -233,7 +233,7 @@ fn fig_6_4_elevation_0_1_rad_s_step_zn_faster_than_amigo() {
 /// Linear prediction of the torque-step response: α/(s+β) with the disturbance W/J as an
 /// acceleration (J·dω/dt = Kt·i − W with the fast current loop, (2.14)–(2.24)), the control
 /// computed from the sample at tick n acting from n·T + (L − T/2) to (n+1)·T + (L − T/2)
-/// (MODEL.md §3), the same discrete PI with anti-windup. Integrated exactly in 64 substeps
+/// (docs/MODEL.md §3), the same discrete PI with anti-windup. Integrated exactly in 64 substeps
 /// per tick. Returns (peak |rate|, peak |angle|) after the step at `t_step_s`.
 fn predict_torque_step(
     lm: &LinearModel,

@@ -1,5 +1,5 @@
 //! Design, loop analysis, PID, FRA and step prediction against the thesis tables (ch. 5)
-//! and the analytic models (MODEL.md §2, §7).
+//! and the analytic models (docs/MODEL.md §2, §7).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -146,7 +146,7 @@ fn thesis_table_5_6() {
 }
 
 /// The tables recomputed with the full linear model (2.18): α/(s+β) = num/a1, a0/a1
-/// (MODEL.md §2: az 1.36/(s+0.043), el 3.75/(s+0.20)), K180/f180 of an ideal relay on the
+/// (docs/MODEL.md §2: az 1.36/(s+0.043), el 3.75/(s+0.20)), K180/f180 of an ideal relay on the
 /// FOTD. Azimuth agrees with Table 5.4 within 1 % (its α is the one the thesis used);
 /// elevation is Table 5.5 scaled by 4.06/α_full. Margins on the FOTD and on the true
 /// second-order plant agree within 1 dB and the lag of the electrical pole + 0.1° (≤ 3°).
@@ -182,7 +182,7 @@ fn full_model_tables() {
                 pt.fc_hz,
                 pt.ms
             );
-            // Issue 4: reported margins within 1 dB and 3° of the true plant. The electrical
+            // ARCHITECTURE.md A2: reported margins within 1 dB and 3° of the true plant. The electrical
             // pole at a1/a2 (2.8e4 rad/s az, 6.3e3 rad/s el) adds ≈ ωc·a2/a1 rad of lag.
             let extra = (pt.w_c_rad_s * true_plant.a2 / true_plant.a1).to_degrees();
             assert!((pf.gm_db - pt.gm_db).abs() < 1.0, "{axis} {r:?}");

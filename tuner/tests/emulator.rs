@@ -1,10 +1,10 @@
 //! The automatic tune through the real path — `vcan_sim` emulator served in-process in
 //! lockstep, `hal::gateway::Gateway` over the loopback, `tuner::driver::tune_axis` — against
-//! the analytic values of the emulated plant (issue 4, "Done when"):
+//! the analytic values of the emulated plant (docs/ARCHITECTURE.md A1–A3, P1):
 //!
-//! * α within 3 % of the full linear model (2.18)–(2.24) (`Plant::linear_model`, MODEL.md §2);
+//! * α within 3 % of the full linear model (2.18)–(2.24) (`Plant::linear_model`, docs/MODEL.md §2);
 //! * f180 within 3 % of the continuous −180° frequency of α/(s+β)·e^(−sL) with the true α, β
-//!   and L = `delay_s` (MODEL.md §3, (3.12)), and within 3 % of the −180° frequency of the
+//!   and L = `delay_s` (docs/MODEL.md §3, (3.12)), and within 3 % of the −180° frequency of the
 //!   true plant, (2.18) with its electrical pole and the delay (the first-order form drops
 //!   that pole, which puts the true elevation f180 2.6 % lower: 41.56 vs 42.69 Hz);
 //! * L within half a sample of the true delay;
@@ -12,9 +12,9 @@
 //!   5.2 via `design::design`);
 //! * the reported margins (identified model) within 1 dB and 3° of the same gains on the true
 //!   plant (2.18) with the true delay and the discrete controller (Table 5.6 for azimuth);
-//! * the 0.1 rad/s verification doublet passes (MODEL.md §8);
+//! * the 0.1 rad/s verification doublet passes (docs/MODEL.md §8);
 //! * elevation stays inside its soft limits (`driver::SoftLimits`, the driver aborts otherwise);
-//! * plant time ≤ 9.5 s for both axes including verification (issue 4: 10 s; the margin
+//! * plant time ≤ 9.5 s for both axes including verification (ARCHITECTURE.md P1: 10 s; the margin
 //!   covers the spread over seeds).
 //!
 //! The default plant is also tuned over seeds 1–10 (`default_plant_over_ten_seeds`).
@@ -148,7 +148,7 @@ fn check_axis(name: &str, plant: &PlantConfig, axis: Axis, r: &AxisRunResult) ->
             fails.push(line);
         }
     };
-    // α within 3 % of the full linear model (MODEL.md §2 note, (2.22)–(2.24)).
+    // α within 3 % of the full linear model (docs/MODEL.md §2 note, (2.22)–(2.24)).
     let e = rel(id.alpha, lm.alpha);
     check(
         "alpha",
@@ -186,7 +186,7 @@ fn check_axis(name: &str, plant: &PlantConfig, axis: Axis, r: &AxisRunResult) ->
             100.0 * (id.f180_hz / f180_full - 1.0)
         ),
     );
-    // L within half a sample (issue 4).
+    // L within half a sample (ARCHITECTURE.md A1).
     let dl = (id.delay_s - lm.delay_s) / TS_S;
     check(
         "delay",
@@ -300,7 +300,7 @@ fn run_plant(name: &str, toml: &str) -> Vec<String> {
     fails
 }
 
-/// Both axes including verification in ≤ 9.5 s of plant time (issue 4, Speed: 10 s).
+/// Both axes including verification in ≤ 9.5 s of plant time (ARCHITECTURE.md P1: 10 s).
 fn check_time(name: &str, runs: &[AxisRunResult; 2]) -> Vec<String> {
     let total: f64 = runs.iter().map(|r| r.plant_time_s).sum();
     eprintln!("        {name}: plant time both axes {total:.2} s");
@@ -334,7 +334,7 @@ fn heavier_weaker_plant_tunes_to_its_analytic_values() {
     ));
 }
 
-/// Loop delay 3.5/512 s (MODEL.md §3: the tuner must estimate it), friction ×1.25 in
+/// Loop delay 3.5/512 s (docs/MODEL.md §3: the tuner must estimate it), friction ×1.25 in
 /// azimuth (u_f 6.3 V) and ×1.5 in elevation (u_f 0.8 V). (Azimuth ×1.5, u_f = 7.6 V of
 /// the 10 V range, fails the verification step: stick-slip, see the report.)
 #[test]

@@ -12,7 +12,7 @@ use tuner::relay::{RelayConfig, RelayError, RelayEvent, RelayExperiment, RelayRe
 use tuner::rls::{RlsConfig, RlsError, RlsEvent, RlsExperiment, RlsResult};
 use tuner::testplant::{TestPlant, TestPlantConfig};
 
-/// Fused white-noise variance of the gyro at rest, (rad/s)² (MODEL.md §5, thesis (2.38)).
+/// Fused white-noise variance of the gyro at rest, (rad/s)² (docs/MODEL.md §5, thesis (2.38)).
 const FUSED_WHITE_VAR: f64 = 8e-7;
 
 fn rel(a: f64, b: f64) -> f64 {
@@ -48,7 +48,7 @@ fn run_relay(plant: TestPlantConfig, cfg: RelayConfig, hold: bool) -> (RelayResu
 }
 
 /// Check the relay result against the analytic plant: f180 within 3 % of the continuous
-/// −180° frequency of α/(s+β)·e^(−sL), α̂ within 3 %, L̂ within half a sample (issue 4).
+/// −180° frequency of α/(s+β)·e^(−sL), α̂ within 3 %, L̂ within half a sample (docs/ARCHITECTURE.md A1).
 fn check_relay(name: &str, plant: TestPlantConfig, r: &RelayResult) {
     let w180 = solve_w180(plant.beta, plant.delay_s);
     let f180 = w180 / (2.0 * std::f64::consts::PI);
@@ -90,7 +90,7 @@ fn relay_azimuth_nominal() {
     let plant = TestPlantConfig::azimuth();
     let (r, _) = run_relay(plant, RelayConfig::default(), false);
     check_relay("az", plant, &r);
-    // No PWM saturation in the plant: the ramp reaches 10 V without a drop (MODEL.md §4).
+    // No PWM saturation in the plant: the ramp reaches 10 V without a drop (docs/MODEL.md §4).
     assert!(!r.us_found);
     assert_eq!(r.us_volts, 10.0);
 }
@@ -140,7 +140,7 @@ fn relay_perturbed_plants_same_constants() {
     }
 }
 
-/// White gyro noise at the fused level of MODEL.md §5 (σ² = 8e-7) biases nothing beyond the
+/// White gyro noise at the fused level of docs/MODEL.md §5 (σ² = 8e-7) biases nothing beyond the
 /// same 3 % / half-sample bounds (the correlations (4.17) are unbiased by white noise).
 #[test]
 fn relay_with_white_noise() {
@@ -164,7 +164,7 @@ fn relay_with_white_noise() {
     }
 }
 
-/// PWM saturation as an input clamp at 2 V (elevation, MODEL.md §4 / Fig. 4.10): the ramp
+/// PWM saturation as an input clamp at 2 V (elevation, docs/MODEL.md §4 / Fig. 4.10): the ramp
 /// stops at the first level whose α̂ drops by > 10 % and brackets us; the estimate
 /// us = d·α̂(d)/α̂_linear is exact for a clamp, so within 5 % of 2 V; α̂ comes from a linear
 /// level and stays within 3 %.
@@ -211,7 +211,7 @@ fn relay_angle_hold_bounds_the_drift() {
 /// σ1²σ2²/(σ1²+σ2²) (B.20); measured at rest first, then applied to a moving signal.
 #[test]
 fn fusion_variance_matches_b20() {
-    let (v1, v2) = (1.71e-6, 1.51e-6); // MODEL.md §5 channel white variances
+    let (v1, v2) = (1.71e-6, 1.51e-6); // docs/MODEL.md §5 channel white variances
     let (off1, off2) = (1e-3, -2e-3);
     let mut rng = ChaCha8Rng::seed_from_u64(42);
     let mut noise = |v: f64| -> f64 {

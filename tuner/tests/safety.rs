@@ -1,4 +1,4 @@
-//! The driver's safety guarantees (issue 4 "Done when", ARCHITECTURE.md "Rules"): every abort
+//! The driver's safety guarantees (docs/ARCHITECTURE.md S1 and "Rules"): every abort
 //! path — sensor loss, tick gap, non-finite data, Ctrl-C, a failed verification, a HAL write
 //! error, an unarmed hardware gateway, the elevation soft limits — ends with zero references
 //! and drive enable cleared on both axes, and nothing is written after that.

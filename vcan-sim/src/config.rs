@@ -153,7 +153,7 @@ pub struct AxisConfig {
 }
 
 impl AxisConfig {
-    /// Azimuth defaults (MODEL.md §2 tables, thesis App. A).
+    /// Azimuth defaults (docs/MODEL.md §2 tables, thesis App. A).
     pub fn azimuth() -> Self {
         AxisConfig {
             r_ohm: 5.25,
@@ -182,7 +182,7 @@ impl AxisConfig {
         }
     }
 
-    /// Elevation defaults (MODEL.md §2 tables, thesis App. A).
+    /// Elevation defaults (docs/MODEL.md §2 tables, thesis App. A).
     pub fn elevation() -> Self {
         AxisConfig {
             r_ohm: 32.0,
@@ -527,7 +527,7 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
 /// The default plant file, every key with its unit and source. Equals [`PlantConfig::default`].
 pub const DEFAULT_PLANT_TOML: &str = r#"# eodtune plant file (defaults). A partial file overrides only the keys it names.
 # Sources: Berner 2009, "Automatic tuning of Electro-Optical Director" (KTH), and
-# ../shared/MODEL.md. See docs/PLANT.md for the model and the integration scheme.
+# docs/MODEL.md (assumptions: §9). See docs/PLANT.md for the model and the integration scheme.
 
 [az]
 r_ohm = 5.25                          # Ω, motor phase resistance (App. A, ±10 %)
@@ -544,8 +544,8 @@ friction_damping_nm_s_per_rad = 15.5  # Nm·s/rad, pre-sliding damping σ1 (assu
 viscous_friction_nm_s_per_rad = 0.0   # Nm·s/rad, viscous friction (assumed 0, thesis silent)
 friction_ripple_fraction = 0.0        # 1, friction variation around the orbit (§2.9.3; 0 = none)
 friction_ripple_period_rad = 6.283185307179586  # rad, period of that variation in axis angle
-unbalance_torque_nm = 0.0             # Nm, unbalance torque ·cos(φ) (balanced axis, MODEL.md §2.4)
-pole_pairs = 8                        # 1, p in θe = p·φ + θ0 (MODEL.md §2.1, assumed)
+unbalance_torque_nm = 0.0             # Nm, unbalance torque ·cos(φ) (balanced axis, docs/MODEL.md §2.4)
+pole_pairs = 8                        # 1, p in θe = p·φ + θ0 (docs/MODEL.md §2.1, assumed)
 commutation_offset_rad = 0.0          # rad, θ0: error of the controller's commutation (2.10)
 initial_angle_rad = 0.0               # rad, axis angle at t = 0
 end_stops = false                     # azimuth rotates continuously (§1)
@@ -580,13 +580,13 @@ j_kg_m2 = 2.0                         # kg·m² (App. A, (2.17))
 ka = 60.0                             # 1 (2.11–2.13)
 kj = 1.6                              # V/A (2.11–2.13)
 umax_v = 80.0                         # V (2.13)
-coulomb_friction_nm = 4.0             # Nm, u_f ≈ 0.5 V (MODEL.md §2.5, assumed)
+coulomb_friction_nm = 4.0             # Nm, u_f ≈ 0.5 V (docs/MODEL.md §2.5, assumed)
 friction_stiffness_nm_per_rad = 1400.0  # Nm/rad, σ0 (assumed; docs/PLANT.md)
 friction_damping_nm_s_per_rad = 10.6  # Nm·s/rad, σ1 (assumed, ζ = 0.1)
 viscous_friction_nm_s_per_rad = 0.0   # Nm·s/rad (assumed 0)
 friction_ripple_fraction = 0.0        # 1 (§2.9.3; 0 = none)
 friction_ripple_period_rad = 6.283185307179586  # rad
-unbalance_torque_nm = 0.0             # Nm, ·cos(φ); the axis is balanced (MODEL.md §2.4)
+unbalance_torque_nm = 0.0             # Nm, ·cos(φ); the axis is balanced (docs/MODEL.md §2.4)
 pole_pairs = 8                        # 1 (assumed)
 commutation_offset_rad = 0.0          # rad
 initial_angle_rad = 0.0               # rad
@@ -609,7 +609,7 @@ coarse_sine1_amp_rad_s = 0.0          # rad/s
 coarse_sine2_amp_rad_s = 1.3e-3       # rad/s (2.39)
 coarse_sine1_phase_rad = 0.076        # rad (assumed as azimuth)
 coarse_sine2_phase_rad = 0.13         # rad (assumed as azimuth)
-fine_white_var_rad2_s2 = 1.71e-6      # (rad/s)² (assumed as azimuth, MODEL.md §5)
+fine_white_var_rad2_s2 = 1.71e-6      # (rad/s)² (assumed as azimuth, docs/MODEL.md §5)
 coarse_white_var_rad2_s2 = 1.51e-6    # (rad/s)² (assumed as azimuth)
 resolver_white_var_rad2 = 2.9e-9      # rad² (2.40)
 

@@ -1,7 +1,7 @@
 //! # vcan-sim — the eodtune plant emulator
 //!
 //! Stands in for the TR-Driv cards, the BLDC motors and the two-axis pedestal of the director
-//! (MODEL.md §1–6, thesis ch. 2–3), so the tuner can run with no hardware.
+//! (docs/MODEL.md §1–6, thesis ch. 2–3), so the tuner can run with no hardware.
 //!
 //! ```text
 //!   PlantConfig (TOML) ──▶ Plant::new(cfg, seed)

@@ -1,4 +1,4 @@
-//! The I/O node as a sans-IO state machine (issue 3: transports, timing, faults, watchdog):
+//! The I/O node as a sans-IO state machine (docs/ARCHITECTURE.md T1–T3: transports, timing, faults, watchdog):
 //! frames in, frames out, no clock. Every number below comes from `NodeConfig`'s documented
 //! defaults (watchdog 10 ms ≈ 6 ticks, status every 51 ticks ≈ 10 Hz, commands at most 4
 //! ticks old) or from the binomial statistics of the seeded loss injection.

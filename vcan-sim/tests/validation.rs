@@ -1,4 +1,4 @@
-//! Validation of the emulator against the behaviour of the real director (MODEL.md §6,
+//! Validation of the emulator against the behaviour of the real director (docs/MODEL.md §6,
 //! thesis ch. 3) and against the analytic model of the same configuration.
 //! Each test drives the plant like a controller: commutate from the resolver, step.
 //! Run with `--nocapture` to see the measured numbers.
@@ -196,7 +196,7 @@ fn elevation_end_stop_holds() {
     assert!((s.resolver_rad - 85f64.to_radians()).abs() < 1e-4);
 }
 
-/// Check 7c: a commutation offset ε scales the initial acceleration by cos ε (MODEL.md §2.1).
+/// Check 7c: a commutation offset ε scales the initial acceleration by cos ε (docs/MODEL.md §2.1).
 #[test]
 fn commutation_offset_costs_cos_epsilon() {
     let accel = |eps: f64| {
@@ -224,7 +224,7 @@ fn commutation_offset_costs_cos_epsilon() {
     }
 }
 
-/// Check 7d: noise at rest (zero command, friction holding) matches MODEL.md §5 / Table 2.1.
+/// Check 7d: noise at rest (zero command, friction holding) matches docs/MODEL.md §5 / Table 2.1.
 #[test]
 fn gyro_noise_matches_table_2_1() {
     let cfg = PlantConfig::default();
@@ -360,7 +360,7 @@ fn substep_count_does_not_matter() {
     assert!(max < 3e-3 * peak);
 }
 
-/// The gyro's fine channel saturates at ±0.65 rad/s, the coarse at ±2.6 (MODEL.md §5).
+/// The gyro's fine channel saturates at ±0.65 rad/s, the coarse at ±2.6 (docs/MODEL.md §5).
 #[test]
 fn gyro_channels_saturate() {
     let mut plant = Plant::new(&quiet(), 13).expect("valid plant");
@@ -377,7 +377,7 @@ proptest::proptest! {
     #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
 
     /// Any command sequence (including out-of-range and non-finite references) gives finite
-    /// samples on the codec count grid and within the channel ranges (MODEL.md §5).
+    /// samples on the codec count grid and within the channel ranges (docs/MODEL.md §5).
     #[test]
     fn samples_stay_on_the_codec_grid(
         refs in proptest::collection::vec((-50.0f64..50.0, -50.0f64..50.0, proptest::bool::ANY, 0u8..8), 200),

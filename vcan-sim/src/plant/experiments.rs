@@ -1,7 +1,7 @@
 //! The open-loop and relay experiments of thesis ch. 3–4, run in virtual time against a
 //! [`Plant`] the way a controller would: read the sample, commutate from the resolver
 //! ([`commutate`], θ0 = 0 on the controller side), [`Plant::step`]. The validation tests use
-//! them to compare the emulator with MODEL.md §6 and with [`crate::LinearModel`].
+//! them to compare the emulator with docs/MODEL.md §6 and with [`crate::LinearModel`].
 
 use hal::{Axis, AxisSample, FS_HZ, PhaseRefs, TS_S};
 use nalgebra::Complex;
@@ -10,7 +10,7 @@ use super::{LinearModel, Plant, commutate};
 use crate::config::PlantConfig;
 
 /// The gyro rate a controller would use: the fine channel unless it is near saturation
-/// (MODEL.md §5, App. B), rad/s.
+/// (docs/MODEL.md §5, App. B), rad/s.
 pub fn fused_rate_rad_s(s: &AxisSample) -> f64 {
     if s.gyro_fine_rad_s.abs() < 0.6 {
         s.gyro_fine_rad_s
@@ -200,7 +200,7 @@ pub fn check_steps(cfg: &PlantConfig) -> Result<Vec<StepCheck>, crate::ConfigErr
         let mut plant = Plant::new(cfg, 1)?;
         let lm = plant.linear_model(Axis::Az);
         let rec = run_open_loop(&mut plant, Axis::Az, 4.0, |_| u);
-        // The pre-sliding phase of the friction lasts ≈ 50 ms; "at low speed" (MODEL.md §6)
+        // The pre-sliding phase of the friction lasts ≈ 50 ms; "at low speed" (docs/MODEL.md §6)
         // = below 80 % of the PWM saturation speed (at 10 V ≈ 1.0 rad/s, reached at ≈ 0.15 s).
         let w_sat = 0.8 * lm.pwm_saturation_speed_rad_s(u).abs();
         let slope_rad_s2 = slope(

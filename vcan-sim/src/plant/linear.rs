@@ -16,12 +16,12 @@ pub struct LinearModel {
     pub numerator: f64,
     /// Denominator of (2.18): `[s², s¹, s⁰]` = `[J·L/Kt, J·R/Kt + Ka·Kj·J·Umax/(20·Kt), Kb]`.
     pub denominator: [f64; 3],
-    /// Effective loop delay, s (MODEL.md §3).
+    /// Effective loop delay, s (docs/MODEL.md §3).
     pub delay_s: f64,
     /// The control level that saturates the PWM at standstill, V (capped at 10 V).
     pub us_volts: f64,
     /// Coulomb friction expressed in volts of u, u_f = fc/(J·α) so that α·u_f = fc/J (4.33);
-    /// = fc·(R + Ka·Kj·Umax/20)/(Ka·Umax/20·Kt), ≈ fc·Kj/Kt (MODEL.md §2.5) when R ≪ Ka'·Kj.
+    /// = fc·(R + Ka·Kj·Umax/20)/(Ka·Umax/20·Kt), ≈ fc·Kj/Kt (docs/MODEL.md §2.5) when R ≪ Ka'·Kj.
     pub coulomb_volts: f64,
     pub r_ohm: f64,
     pub l_henry: f64,
@@ -101,7 +101,7 @@ impl LinearModel {
 
     /// Frequency response from the command sequence u_n to the rate samples y_n of the
     /// sampled loop: (2.18) driven through the D/A hold with the command answering sample n
-    /// applied `delay_s − Ts/2` after t_n (MODEL.md §3), exactly discretised. It differs from
+    /// applied `delay_s − Ts/2` after t_n (docs/MODEL.md §3), exactly discretised. It differs from
     /// [`response`](Self::response) by the hold's sampling factor ≈ x/sin(x), x = π·f/fs
     /// (+0.55 dB at 100 Hz) for this integrating plant.
     pub fn sampled_response(&self, f_hz: f64) -> Complex<f64> {
@@ -154,7 +154,7 @@ impl LinearModel {
 /// The exact sampled small-signal model of one axis as the loop sees it: every state of the
 /// emulator's axis (current, motor rate, and with the two-mass resonance the load rate and
 /// the shaft twist), the current loop linear, friction sliding, the D/A hold and the
-/// fractional loop delay (MODEL.md §3), from the command sequence u_n to the gyro's rate
+/// fractional loop delay (docs/MODEL.md §3), from the command sequence u_n to the gyro's rate
 /// samples y_n. It is the truth a designed controller is judged on: unlike
 /// [`LinearModel::sampled_response`] it keeps the resonance and any viscous friction.
 #[derive(Debug, Clone, PartialEq)]

@@ -7,7 +7,7 @@
 //!        ─▶ gyro (+ ship rate, noise, fine/coarse saturation, 16 bit) and resolver
 //! ```
 //!
-//! `delay_s − Ts/2 = k·Ts + δ` (the D/A hold supplies the other half period, MODEL.md §3).
+//! `delay_s − Ts/2 = k·Ts + δ` (the D/A hold supplies the other half period, docs/MODEL.md §3).
 //! No clock, no I/O: time advances only through [`Plant::step`]; randomness comes from the
 //! seed given to [`Plant::new`] (ChaCha8), so a seed gives a bit-identical run.
 

@@ -127,7 +127,7 @@ mod tests {
 
     #[test]
     fn fine_channel_saturates_at_0_65() {
-        // MODEL.md §5: fine = clamp(4·r, ±2.6)/4 → ±0.65 rad/s, top count 32767.
+        // docs/MODEL.md §5: fine = clamp(4·r, ±2.6)/4 → ±0.65 rad/s, top count 32767.
         assert_eq!(
             quantise_i16(1.0, GYRO_FINE_LSB_RAD_S),
             32767.0 * GYRO_FINE_LSB_RAD_S
