@@ -1,5 +1,5 @@
-//! The whole tune of both axes in-process, as `eodtune tune` runs it: build the plant, start
-//! the built-in emulator (`server::spawn_in_process`), `tuner::driver::tune_axis` for
+//! The whole tune of both axes in-process, as `eodtune tune` runs it: build the plant, open
+//! the built-in emulator, `tuner::driver::tune_axis` for
 //! azimuth then elevation with the default configuration (rest → relay ramp → RLS → design →
 //! settle → verification doublet), close. Criterion times the wall clock per tune; the plant
 //! time and the verdict of every tune are printed after each benchmark.
@@ -7,8 +7,13 @@
 //! The target (docs/ARCHITECTURE.md P1): both axes including verification in ≤ 10 s of plant time and ≤ 2 s of
 //! wall time (release).
 //!
-//! * `tune/both_axes_default_plant`: the default plant file (friction, noise on).
-//! * `tune/both_axes_friction_free`: the same with `coulomb_friction_nm = 0` on both axes.
+//! * `tune/both_axes_default_plant`: the default plant file (friction, noise on), the
+//!   emulator stepped synchronously inside the HAL (`vcan_sim::direct::DirectIo`), as
+//!   `--iface sim` runs it.
+//! * `tune/both_axes_default_plant_threaded`: the same tune through the emulator on its own
+//!   thread with a lockstep hand-off per tick (`server::spawn_in_process`), the path
+//!   `--iface sim` took before: side by side, the cost of the thread hand-off.
+//! * `tune/both_axes_friction_free`: the direct path with `coulomb_friction_nm = 0`.
 //!
 //! `cargo bench -p eodtune --bench tune -- --warm-up-time 1 --measurement-time 3`
 
@@ -19,12 +24,13 @@ use hal::Axis;
 use hal::gateway::{Gateway, GatewayConfig};
 use tuner::driver::{self, DriverConfig};
 use tuner::procedure::TuneConfig;
+use vcan_sim::direct::DirectIo;
 use vcan_sim::node::{IoNode, NodeConfig};
 use vcan_sim::server;
 use vcan_sim::{Plant, PlantConfig};
 
 /// One tune of both axes: (plant time s per axis, wall time, what failed if anything).
-fn tune_both(cfg: &PlantConfig, seed: u64) -> ([f64; 2], Duration, Vec<String>) {
+fn tune_both(cfg: &PlantConfig, seed: u64, threaded: bool) -> ([f64; 2], Duration, Vec<String>) {
     let t0 = Instant::now();
     let plant = Plant::new(cfg, seed).expect("valid plant");
     let node = IoNode::new(
@@ -34,9 +40,21 @@ fn tune_both(cfg: &PlantConfig, seed: u64) -> ([f64; 2], Duration, Vec<String>) 
             ..NodeConfig::default()
         },
     );
-    let (io, handle) = server::spawn_in_process(node, server::IN_PROCESS_LOCKSTEP, None)
-        .expect("spawning the emulator");
-    let mut hal = Gateway::new(io, GatewayConfig::default());
+    if threaded {
+        let (io, handle) = server::spawn_in_process(node, server::IN_PROCESS_LOCKSTEP, None)
+            .expect("spawning the emulator");
+        let r = tune_on(Gateway::new(io, GatewayConfig::default()));
+        let _ = handle.join();
+        return (r.0, t0.elapsed(), r.1);
+    }
+    let r = tune_on(Gateway::new(
+        DirectIo::new(node, None),
+        GatewayConfig::default(),
+    ));
+    (r.0, t0.elapsed(), r.1)
+}
+
+fn tune_on<F: hal::FrameIo<Error = hal::HalError>>(mut hal: Gateway<F>) -> ([f64; 2], Vec<String>) {
     // As `eodtune tune --iface sim`: virtual time, so only a dead emulator trips the timeout.
     let drv = DriverConfig {
         read_timeout: Duration::from_secs(2),
@@ -57,11 +75,10 @@ fn tune_both(cfg: &PlantConfig, seed: u64) -> ([f64; 2], Duration, Vec<String>) 
         }
     }
     drop(hal);
-    let _ = handle.join();
-    (plant_s, t0.elapsed(), failures)
+    (plant_s, failures)
 }
 
-fn bench_tune(c: &mut Criterion, id: &str, cfg: &PlantConfig) {
+fn bench_tune(c: &mut Criterion, id: &str, cfg: &PlantConfig, threaded: bool) {
     let mut g = c.benchmark_group("tune");
     g.sample_size(10);
     g.sampling_mode(SamplingMode::Flat);
@@ -76,7 +93,7 @@ fn bench_tune(c: &mut Criterion, id: &str, cfg: &PlantConfig) {
             let mut total = Duration::ZERO;
             for _ in 0..iters {
                 // The same seed every time: the same tune, so the times are comparable.
-                let (plant_s, wall, failures) = tune_both(cfg, 1);
+                let (plant_s, wall, failures) = tune_both(cfg, 1, threaded);
                 runs += 1;
                 plant_total[0] += plant_s[0];
                 plant_total[1] += plant_s[1];
@@ -113,11 +130,12 @@ fn bench_tune(c: &mut Criterion, id: &str, cfg: &PlantConfig) {
 
 fn benches(c: &mut Criterion) {
     let default = PlantConfig::default();
-    bench_tune(c, "both_axes_default_plant", &default);
+    bench_tune(c, "both_axes_default_plant", &default, false);
+    bench_tune(c, "both_axes_default_plant_threaded", &default, true);
     let mut no_friction = default.clone();
     no_friction.az.coulomb_friction_nm = 0.0;
     no_friction.el.coulomb_friction_nm = 0.0;
-    bench_tune(c, "both_axes_friction_free", &no_friction);
+    bench_tune(c, "both_axes_friction_free", &no_friction, false);
 }
 
 criterion_group!(tune_benches, benches);

@@ -5,7 +5,9 @@
 //!
 //! * `whole_run/in_process_10s`: one whole run per iteration — build the default plant (noise
 //!   on), start the emulator thread (`server::spawn_in_process`, in-process lockstep), 5120
-//!   ticks (10 s of plant time), close. This is what every `--iface sim` command does.
+//!   ticks (10 s of plant time), close: the threaded in-process path.
+//! * `whole_run/direct_10s`: the same 10 s with the emulator stepped synchronously inside
+//!   the HAL (`vcan_sim::direct::DirectIo`, no thread): what `--iface sim` does now.
 //! * `whole_run/slcan_pty_lockstep_1s`: the emulator as an SLCAN adapter on a pty
 //!   (`pty::SlcanPty` + `server::serve`, `Mode::Lockstep`) on a thread, the controller on
 //!   `hal::slcan::SlcanIo` at 115200 baud (a pty ignores the baud); the link is opened once,
@@ -30,6 +32,7 @@ use hal::gateway::{Gateway, GatewayConfig};
 use hal::slcan::{SlcanConfig, SlcanIo};
 use hal::socketcan::{self, SocketCanIo};
 use hal::{Axis, FrameIo, Hal, HalError, PhaseRefs};
+use vcan_sim::direct::DirectIo;
 use vcan_sim::node::{IoNode, NodeConfig};
 use vcan_sim::pty::SlcanPty;
 use vcan_sim::server::{self, Mode, ServeConfig, ServeSummary};
@@ -125,8 +128,25 @@ fn bench_in_process(c: &mut Criterion) {
             total
         })
     });
+    let mut direct = Tally::default();
+    g.bench_function("direct_10s", |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            for i in 0..iters {
+                let t0 = Instant::now();
+                let mut hal = Gateway::new(DirectIo::new(node(i), None), GatewayConfig::default());
+                run_ticks(&mut hal, TICKS_IN_PROCESS).expect("direct run");
+                drop(hal);
+                let dt = t0.elapsed();
+                direct.add(TICKS_IN_PROCESS, dt);
+                total += dt;
+            }
+            total
+        })
+    });
     g.finish();
     tally.report("whole_run/in_process_10s");
+    direct.report("whole_run/direct_10s");
 }
 
 /// An emulator served on a thread over some link, and the controller's gateway on it.

@@ -111,7 +111,7 @@ fn axis_section(md: &mut String, axis: Axis, out: &AxisOutcome, plots: &[PlotRes
     let _ = writeln!(md, "### Identified model α/(s+β)·e^(−sL)\n");
     let _ = writeln!(md, "| Quantity | Value |");
     let _ = writeln!(md, "|---|---:|");
-    let rows: [(&str, String); 13] = [
+    let rows: [(&str, String); 16] = [
         ("α (rad/s² per V)", num(id.alpha)),
         ("β (1/s)", num(id.beta)),
         (
@@ -128,10 +128,19 @@ fn axis_section(md: &mut String, axis: Axis, out: &AxisOutcome, plots: &[PlotRes
             "α from the relay, K180·ω180 (rad/s² per V)",
             num(id.alpha_relay),
         ),
-        ("α from RLS (rad/s² per V)", num(id.alpha)),
+        ("α from RLS (rad/s² per V)", num(id.alpha_rls)),
         (
-            "relay vs RLS difference (%)",
+            "α from the delay probe, |G|·ω (rad/s² per V)",
+            num(id.alpha_probe),
+        ),
+        ("α used by the design (rad/s² per V)", num(id.alpha)),
+        (
+            "relay vs design α difference (%)",
             num(100.0 * (id.alpha_relay - id.alpha) / id.alpha),
+        ),
+        (
+            "pre-flight gain margin, measured points (dB)",
+            id.measured_gm_db.map_or("–".to_string(), num),
         ),
         ("u_f, Coulomb friction (V)", num(id.uf_volts)),
         (
@@ -226,6 +235,25 @@ fn axis_section(md: &mut String, axis: Axis, out: &AxisOutcome, plots: &[PlotRes
         md,
         "| RMS error, measured − predicted (rad/s) | {} | |",
         num(v.rms_error_rad_s)
+    );
+    let opt = |x: Option<f64>| x.map_or("–".to_string(), num);
+    let d = out.designs.get(&out.chosen);
+    let _ = writeln!(
+        md,
+        "| Gain margin on the axis (dB) | {} | {} |",
+        opt(v.measured_gm_db),
+        opt(d.and_then(|d| d.gm_db))
+    );
+    let _ = writeln!(
+        md,
+        "| Phase margin on the axis (°) | {} | {} |",
+        opt(v.measured_pm_deg),
+        opt(d.map(|d| d.pm_deg))
+    );
+    let _ = writeln!(
+        md,
+        "| Lowest coherence of the margin check | {} | |",
+        opt(v.measured_coherence)
     );
     let _ = writeln!(md, "| Result | {} | |\n", pass(v.passed));
 
@@ -1172,6 +1200,9 @@ mod tests {
             noise_var_fine: 1.5e-8,
             noise_var_coarse: 2.4e-7,
             gyro_offset_rad_s: -1.2e-4,
+            alpha_rls: 1.3567,
+            alpha_probe: 1.3281,
+            measured_gm_db: Some(8.21),
         };
         let mut designs = BTreeMap::new();
         designs.insert(
@@ -1245,6 +1276,10 @@ mod tests {
                 predicted_rise_time_s: 0.0119,
                 predicted_settling_time_s: 0.0801,
                 rms_error_rad_s: 2.5e-3,
+                measured_gm_db: Some(9.04),
+                measured_pm_deg: Some(48.2),
+                measured_ms: Some(1.53),
+                measured_coherence: Some(0.98),
             },
             warnings: vec!["relay and RLS α differ by 2.8 %".into()],
             plant_time_s: 4.25,
@@ -1354,7 +1389,9 @@ mod tests {
             "| K180 (rad/s per V) | 0.005073 |",
             "| f180 (Hz) | 42.74 |",
             "| α from the relay, K180·ω180 (rad/s² per V) | 1.400 |",
-            "| relay vs RLS difference (%) | 2.790 |",
+            "| relay vs design α difference (%) | 2.790 |",
+            "| pre-flight gain margin, measured points (dB) | 8.210 |",
+            "| Gain margin on the axis (dB) | 9.040 |",
             "| u_f, Coulomb friction (V) | 0.3100 |",
             "10.00 (cap; the gain did not fall)",
             "1.500e-8",

@@ -317,6 +317,15 @@ fn print_summary(axis: Axis, o: &AxisOutcome) {
         v.settling_time_s * 1e3,
         v.rms_error_rad_s
     );
+    let opt = |x: Option<f64>, unit: &str| {
+        x.map_or("not measured".to_string(), |v| format!("{v:.1}{unit}"))
+    };
+    eprintln!(
+        "  on the axis: gain margin {}, phase margin {} (pre-flight gain margin {})",
+        opt(v.measured_gm_db, " dB"),
+        opt(v.measured_pm_deg, "°"),
+        opt(o.identified.measured_gm_db, " dB")
+    );
     for w in &o.warnings {
         eprintln!("  warning: {w}");
     }
