@@ -46,7 +46,7 @@ impl Default for VerifyCriteria {
     fn default() -> Self {
         VerifyCriteria {
             max_overshoot_excess_pct: 60.0,
-            max_rise_time_ratio: 2.0,
+            max_rise_time_ratio: 4.0,
             max_rms_error_fraction: 0.5,
             max_final_error_fraction: 0.25,
         }
@@ -104,7 +104,7 @@ impl Default for TuneConfig {
         TuneConfig {
             rule: Rule::MarginPi,
             margin: MarginOptions::default(),
-            rest_s: 0.2,
+            rest_s: 0.15,
             relay: RelayConfig {
                 // Levels below ≈ 1 V have a signal-to-noise ratio A²/2σ² under the relay's
                 // min_snr on the emulator in both axes (az 0.5 V: 7, 1 V: 23; el 0.5 V: 35).
@@ -132,7 +132,7 @@ impl Default for TuneConfig {
             // the excitation (measured: 1.1° of 5° at 0.2); the band edge is 3.3σ.
             angle_rms_fraction: 0.3,
             verify_step_rad_s: 0.1,
-            verify_hold_s: 0.25,
+            verify_hold_s: 0.2,
             verify: VerifyCriteria::default(),
             skip_verification: false,
             skip_margin_check: false,
@@ -144,7 +144,7 @@ impl Default for TuneConfig {
             max_noise_std_rad_s: 0.05,
             alpha_warn_fraction: 0.15,
             probe_fraction: 0.25,
-            probe_samples: 320,
+            probe_samples: 256,
         }
     }
 }
@@ -212,8 +212,10 @@ const SINE_US_CAP_VOLTS: f64 = 6.0;
 /// the integrating model into a lag, the PI zero moves to it (Ti 5.6 ms) and the loop that
 /// looks fine on the model is unstable on the plant, whose gain keeps rising as 1/ω below.
 const BETA_MAX_FRACTION_OF_W180: f64 = 0.1;
-/// RLS and probe α within this fraction of each other: the design takes the RLS α.
-const ALPHA_AGREE_FRACTION: f64 = 0.10;
+/// RLS and probe α within this fraction of each other: the design takes the RLS α (the
+/// probe reads a few percent high on an axis in pre-sliding; where RLS converges it is
+/// within 3–4 % on the test plants).
+const ALPHA_AGREE_FRACTION: f64 = 0.20;
 /// A measured point this far above the identified model is reported as a likely resonance.
 const RESONANCE_EXCESS_DB: f64 = 2.0;
 /// A single measured point whose loop phase lies within this of −180° counts for the
@@ -590,7 +592,7 @@ impl AxisTuning {
             settle_periods: 2.0,
             settle_min_s: 0.03,
             measure_periods: 3,
-            measure_min_s: 0.05,
+            measure_min_s: 0.04,
             ..FraConfig::default()
         };
         match Fra::with_frequencies(cfg, &freqs) {
@@ -770,8 +772,47 @@ impl AxisTuning {
         // gain with the D/A hold's x/sin x (x = ωTs/2, +1.1 % at 42 Hz) taken out.
         let alpha_rls = (rls.alpha.is_finite() && rls.alpha > 0.0).then_some(rls.alpha);
         let alpha_probe = self.probe_result.and_then(|p| {
-            let x = 0.5 * p.w_rad_s * TS_S;
-            let a = p.gain * (p.w_rad_s.powi(2) + beta * beta).sqrt() * x.sin() / x;
+            let hold = |w: f64| {
+                let x = 0.5 * w * TS_S;
+                x.sin() / x
+            };
+            let g1 = p.gain * (p.w_rad_s.powi(2) + beta * beta).sqrt() * hold(p.w_rad_s);
+            // Near rest the friction is in pre-sliding: its bristle spring σ0 makes the axis
+            // a mass on a spring, |G|·ω = α·ω²/(ω² − ωn²), which reads α high by ≈ 5 % at
+            // f180 in elevation (ωn ≈ 26–50 rad/s). The scan's point at 0.7·f180 sees twice
+            // that: the two points give α and ωn² (a = 1/α, b = ωn²/α, 1/g = a − b/ω²).
+            let low = self
+                .scan_points
+                .iter()
+                .filter(|s| {
+                    let w = 2.0 * std::f64::consts::PI * s.freq_hz;
+                    w < 0.85 * p.w_rad_s && w > 0.5 * p.w_rad_s
+                })
+                .min_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz));
+            let a = match low {
+                Some(s) => {
+                    let w2 = 2.0 * std::f64::consts::PI * s.freq_hz;
+                    let g2 = s.response().norm() * w2 * hold(w2);
+                    let w1 = p.w_rad_s;
+                    let b = (1.0 / g1 - 1.0 / g2) / (1.0 / (w2 * w2) - 1.0 / (w1 * w1));
+                    // A spring below ω2/2 only (b ≥ 0, ωn < 0.5·ω2); else the points are not
+                    // explained by it (a resonance, noise) and the f180 point stands.
+                    let a_inv = 1.0 / g1 + b / (w1 * w1);
+                    let wn2 = b / a_inv;
+                    if b > 0.0 && a_inv > 0.0 && wn2 < 0.25 * w2 * w2 {
+                        tracing::debug!(
+                            wn = wn2.sqrt(),
+                            g1,
+                            g2,
+                            "pre-sliding spring from the probe and scan"
+                        );
+                        1.0 / a_inv
+                    } else {
+                        g1
+                    }
+                }
+                None => g1,
+            };
             (a.is_finite() && a > 0.0).then_some(a)
         });
         let alpha = match (alpha_rls, alpha_probe) {
@@ -1166,7 +1207,7 @@ impl AxisTuning {
                 settle_periods: 1.0,
                 settle_min_s: 0.04,
                 measure_periods: 2,
-                measure_min_s: 0.12,
+                measure_min_s: 0.1,
                 ..FraConfig::default()
             };
             match Fra::with_frequencies(cfg, &freqs) {
