@@ -123,7 +123,7 @@ impl Default for GuardConfig {
     }
 }
 
-/// Ticks the fine − coarse difference is averaged over.
+/// Ticks over which the median fine − coarse difference is taken.
 const FINE_COARSE_MEAN_TICKS: usize = 8;
 
 /// The coarse channel's full scale, rad/s (docs/MODEL.md §5), less one count.
@@ -221,7 +221,7 @@ impl SensorGuard {
         let rate = gyro_rate(s, range);
         self.last_rate = rate;
 
-        // Fine against coarse: the difference averaged over FINE_COARSE_MEAN_TICKS (each
+        // Fine against coarse: the median difference over FINE_COARSE_MEAN_TICKS (each
         // channel's own white noise and its 49 Hz part average out; gyro noise ten times
         // Table 2.1 puts single-sample differences of 0.05 rad/s within 3σ).
         let tol = self.cfg.fine_coarse_tol_rad_s;
@@ -230,10 +230,21 @@ impl SensorGuard {
             self.fine_coarse_diffs.pop_front();
         }
         self.fine_coarse_diffs.push_back(f - c);
-        let mean_diff =
-            self.fine_coarse_diffs.iter().sum::<f64>() / self.fine_coarse_diffs.len() as f64;
+        // The median: one corrupted sample cannot move it (a mean would carry it for the
+        // whole window).
+        let mut d = [0.0f64; FINE_COARSE_MEAN_TICKS];
+        let n = self.fine_coarse_diffs.len();
+        for (slot, v) in d.iter_mut().zip(&self.fine_coarse_diffs) {
+            *slot = *v;
+        }
+        d[..n].sort_by(f64::total_cmp);
+        let median_diff = if n % 2 == 1 {
+            d[n / 2]
+        } else {
+            0.5 * (d[n / 2 - 1] + d[n / 2])
+        };
         let bad = if f.abs() < range {
-            mean_diff.abs() > tol
+            median_diff.abs() > tol
         } else {
             // Fine at (or near) its full scale: coarse must be beyond its range, same sign.
             c.abs() < range - tol || c.signum() != f.signum()
@@ -464,7 +475,8 @@ mod tests {
         assert!((e.b - 0.1).abs() < 1e-3, "{e}");
     }
 
-    /// +8 V held while the rate falls at 5 rad/s² (torque reversed): the torque check.
+    /// +10 V held (above the azimuth check's 9.5 V) while the rate falls at 5 rad/s² (torque
+    /// reversed): the torque check.
     #[test]
     fn reversed_torque_trips() {
         let mut g = SensorGuard::new(GuardConfig::default());
@@ -474,7 +486,7 @@ mod tests {
                 w -= 5.0 * TS_S;
                 phi += w * TS_S;
                 let r = g.handle_sample(1, &sample(w, phi)).err();
-                g.handle_command(8.0);
+                g.handle_command(10.0);
                 r
             })
             .expect("trip");
