@@ -1021,7 +1021,7 @@ impl AxisTuning {
              dB): the plant is stronger near −180° than the model — a resonance or an \
              unmodelled lag"
         );
-        if !(dprops.pm_deg >= 30.0) {
+        if dprops.pm_deg.is_nan() || dprops.pm_deg < 30.0 {
             return Err(TuneError::Design(format!(
                 "{why}; lowering K to reach {PREFLIGHT_TARGET_GM_DB} dB leaves a phase margin of \
                  {:.1}° on the model: not run. Run an FRA sweep (`eodtune fra`) to locate the \
