@@ -1201,6 +1201,8 @@ mod tests {
             noise_var_coarse: 2.4e-7,
             gyro_offset_rad_s: -1.2e-4,
             alpha_rls: 1.3567,
+            beta_rls: 0.31,
+            beta_rls_std: 0.52,
             alpha_probe: 1.3281,
             measured_gm_db: Some(8.21),
         };

@@ -30,6 +30,12 @@ pub struct Identified {
     pub gyro_offset_rad_s: f64,
     /// α from RLS (4.33) and from the delay probe's gain (|G|·ω, D/A hold removed); the
     /// design uses the RLS α where the two agree, the probe's where they do not (0: none).
+    /// β as RLS (4.31) estimated it, with its standard deviation, 1/s; `beta` above is what
+    /// the design used (0: not identifiable in the data, the integrator limit).
+    #[serde(default)]
+    pub beta_rls: f64,
+    #[serde(default)]
+    pub beta_rls_std: f64,
     #[serde(default)]
     pub alpha_rls: f64,
     #[serde(default)]

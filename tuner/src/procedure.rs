@@ -739,6 +739,15 @@ impl AxisTuning {
         } else {
             0.0
         };
+        self.identified.beta_rls = rls.beta;
+        self.identified.beta_rls_std = rls.beta_std;
+        if beta == 0.0 {
+            self.warnings.push(format!(
+                "β not identifiable in {t_data:.1} s of RLS data (RLS: {:.3} ± {:.3} 1/s); the \
+                 design uses the integrator limit β = 0 (Table 5.3)",
+                rls.beta, rls.beta_std
+            ));
+        }
         tracing::debug!(
             beta = rls.beta,
             beta_std = rls.beta_std,
