@@ -51,15 +51,18 @@ impl Trace {
     pub fn to_csv(&self) -> String {
         let mut s = String::with_capacity(self.t_s.len() * 64 + 64);
         s.push_str("t_s,u_v,gyro_rad_s,resolver_rad,ref_rad_s\n");
+        use std::fmt::Write as _;
         for i in 0..self.t_s.len() {
-            s.push_str(&format!(
-                "{:.6},{:.6},{:.8},{:.8},{:.6}\n",
+            // Writing into a String cannot fail.
+            let _ = writeln!(
+                s,
+                "{:.6},{:.6},{:.8},{:.8},{:.6}",
                 self.t_s[i],
                 self.u_volts[i],
                 self.gyro_rad_s[i],
                 self.resolver_rad[i],
                 self.ref_rad_s[i]
-            ));
+            );
         }
         s
     }
