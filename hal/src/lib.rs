@@ -14,6 +14,7 @@
 //!
 //! * [`io::FrameIo`] moves raw CAN frames ([`frame::CanFrame`]); every backend implements it.
 //! * [`protocol`] is the codec for `docs/protocol.dbc`: raw counts live only there.
+//! * [`candump`] reads candump logs (the recorder's and can-utils') back into frames.
 //! * [`gateway::Gateway`] implements the physical-unit [`Hal`] trait over any `FrameIo`,
 //!   and enforces the limits that sit *below* the algorithm: references clamped to ±10 V
 //!   (and counted), drive enable refused until armed, zero current with enable cleared when
@@ -24,6 +25,7 @@ pub mod frame;
 pub mod io;
 pub mod types;
 
+pub mod candump;
 pub mod gateway;
 pub mod iface;
 pub mod loopback;
