@@ -50,6 +50,26 @@ impl Default for SoftLimits {
 impl SoftLimits {
     /// The allowed band `[lo, hi]` in rad for a start angle, or why there is none.
     pub fn band(&self, start_rad: f64) -> Result<(f64, f64), TuneError> {
+        // A NaN half width would otherwise widen the band silently to the whole stop range.
+        let angles = [
+            self.half_width_deg,
+            self.end_stop_low_deg,
+            self.end_stop_high_deg,
+            self.end_stop_margin_deg,
+        ];
+        if !(angles.iter().all(|v| v.is_finite())
+            && self.half_width_deg > 0.0
+            && self.end_stop_margin_deg >= 0.0)
+        {
+            return Err(TuneError::Config(format!(
+                "soft limits: half_width_deg must be > 0, end_stop_margin_deg >= 0 and every \
+                 angle finite (half_width_deg {}, end stops {} / {}, margin {})",
+                self.half_width_deg,
+                self.end_stop_low_deg,
+                self.end_stop_high_deg,
+                self.end_stop_margin_deg
+            )));
+        }
         let lo_stop = (self.end_stop_low_deg + self.end_stop_margin_deg).to_radians();
         let hi_stop = (self.end_stop_high_deg - self.end_stop_margin_deg).to_radians();
         if !(start_rad >= lo_stop && start_rad <= hi_stop) {
@@ -409,4 +429,33 @@ pub fn tune_axis<H: Hal<Error = HalError>>(
         o.wall_time_s = started.elapsed().as_secs_f64();
     }
     AxisRun { result, outcome }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn band_refuses_a_nan_or_non_positive_half_width() {
+        // Found by the tuner_config fuzz target: `half_width_deg = nan` gave the whole
+        // stop-to-stop range [-30°, 80°] instead of an error.
+        for hw in [f64::NAN, 0.0, -5.0, f64::INFINITY] {
+            let lim = SoftLimits {
+                half_width_deg: hw,
+                ..SoftLimits::default()
+            };
+            assert!(
+                matches!(lim.band(0.0), Err(TuneError::Config(_))),
+                "half_width_deg {hw}"
+            );
+        }
+        let lim = SoftLimits {
+            end_stop_margin_deg: f64::NAN,
+            ..SoftLimits::default()
+        };
+        assert!(matches!(lim.band(0.0), Err(TuneError::Config(_))));
+        // The default: ±5° around the start, inside the stops less 5° (MODEL.md §1).
+        let (lo, hi) = SoftLimits::default().band(0.0).expect("default band");
+        assert!((lo + 5f64.to_radians()).abs() < 1e-12 && (hi - 5f64.to_radians()).abs() < 1e-12);
+    }
 }
