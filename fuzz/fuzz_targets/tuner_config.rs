@@ -198,7 +198,14 @@ fn tuner_doc(text: &str) {
 fn gains_path() -> &'static PathBuf {
     static PATH: OnceLock<PathBuf> = OnceLock::new();
     PATH.get_or_init(|| {
-        std::env::temp_dir().join(format!("eodtune-fuzz-gains-{}.toml", std::process::id()))
+        // tmpfs where there is one: the loader reads a path, and a disk file per run is slow.
+        let shm = std::path::Path::new("/dev/shm");
+        let dir = if shm.is_dir() {
+            shm.to_path_buf()
+        } else {
+            std::env::temp_dir()
+        };
+        dir.join(format!("eodtune-fuzz-gains-{}.toml", std::process::id()))
     })
 }
 
