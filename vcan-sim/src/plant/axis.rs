@@ -204,6 +204,33 @@ impl Params {
         d
     }
 
+    /// The largest |entry| of (A·h, B·h) over every regime: the matrix exponential of
+    /// [`disc`](Self::disc) overflows to infinity (and nalgebra's scaling-and-squaring then
+    /// never ends) or to NaN when this is astronomically large. Non-finite → infinity.
+    pub(crate) fn max_scaled_entry(&self, h_s: f64) -> f64 {
+        let regimes = [
+            (Elec::Unsat, Mech::Elastic),
+            (Elec::Unsat, Mech::Sliding),
+            (Elec::Sat(1.0), Mech::Elastic),
+            (Elec::Sat(1.0), Mech::Sliding),
+            (Elec::Off, Mech::Elastic),
+            (Elec::Off, Mech::Sliding),
+        ];
+        let mut worst = 0.0f64;
+        for (e, m) in regimes {
+            let (a, b) = self.continuous(e, m);
+            for v in a.iter().chain(b.iter()) {
+                let x = (v * h_s).abs();
+                worst = if x.is_nan() {
+                    f64::INFINITY
+                } else {
+                    worst.max(x)
+                };
+            }
+        }
+        worst
+    }
+
     pub(crate) fn segment(&self, h_s: f64) -> SegmentDisc {
         let regimes = [
             (Elec::Unsat, Mech::Elastic),
@@ -238,6 +265,20 @@ pub(crate) struct AxisModel {
     pub(crate) segs: Vec<SegmentDisc>,
     pub(crate) x: [f64; NX],
     pub(crate) last: Last,
+}
+
+/// Refuse an axis whose discretisation [`Params::max_scaled_entry`] exceeds this: 10¹⁵ per
+/// sub-step is many orders of magnitude beyond any real motor (the defaults are below 10,
+/// MODEL.md §2), and keeps every power of A·h the exponential needs finite.
+pub(crate) const MAX_SCALED_ENTRY: f64 = 1e15;
+
+/// The largest |entry| of (A·h, B·h) of an axis over the given sub-step lengths.
+pub(crate) fn max_scaled_entry(c: &AxisConfig, seg_h_s: &[f64]) -> f64 {
+    let p = Params::new(c);
+    seg_h_s
+        .iter()
+        .map(|&h| p.max_scaled_entry(h))
+        .fold(0.0, f64::max)
 }
 
 impl AxisModel {

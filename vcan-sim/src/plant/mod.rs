@@ -112,6 +112,21 @@ impl Plant {
                 [delta / f64::from(na), (TS_S - delta) / f64::from(nb)],
             )
         };
+        for ax in Axis::ALL {
+            let worst = axis::max_scaled_entry(cfg.axis(ax), &seg_h);
+            if worst > axis::MAX_SCALED_ENTRY {
+                return Err(ConfigError::Invalid {
+                    origin: "<config>".to_string(),
+                    key: ax.name().to_string(),
+                    reason: format!(
+                        "too stiff to simulate at 512 Hz: a rate of {worst:.1e} per sub-step \
+                         (limit {:.0e}); l_henry, j_kg_m2, the friction or the resonance is \
+                         orders of magnitude off",
+                        axis::MAX_SCALED_ENTRY
+                    ),
+                });
+            }
+        }
         let axes = [
             AxisModel::new(&cfg.az, &seg_h),
             AxisModel::new(&cfg.el, &seg_h),
@@ -284,5 +299,32 @@ impl Plant {
     /// The analytic model of one axis for this configuration.
     pub fn linear_model(&self, axis: Axis) -> LinearModel {
         LinearModel::new(self.cfg.axis(axis), self.cfg.timing.delay_s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn absurdly_stiff_axis_is_refused_not_hung() {
+        // Found by the plant_toml fuzz target: `[az] l_henry = 1e-40` is accepted by the
+        // loader and made `Plant::new` hang (the matrix exponential's powers overflow to
+        // infinity and nalgebra's scaling-and-squaring loop then runs u64::MAX times);
+        // `1e-100` gave NaN samples from the second tick.
+        for text in ["[az]\nl_henry = 1e-40\n", "[az]\nl_henry = 1e-100\n"] {
+            let cfg = PlantConfig::from_toml_str(text).expect("the loader accepts it");
+            match Plant::new(&cfg, 1) {
+                Err(ConfigError::Invalid { key, reason, .. }) => {
+                    assert_eq!(key, "az", "{reason}");
+                    assert!(reason.contains("too stiff"), "{reason}");
+                }
+                other => panic!("{text}: expected a refusal, got {:?}", other.map(|_| ())),
+            }
+        }
+        // Realistic stiffness passes: a 1 µH winding is still 6 orders below the bound.
+        let cfg = PlantConfig::from_toml_str("[az]\nl_henry = 1e-6\n").expect("parses");
+        assert!(Plant::new(&cfg, 1).is_ok());
+        assert!(Plant::new(&PlantConfig::default(), 1).is_ok());
     }
 }
