@@ -3,8 +3,8 @@
 //! Invariants:
 //! * never panics; a refusal is a typed `ConfigError` with a message;
 //! * an accepted file validates, serialises back to TOML that loads to the same config;
-//! * an accepted file builds a `Plant` (`Plant::new` must not refuse what the loader
-//!   accepted), and 32 ticks at full-scale alternating references with the drive enabled
+//! * an accepted file builds a `Plant` (`Plant::new` refuses only an axis too stiff to
+//!   discretise at 512 Hz, with a typed error, never hangs), and 32 ticks at full-scale alternating references with the drive enabled
 //!   give finite samples inside the sensor ranges and a finite true state.
 #![no_main]
 
@@ -13,7 +13,7 @@ use std::hash::{Hash, Hasher};
 
 use hal::{Axis, PhaseRefs};
 use libfuzzer_sys::fuzz_target;
-use vcan_sim::{Plant, PlantConfig};
+use vcan_sim::{ConfigError, Plant, PlantConfig};
 
 const TICKS: u32 = 32;
 
@@ -36,8 +36,12 @@ fuzz_target!(|data: &[u8]| {
 
     let mut h = std::collections::hash_map::DefaultHasher::new();
     data.hash(&mut h);
-    let mut plant = Plant::new(&cfg, h.finish())
-        .unwrap_or_else(|e| panic!("accepted by the loader, refused by Plant::new: {e}"));
+    let mut plant = match Plant::new(&cfg, h.finish()) {
+        Ok(p) => p,
+        // An axis too stiff to discretise is refused here (it needs the sub-step length).
+        Err(ConfigError::Invalid { reason, .. }) if reason.contains("too stiff") => return,
+        Err(e) => panic!("accepted by the loader, refused by Plant::new: {e}"),
+    };
     for n in 0..TICKS {
         let u = if n % 8 < 4 { 10.0 } else { -10.0 };
         let cmd = PhaseRefs {
