@@ -40,6 +40,51 @@ pub struct IfaceArgs {
     /// Write a candump log of every frame, both directions, to this file.
     #[arg(long)]
     pub log_frames: Option<PathBuf>,
+    #[command(flatten)]
+    pub rt: RtArgs,
+    /// Write the 512 Hz loop's timing as JSON to this file (tick-period error and
+    /// sensor-to-command latency percentiles, missed deadlines, memory), also after an abort.
+    #[arg(long, value_name = "FILE")]
+    pub timing_json: Option<PathBuf>,
+}
+
+/// `--realtime=MODE`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RealtimeArg {
+    /// Warn about what the OS refuses and run without it (plain `--realtime`).
+    Try,
+    /// Refuse to start (exit 2) unless every step succeeds.
+    Require,
+}
+
+/// Realtime mode for the thread that runs the 512 Hz loop (docs/GUIDE.md, *Realtime mode*).
+#[derive(Debug, Clone, Args)]
+pub struct RtArgs {
+    /// Realtime mode before anything moves: lock memory (mlockall), SCHED_FIFO at
+    /// --rt-priority, pin to --cpu. `--realtime` warns once about a step the OS refuses (no
+    /// CAP_SYS_NICE / RLIMIT_RTPRIO / memlock limit) and continues without it;
+    /// `--realtime=require` refuses to start instead.
+    #[arg(
+        long,
+        value_enum,
+        value_name = "MODE",
+        num_args = 0..=1,
+        require_equals = true,
+        default_missing_value = "try"
+    )]
+    pub realtime: Option<RealtimeArg>,
+    /// SCHED_FIFO priority of the 512 Hz thread with --realtime (1..=99).
+    #[arg(
+        long,
+        value_name = "N",
+        default_value_t = crate::rt::DEFAULT_PRIORITY,
+        value_parser = clap::value_parser!(i32).range(1..=99),
+        requires = "realtime"
+    )]
+    pub rt_priority: i32,
+    /// Pin the 512 Hz thread to this CPU with --realtime (default: not pinned).
+    #[arg(long, value_name = "N", requires = "realtime")]
+    pub cpu: Option<usize>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -155,6 +200,8 @@ pub struct SimArgs {
     /// Stop after this many seconds of plant time (default: run until killed; at most a week).
     #[arg(long, value_parser = listen_s)]
     pub duration: Option<f64>,
+    #[command(flatten)]
+    pub rt: RtArgs,
 }
 
 #[derive(Debug, Args)]
@@ -278,6 +325,11 @@ pub struct RecordArgs {
     /// Stop after this many seconds (default: until Ctrl-C; at most a week).
     #[arg(long, value_parser = listen_s)]
     pub duration: Option<f64>,
+    #[command(flatten)]
+    pub rt: RtArgs,
+    /// Write the tick-period timing (from the SENS_AZ arrivals) as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    pub timing_json: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]

@@ -124,6 +124,7 @@ pub fn require_arm_for(args: &IfaceArgs, what: &str) -> Result<()> {
 }
 
 /// Open `args.iface` as a HAL; `sim` starts the emulator with `args.plant` and `args.seed`.
+/// Realtime mode (`--realtime`) is entered here, on the calling thread.
 pub fn open(args: &IfaceArgs) -> Result<Connection> {
     let iface: Iface = args.iface.parse()?;
     if iface != Iface::Sim && (args.plant.is_some()) {
@@ -132,6 +133,11 @@ pub fn open(args: &IfaceArgs) -> Result<Connection> {
     if let Some(path) = &args.log_frames {
         crate::output::check_file(path, "--log-frames")?;
     }
+    if let Some(path) = &args.timing_json {
+        crate::output::check_file(path, "--timing-json")?;
+    }
+    // On this thread, which runs the 512 Hz loop, before anything is opened or moves.
+    crate::rt::apply(&args.rt)?;
     let io: DynIo = match &iface {
         Iface::Sim => {
             let cfg = load_plant(args.plant.as_deref())?;

@@ -12,7 +12,9 @@ mod gains;
 mod montecarlo;
 mod output;
 mod report;
+mod rt;
 mod signals;
+mod timing;
 
 use std::process::ExitCode;
 

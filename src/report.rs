@@ -1172,6 +1172,9 @@ mod tests {
             noise_var_fine: 1.5e-8,
             noise_var_coarse: 2.4e-7,
             gyro_offset_rad_s: -1.2e-4,
+            alpha_rls: 1.362,
+            alpha_probe: 1.35,
+            measured_gm_db: None,
         };
         let mut designs = BTreeMap::new();
         designs.insert(
@@ -1245,6 +1248,10 @@ mod tests {
                 predicted_rise_time_s: 0.0119,
                 predicted_settling_time_s: 0.0801,
                 rms_error_rad_s: 2.5e-3,
+                measured_gm_db: None,
+                measured_pm_deg: None,
+                measured_ms: None,
+                measured_coherence: None,
             },
             warnings: vec!["relay and RLS α differ by 2.8 %".into()],
             plant_time_s: 4.25,

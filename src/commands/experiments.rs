@@ -20,6 +20,7 @@ use crate::commands::tune::{
 use crate::connect::{self, Connection};
 use crate::gains::GainsFile;
 use crate::output;
+use crate::timing::{TickTiming, Timed};
 
 pub fn axis_of(a: AxisArg) -> Axis {
     match a {
@@ -36,8 +37,10 @@ fn open_moving(iface: &IfaceArgs, what: &str) -> Result<Connection> {
 /// Run one experiment on `axis`; the connection is closed (zero current) whatever happens.
 /// `duration_s` is the plant time the experiment was asked to run: the driver's time budget
 /// is raised to honour it (a duration that is accepted is never cut short by the budget).
+/// With `--timing-json` the loop is timed and the summary written, also after an abort.
 fn run_exp<E: Experiment>(
     mut conn: Connection,
+    iface: &IfaceArgs,
     axis: Axis,
     exp: &mut E,
     duration_s: Option<f64>,
@@ -46,8 +49,19 @@ fn run_exp<E: Experiment>(
     if let Some(d) = duration_s {
         drv.max_plant_time_s = drv.max_plant_time_s.max(d + 1.0);
     }
-    let r = driver::run_experiment(&mut conn.hal, axis, exp, &drv, &mut |_: &TickInfo<'_>| {});
+    let mut timing = TickTiming::new();
+    let r = {
+        let mut hal = Timed {
+            inner: &mut conn.hal,
+            timing: &mut timing,
+        };
+        driver::run_experiment(&mut hal, axis, exp, &drv, &mut |_: &TickInfo<'_>| {})
+    };
     conn.close();
+    if let Some(path) = &iface.timing_json {
+        let outcome = r.as_ref().map_or_else(|e| e.to_string(), |_| "ok".into());
+        timing.write(path, &outcome)?;
+    }
     Ok(r?)
 }
 
@@ -64,7 +78,13 @@ pub fn step(args: &StepArgs) -> Result<()> {
     )?;
     output::check_file(&args.csv, "--csv")?;
     let conn = open_moving(&args.iface, "step")?;
-    let res = run_exp(conn, axis_of(args.axis), &mut exp, Some(args.duration));
+    let res = run_exp(
+        conn,
+        &args.iface,
+        axis_of(args.axis),
+        &mut exp,
+        Some(args.duration),
+    );
     write_csv(&args.csv, &exp.trace)?;
     res.map(|s| {
         eprintln!(
@@ -84,7 +104,13 @@ pub fn triangle(args: &TriangleArgs) -> Result<()> {
     let mut exp = OpenLoop::new(wave, args.duration)?;
     output::check_file(&args.csv, "--csv")?;
     let conn = open_moving(&args.iface, "triangle")?;
-    let res = run_exp(conn, axis_of(args.axis), &mut exp, Some(args.duration));
+    let res = run_exp(
+        conn,
+        &args.iface,
+        axis_of(args.axis),
+        &mut exp,
+        Some(args.duration),
+    );
     write_csv(&args.csv, &exp.trace)?;
     res.map(|s| {
         eprintln!(
@@ -102,7 +128,13 @@ pub fn relay(args: &RelayArgs) -> Result<()> {
         output::check_file(csv, "--csv")?;
     }
     let conn = open_moving(&args.iface, "relay")?;
-    let res = run_exp(conn, axis_of(args.axis), &mut exp, Some(args.duration));
+    let res = run_exp(
+        conn,
+        &args.iface,
+        axis_of(args.axis),
+        &mut exp,
+        Some(args.duration),
+    );
     // What was measured is written whether or not the run finished.
     if let Some(csv) = &args.csv {
         write_csv(csv, &exp.trace)?;
@@ -166,7 +198,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     )?;
     output::check_file(&args.csv, "--csv")?;
     let conn = open_moving(&args.iface, "run")?;
-    let res = run_exp(conn, axis, &mut exp, Some(args.duration));
+    let res = run_exp(conn, &args.iface, axis, &mut exp, Some(args.duration));
     write_csv(&args.csv, &exp.trace)?;
     res.map(|s| {
         eprintln!(
@@ -222,7 +254,7 @@ pub fn fra(args: &FraArgs) -> Result<()> {
     }
     let conn = open_moving(&args.iface, "fra")?;
     // The points measured are written (and printed) even if the sweep stopped early.
-    let res = run_exp(conn, axis, &mut exp, None);
+    let res = run_exp(conn, &args.iface, axis, &mut exp, None);
     let pts = exp.results();
     if let Some(csv) = &args.csv {
         let mut s = String::from("freq_hz,gain_db,phase_deg,coherence\n");
@@ -266,6 +298,7 @@ pub fn identify(args: &IdentifyArgs) -> Result<()> {
     let mut out = serde_json::Map::new();
     let mut failed = Vec::new();
     let mut link_lost = false;
+    let mut timing = TickTiming::new();
     for axis in axes_of(args.axis) {
         if link_lost {
             wait_for_link(&mut conn.hal, LINK_WAIT);
@@ -273,7 +306,11 @@ pub fn identify(args: &IdentifyArgs) -> Result<()> {
         // Each axis answers whatever tick the node is waiting on, even if the previous
         // axis aborted on it without answering.
         conn.hal.restart_sequence();
-        let run = driver::tune_axis(&mut conn.hal, axis, &tune, &drv, &mut |_: &TickInfo<'_>| {});
+        let mut hal = Timed {
+            inner: &mut conn.hal,
+            timing: &mut timing,
+        };
+        let run = driver::tune_axis(&mut hal, axis, &tune, &drv, &mut |_: &TickInfo<'_>| {});
         link_lost = run.result.as_ref().err().is_some_and(is_link_loss);
         if let Err(e) = run.result {
             failed.push(format!("{axis}: {e}"));
@@ -297,6 +334,14 @@ pub fn identify(args: &IdentifyArgs) -> Result<()> {
         }
     }
     conn.close();
+    if let Some(path) = &args.iface.timing_json {
+        let outcome = if failed.is_empty() {
+            "ok".to_string()
+        } else {
+            failed.join("; ")
+        };
+        timing.write(path, &outcome)?;
+    }
     if args.json {
         println!(
             "{}",

@@ -127,14 +127,25 @@ pub fn record(args: &RecordArgs) -> Result<()> {
     let iface: Iface = args.iface.parse()?;
     let end = deadline(args.duration)?;
     crate::output::check_file(&args.out, "--out")?;
+    if let Some(path) = &args.timing_json {
+        crate::output::check_file(path, "--timing-json")?;
+    }
+    crate::rt::apply(&args.rt)?;
     let (io, sim) = open_listen(&iface)?;
     let mut rec = Recorder::create(io, &connect::log_name(&iface), &args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let stop = stop_flag();
     let mut frames = 0u64;
+    // Tick periods from the SENS_AZ arrivals (nothing is answered: no latency here).
+    let mut timing = crate::timing::TickTiming::new();
     while !stop.load(Ordering::Relaxed) && end.is_none_or(|e| Instant::now() < e) {
-        if rec.recv(Duration::from_millis(50))?.is_some() {
+        if let Some(rx) = rec.recv(Duration::from_millis(50))? {
             frames += 1;
+            if let Ok(Message::Sensor(s)) = protocol::decode(&rx.frame) {
+                if s.axis == hal::Axis::Az {
+                    timing.on_tick(s.tick, crate::timing::arrival_of(rx.timestamp));
+                }
+            }
         }
     }
     let dropped = rec.dropped_lines();
@@ -151,6 +162,14 @@ pub fn record(args: &RecordArgs) -> Result<()> {
         "recorded {frames} frames to {} ({dropped} dropped)",
         args.out.display()
     );
+    if let Some(path) = &args.timing_json {
+        let outcome = if dropped > 0 {
+            "log lines dropped"
+        } else {
+            "ok"
+        };
+        timing.write_periods_only(path, outcome)?;
+    }
     if dropped > 0 {
         anyhow::bail!("{dropped} log lines were dropped (disk too slow?)");
     }

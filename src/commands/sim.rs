@@ -36,6 +36,8 @@ pub fn run(args: &SimArgs) -> Result<()> {
         }
     }
     let plant_cfg = load_plant(args.plant.as_deref())?;
+    // The serve loop runs on this thread: realtime mode before the transport is opened.
+    crate::rt::apply(&args.rt)?;
     let plant = Plant::new(&plant_cfg, args.seed).context("building the emulated plant")?;
     let node_cfg = NodeConfig {
         watchdog_ticks: watchdog_ticks_for(args.watchdog_ms / 1000.0),

@@ -395,6 +395,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     let mut axes: Vec<AxisResult> = Vec::new();
     let mut progress = Progress::new(quiet);
     let mut link_lost = false;
+    let mut timing = crate::timing::TickTiming::new();
     for axis in axes_of(args.axis) {
         if link_lost {
             // The previous axis lost the link (adapter unplugged, node restarted): give it a
@@ -410,9 +411,11 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         // Each axis answers whatever tick the node is waiting on, even if the previous
         // axis aborted on it without answering.
         conn.hal.restart_sequence();
-        let run = driver::tune_axis(&mut conn.hal, axis, &tune, &drv, &mut |i| {
-            progress.tick(axis, i)
-        });
+        let mut hal = crate::timing::Timed {
+            inner: &mut conn.hal,
+            timing: &mut timing,
+        };
+        let run = driver::tune_axis(&mut hal, axis, &tune, &drv, &mut |i| progress.tick(axis, i));
         if let Some(o) = &run.outcome {
             if !quiet {
                 progress.finish();
@@ -449,6 +452,17 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         .iter()
         .filter_map(|a| a.outcome.clone().map(|o| (a.axis, o)))
         .collect();
+    if let Some(path) = &args.iface.timing_json {
+        let outcome = if errors.is_empty() {
+            "ok".to_string()
+        } else {
+            let list: Vec<String> = errors.iter().map(|(a, e)| format!("{a}: {e}")).collect();
+            list.join("; ")
+        };
+        if let Err(e) = timing.write(path, &outcome) {
+            write_errors.push(format!("timing: {}", crate::chain_text(&e)));
+        }
+    }
     if let Some(dir) = &args.report {
         match write_full_report(dir, &iface_name, &results, &axes) {
             Ok(path) if !quiet => eprintln!("report: {}", path.display()),
