@@ -105,7 +105,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
     let current = |a| node.plant().truth(a).current_a;
     eprintln!(
         "sim: stopped ({:?}) after {} ticks ({:.2} s plant, {:.2} s wall); commands {} rejected {} \
-         malformed {} watchdog trips {} sensor drops {} lockstep timeouts {} overruns {} garbage bytes {}; \
+         malformed {} watchdog trips {} sensor drops {} lockstep timeouts {} overruns {} (latest tick {:.3} ms late) garbage bytes {}; \
          final current az {:+.4} A el {:+.4} A{}",
         summary.reason,
         summary.ticks,
@@ -118,6 +118,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
         c.sensor_drops,
         c.lockstep_timeouts,
         c.overruns,
+        summary.max_late_s * 1e3,
         c.garbage_bytes,
         current(hal::Axis::Az),
         current(hal::Axis::El),

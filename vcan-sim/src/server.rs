@@ -69,6 +69,8 @@ pub struct ServeSummary {
     pub ticks: u64,
     pub wall_s: f64,
     pub counters: NodeCounters,
+    /// Realtime: the latest a tick was produced after its deadline, s (0 in lockstep).
+    pub max_late_s: f64,
 }
 
 fn send_all<F: FrameIo<Error = HalError>>(io: &mut F, frames: &[CanFrame]) -> Result<(), HalError> {
@@ -113,26 +115,28 @@ pub fn serve<F: FrameIo<Error = HalError>>(
     let start_tick = node.tick();
     let mut out: Vec<CanFrame> = Vec::with_capacity(8);
     let done = |node: &IoNode| cfg.duration_s.is_some_and(|d| node.time_s() >= d);
-    let finish = |node: &IoNode, reason| ServeSummary {
+    let mut max_late = Duration::ZERO;
+    let finish = |node: &IoNode, reason, max_late: Duration| ServeSummary {
         reason,
         ticks: node.tick() - start_tick,
         wall_s: started.elapsed().as_secs_f64(),
         counters: node.counters(),
+        max_late_s: max_late.as_secs_f64(),
     };
 
     node.emit(&mut |f| out.push(f));
     if send_all(io, &out).is_err() {
-        return Ok(finish(node, StopReason::PeerGone));
+        return Ok(finish(node, StopReason::PeerGone, max_late));
     }
     let period = Duration::from_secs_f64(hal::TS_S);
     let mut anchor = Instant::now();
     let mut n: u32 = 0;
     loop {
         if cfg.stop.load(Ordering::Relaxed) {
-            return Ok(finish(node, StopReason::Stopped));
+            return Ok(finish(node, StopReason::Stopped, max_late));
         }
         if done(node) {
-            return Ok(finish(node, StopReason::Duration));
+            return Ok(finish(node, StopReason::Duration, max_late));
         }
         match cfg.mode {
             Mode::Lockstep { timeout } => {
@@ -152,7 +156,7 @@ pub fn serve<F: FrameIo<Error = HalError>>(
                         out.clear();
                         node.resend_sensors(&mut |f| out.push(f));
                         if send_all(io, &out).is_err() {
-                            return Ok(finish(node, StopReason::PeerGone));
+                            return Ok(finish(node, StopReason::PeerGone, max_late));
                         }
                         next_resend = now + resend;
                         continue;
@@ -163,10 +167,10 @@ pub fn serve<F: FrameIo<Error = HalError>>(
                         next_resend
                     };
                     if pump(node, io, until - now).is_err() {
-                        return Ok(finish(node, StopReason::PeerGone));
+                        return Ok(finish(node, StopReason::PeerGone, max_late));
                     }
                     if cfg.stop.load(Ordering::Relaxed) {
-                        return Ok(finish(node, StopReason::Stopped));
+                        return Ok(finish(node, StopReason::Stopped, max_late));
                     }
                 }
             }
@@ -177,6 +181,7 @@ pub fn serve<F: FrameIo<Error = HalError>>(
                     let now = Instant::now();
                     if now >= deadline {
                         let late = now - deadline;
+                        max_late = max_late.max(late);
                         if late > period / 2 {
                             node.count_overrun();
                         }
@@ -188,7 +193,7 @@ pub fn serve<F: FrameIo<Error = HalError>>(
                         break;
                     }
                     if pump(node, io, deadline - now).is_err() {
-                        return Ok(finish(node, StopReason::PeerGone));
+                        return Ok(finish(node, StopReason::PeerGone, max_late));
                     }
                 }
             }
@@ -199,7 +204,7 @@ pub fn serve<F: FrameIo<Error = HalError>>(
         out.clear();
         node.advance(&mut |f| out.push(f));
         if send_all(io, &out).is_err() {
-            return Ok(finish(node, StopReason::PeerGone));
+            return Ok(finish(node, StopReason::PeerGone, max_late));
         }
     }
 }
@@ -238,6 +243,7 @@ pub fn spawn_in_process(
                 ticks: 0,
                 wall_s: 0.0,
                 counters: NodeCounters::default(),
+                max_late_s: 0.0,
             })
         })
         .map_err(|e| HalError::io("spawning the emulator thread", e))?;
