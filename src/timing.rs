@@ -173,6 +173,10 @@ impl TickTiming {
                 rejected: n.rejected_count,
                 watchdog_trips: n.watchdog_count,
             }),
+            histograms: Histograms {
+                period_error_ns: buckets(&self.period_error_ns),
+                latency_ns: buckets(&self.latency_ns),
+            },
         }
     }
 
@@ -262,6 +266,21 @@ pub struct TimingSummary {
     pub realtime: Option<crate::rt::RtState>,
     /// The I/O node's own counters from its last NODE_STATUS (`null` if none was seen).
     pub node: Option<NodeCounters>,
+    /// The histograms themselves, to merge several runs: `[value_ns, count]` per recorded
+    /// bucket (the bucket's highest value, as the percentiles above report it).
+    pub histograms: Histograms,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Histograms {
+    pub period_error_ns: Vec<[u64; 2]>,
+    pub latency_ns: Vec<[u64; 2]>,
+}
+
+fn buckets(h: &Histogram<u64>) -> Vec<[u64; 2]> {
+    h.iter_recorded()
+        .map(|v| [v.value_iterated_to(), v.count_at_value()])
+        .collect()
 }
 
 /// The I/O node's counters (its NODE_STATUS frame; 16 bits, saturating at the node).
@@ -340,5 +359,7 @@ mod tests {
         assert!(p50 < 5.0, "{p50}");
         let max = s.period_error_us.max.expect("recorded");
         assert!((max - 1.5 * 1953.125).abs() < 5.0, "{max}");
+        let n: u64 = s.histograms.period_error_ns.iter().map(|b| b[1]).sum();
+        assert_eq!(n, 4);
     }
 }

@@ -18,15 +18,15 @@ use serialport::{SerialPort, TTYPort};
 /// How long a write to the pty may block before the line is dropped (client not reading).
 const WRITE_TIMEOUT: Duration = Duration::from_millis(20);
 /// Unread bytes in the slave's input queue beyond which the client is taken as gone (killed
-/// without closing the channel) and the backlog is discarded: ~55 ticks of sensor lines.
+/// without closing the channel) and the backlog is discarded: ~70 ticks of sensor lines.
 /// Without this the queue fills (Linux: 4 KiB) and every write blocks for `WRITE_TIMEOUT`.
-const BACKLOG_LIMIT_BYTES: u32 = 2560;
-/// The backlog is looked at once every this many writes, not on every one: the query
-/// (`TIOCINQ`) takes the slave's termios lock for writing, which waits for the kernel worker
-/// that moves bytes into the slave (a normal-priority thread that a loaded machine delays by
-/// milliseconds), and while it waits the client's reads wait too. 16 writes are ≈ 5 ticks,
-/// < 500 bytes: the queue stays below the 4 KiB at which writes would block.
-const BACKLOG_CHECK_EVERY_WRITES: u32 = 16;
+const BACKLOG_LIMIT_BYTES: u32 = 3072;
+/// The backlog is looked at once every this long, not on every write: the query (`TIOCINQ`)
+/// takes the slave's termios lock for writing, which waits for the kernel worker that moves
+/// bytes into the slave (a normal-priority thread that a loaded machine delays by
+/// milliseconds), and while it waits the client's reads wait too. A client that stopped
+/// reading is still noticed within this time.
+const BACKLOG_CHECK_INTERVAL: Duration = Duration::from_millis(250);
 
 /// The adapter side of an SLCAN pty, as a [`FrameIo`] for the serve loop.
 pub struct SlcanPty {
@@ -43,7 +43,7 @@ pub struct SlcanPty {
     garbage: Arc<AtomicU64>,
     dropped_lines: u64,
     backlog_discards: u64,
-    writes_since_backlog_check: u32,
+    next_backlog_check: Instant,
 }
 
 impl std::fmt::Debug for SlcanPty {
@@ -76,7 +76,7 @@ impl SlcanPty {
             garbage: Arc::new(AtomicU64::new(0)),
             dropped_lines: 0,
             backlog_discards: 0,
-            writes_since_backlog_check: BACKLOG_CHECK_EVERY_WRITES,
+            next_backlog_check: Instant::now(),
         })
     }
 
@@ -99,9 +99,9 @@ impl SlcanPty {
         if self.out.is_empty() {
             return;
         }
-        self.writes_since_backlog_check += 1;
-        if self.writes_since_backlog_check >= BACKLOG_CHECK_EVERY_WRITES {
-            self.writes_since_backlog_check = 0;
+        let now = Instant::now();
+        if now >= self.next_backlog_check {
+            self.next_backlog_check = now + BACKLOG_CHECK_INTERVAL;
             if self
                 .slave
                 .bytes_to_read()
