@@ -135,6 +135,12 @@ impl TickTiming {
         self.ticks += 1;
     }
 
+    /// A read ended without a tick (timeout, error): what follows is the driver's exit zero,
+    /// answering a tick long past its deadline, not a command of the loop; it is not timed.
+    pub fn on_read_failed(&mut self) {
+        self.close_pending();
+    }
+
     /// A command frame answering `tick` was written.
     pub fn on_write(&mut self, tick: u16) {
         if let Some(p) = self.pending.as_mut() {
@@ -305,7 +311,9 @@ impl<H: Hal> hal::error::ErrorType for Timed<'_, H> {
 
 impl<H: Hal> Hal for Timed<'_, H> {
     fn read_tick(&mut self, timeout: Duration) -> Result<TickSample, Self::Error> {
-        let s = self.inner.read_tick(timeout)?;
+        let s = self.inner.read_tick(timeout).inspect_err(|_| {
+            self.timing.on_read_failed();
+        })?;
         self.timing.on_tick(s.tick, arrival_of(s.rx_time));
         self.timing.node = self.inner.node_status();
         Ok(s)
@@ -343,11 +351,13 @@ mod tests {
             t.on_tick(n, t0 + period * u32::from(n));
             t.on_write(n);
         }
-        // tick 4 arrives 2.5 periods after tick 3: late; tick 5 is skipped; tick 7 unanswered
+        // tick 4 arrives 2.5 periods after tick 3: late; tick 5 is skipped; tick 6 unanswered
         t.on_tick(4, t0 + period * 3 + period * 5 / 2);
         t.on_write(4);
         t.on_tick(6, t0 + period * 7);
         t.on_tick(6, t0 + period * 7); // duplicate: ignored
+        t.on_read_failed(); // tick 6 never answered; the exit zero after it is not timed
+        t.on_write(6);
         let s = t.summary("ok");
         assert_eq!(s.ticks, 6);
         assert_eq!(s.period_us.count, 4);

@@ -26,7 +26,7 @@ const BACKLOG_LIMIT_BYTES: u32 = 3072;
 /// bytes into the slave (a normal-priority thread that a loaded machine delays by
 /// milliseconds), and while it waits the client's reads wait too. A client that stopped
 /// reading is still noticed within this time.
-const BACKLOG_CHECK_INTERVAL: Duration = Duration::from_millis(250);
+const BACKLOG_CHECK_INTERVAL: Duration = Duration::from_millis(100);
 
 /// The adapter side of an SLCAN pty, as a [`FrameIo`] for the serve loop.
 pub struct SlcanPty {
