@@ -600,3 +600,45 @@ fn a_bad_log_filter_is_refused() {
     ]);
     out.assert_bad_input("not a log filter");
 }
+
+/// Realtime mode: a request that can never work is bad input before anything moves; a
+/// working one writes the timing summary (`--timing-json`) with the mode it achieved.
+#[test]
+fn realtime_requests_are_checked_and_timing_is_written() {
+    let dir = util::tempdir();
+    let csv = dir.path().join("step.csv");
+    let timing = dir.path().join("timing.json");
+    let step = |extra: &[&str]| {
+        let mut args = vec![
+            "step",
+            "--axis",
+            "az",
+            "--amplitude",
+            "1",
+            "--duration",
+            "0.2",
+            "--csv",
+            csv.to_str().expect("utf-8"),
+        ];
+        args.extend_from_slice(extra);
+        eodtune(&args)
+    };
+    let out = step(&["--realtime", "--cpu", "100000"]);
+    out.assert_bad_input("--cpu 100000");
+    assert!(out.stderr.contains("may run on CPUs"), "{}", out.stderr);
+    let out = step(&["--rt-priority", "10"]);
+    assert_eq!(
+        out.code,
+        Some(2),
+        "--rt-priority needs --realtime: {}",
+        out.stderr
+    );
+    let out = step(&["--timing-json", timing.to_str().expect("utf-8")]);
+    assert_eq!(out.code, Some(0), "{}", out.stderr);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&timing).expect("timing")).expect("json");
+    assert_eq!(v["outcome"], "ok");
+    assert!(v["ticks"].as_u64().is_some_and(|t| t >= 100), "{v}");
+    assert!(v["latency_us"]["p99"].as_f64().is_some(), "{v}");
+    assert!(v["realtime"].is_null(), "no --realtime: {v}");
+}
