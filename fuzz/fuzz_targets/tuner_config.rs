@@ -37,6 +37,32 @@ use tuner::relay::{RelayConfig, RelayExperiment};
 #[path = "../../src/gains.rs"]
 mod gains;
 
+// What `src/gains.rs` uses from the binary's crate root: the bad-input marker and the atomic
+// writer (the loader under test never writes).
+#[derive(Debug)]
+pub struct BadInput(pub String);
+
+impl BadInput {
+    pub fn msg(text: impl Into<String>) -> anyhow::Error {
+        anyhow::Error::new(BadInput(text.into()))
+    }
+}
+
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadInput {}
+
+#[allow(dead_code)]
+mod output {
+    pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
+        Ok(std::fs::write(path, bytes)?)
+    }
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 struct RelayDoc {

@@ -21,6 +21,12 @@ const WRITE_TIMEOUT: Duration = Duration::from_millis(20);
 /// without closing the channel) and the backlog is discarded: ~70 ticks of sensor lines.
 /// Without this the queue fills (Linux: 4 KiB) and every write blocks for `WRITE_TIMEOUT`.
 const BACKLOG_LIMIT_BYTES: u32 = 3072;
+/// The backlog is looked at once every this long, not on every write: the query (`TIOCINQ`)
+/// takes the slave's termios lock for writing, which waits for the kernel worker that moves
+/// bytes into the slave (a normal-priority thread that a loaded machine delays by
+/// milliseconds), and while it waits the client's reads wait too. A client that stopped
+/// reading is still noticed within this time.
+const BACKLOG_CHECK_INTERVAL: Duration = Duration::from_millis(100);
 
 /// The adapter side of an SLCAN pty, as a [`FrameIo`] for the serve loop.
 pub struct SlcanPty {
@@ -37,6 +43,7 @@ pub struct SlcanPty {
     garbage: Arc<AtomicU64>,
     dropped_lines: u64,
     backlog_discards: u64,
+    next_backlog_check: Instant,
 }
 
 impl std::fmt::Debug for SlcanPty {
@@ -69,6 +76,7 @@ impl SlcanPty {
             garbage: Arc::new(AtomicU64::new(0)),
             dropped_lines: 0,
             backlog_discards: 0,
+            next_backlog_check: Instant::now(),
         })
     }
 
@@ -91,12 +99,16 @@ impl SlcanPty {
         if self.out.is_empty() {
             return;
         }
-        if self
-            .slave
-            .bytes_to_read()
-            .is_ok_and(|n| n > BACKLOG_LIMIT_BYTES)
-        {
-            self.discard_backlog();
+        let now = Instant::now();
+        if now >= self.next_backlog_check {
+            self.next_backlog_check = now + BACKLOG_CHECK_INTERVAL;
+            if self
+                .slave
+                .bytes_to_read()
+                .is_ok_and(|n| n > BACKLOG_LIMIT_BYTES)
+            {
+                self.discard_backlog();
+            }
         }
         if self.master.set_timeout(WRITE_TIMEOUT).is_err() {
             self.out.clear();
