@@ -42,13 +42,13 @@ impl Connection {
     pub fn close(self) {
         let Connection { hal, recorder, .. } = self;
         drop(hal);
-        if let Some(r) = recorder {
-            if r.dropped_lines() > 0 {
-                eprintln!(
-                    "warning: the frame log dropped {} lines (disk too slow?)",
-                    r.dropped_lines()
-                );
-            }
+        if let Some(r) = recorder
+            && r.dropped_lines() > 0
+        {
+            eprintln!(
+                "warning: the frame log dropped {} lines (disk too slow?)",
+                r.dropped_lines()
+            );
         }
     }
 }

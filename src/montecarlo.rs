@@ -606,6 +606,19 @@ pub struct Summary {
     pub failures: BTreeMap<String, u64>,
 }
 
+/// GM within 1 dB and PM within 3° of the truth `t`. An infinite GM on one side only counts
+/// as within where the other exceeds 20 dB — or, for the margins measured on the axis
+/// (`unmeasured_gm_ok`), where the gain-margin point was not measured at all.
+fn margins_within(a: &Margins, t: &Margins, unmeasured_gm_ok: bool) -> bool {
+    let gm = match (a.gm_db, t.gm_db) {
+        (Some(x), Some(y)) => (x - y).abs() <= 1.0,
+        (None, None) => true,
+        _ if unmeasured_gm_ok => true,
+        (Some(x), None) | (None, Some(x)) => x > 20.0,
+    };
+    gm && (a.pm_deg - t.pm_deg).abs() <= 3.0
+}
+
 fn good_margins(m: &Margins) -> bool {
     m.gm_db.is_none_or(|g| g >= 4.0) && m.pm_deg >= 30.0
 }
@@ -650,24 +663,12 @@ pub fn summarize(draws: &[DrawResult]) -> Summary {
             s.unstable.add(l.true_stable != Some(true));
             s.margins_ok.add(tm.as_ref().is_some_and(good_margins));
             let within = match (l.reported, tm) {
-                (Some(r), Some(t)) => {
-                    let gm = match (r.gm_db, t.gm_db) {
-                        (Some(a), Some(b)) => (a - b).abs() <= 1.0,
-                        (None, None) => true,
-                        (Some(a), None) | (None, Some(a)) => a > 20.0,
-                    };
-                    gm && (r.pm_deg - t.pm_deg).abs() <= 3.0
-                }
+                (Some(r), Some(t)) => margins_within(&r, &t, false),
                 _ => false,
             };
             s.reported_within.add(within);
             if let (Some(m), Some(t)) = (l.measured, tm) {
-                let gm = match (m.gm_db, t.gm_db) {
-                    (Some(a), Some(b)) => (a - b).abs() <= 1.0,
-                    _ => true,
-                };
-                s.measured_within
-                    .add(gm && (m.pm_deg - t.pm_deg).abs() <= 3.0);
+                s.measured_within.add(margins_within(&m, &t, true));
             }
             if l.verification_passed && !tm.as_ref().is_some_and(good_margins) {
                 s.passed_bad_margins += 1;

@@ -270,10 +270,10 @@ pub fn enter(req: &RtRequest) -> Result<RtStatus, RtError> {
     if step(set_fifo(req.priority), &mut status)? {
         status.fifo_priority = Some(req.priority);
     }
-    if let Some(cpu) = req.cpu {
-        if step(pin(cpu), &mut status)? {
-            status.cpu = Some(cpu);
-        }
+    if let Some(cpu) = req.cpu
+        && step(pin(cpu), &mut status)?
+    {
+        status.cpu = Some(cpu);
     }
     Ok(status)
 }

@@ -143,10 +143,10 @@ impl TickTiming {
 
     /// A command frame answering `tick` was written.
     pub fn on_write(&mut self, tick: u16) {
-        if let Some(p) = self.pending.as_mut() {
-            if p.tick == tick {
-                p.last_write = Some(Instant::now());
-            }
+        if let Some(p) = self.pending.as_mut()
+            && p.tick == tick
+        {
+            p.last_write = Some(Instant::now());
         }
     }
 

@@ -423,7 +423,7 @@ fn parse_fields(bytes: &[u8]) -> Result<Option<Fields>, LineError> {
 pub fn format_entry(out: &mut String, entry: &LogEntry) {
     let t = entry.since_epoch;
     // Writing to a String cannot fail.
-    if t.subsec_nanos() % 1000 == 0 {
+    if t.subsec_nanos().is_multiple_of(1000) {
         let _ = write!(out, "({}.{:06}) ", t.as_secs(), t.subsec_micros());
     } else {
         let _ = write!(out, "({}.{:09}) ", t.as_secs(), t.subsec_nanos());

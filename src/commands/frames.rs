@@ -141,10 +141,10 @@ pub fn record(args: &RecordArgs) -> Result<()> {
     while !stop.load(Ordering::Relaxed) && end.is_none_or(|e| Instant::now() < e) {
         if let Some(rx) = rec.recv(Duration::from_millis(50))? {
             frames += 1;
-            if let Ok(Message::Sensor(s)) = protocol::decode(&rx.frame) {
-                if s.axis == hal::Axis::Az {
-                    timing.on_tick(s.tick, crate::timing::arrival_of(rx.timestamp));
-                }
+            if let Ok(Message::Sensor(s)) = protocol::decode(&rx.frame)
+                && s.axis == hal::Axis::Az
+            {
+                timing.on_tick(s.tick, crate::timing::arrival_of(rx.timestamp));
             }
         }
     }

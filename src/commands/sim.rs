@@ -30,10 +30,10 @@ pub fn run(args: &SimArgs) -> Result<()> {
             args.watchdog_ms
         );
     }
-    if let Some(d) = args.duration {
-        if !(d.is_finite() && d > 0.0) {
-            crate::bad_input!("--duration {d}: must be a positive number of seconds");
-        }
+    if let Some(d) = args.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        crate::bad_input!("--duration {d}: must be a positive number of seconds");
     }
     let plant_cfg = load_plant(args.plant.as_deref())?;
     // The serve loop runs on this thread: realtime mode before the transport is opened.

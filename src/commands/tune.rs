@@ -256,7 +256,7 @@ impl Progress {
                 info.phase, info.plant_time_s
             ));
         }
-        if info.ticks % 64 == 0 {
+        if info.ticks.is_multiple_of(64) {
             bar.set_message(format!(
                 "{axis}: {} — {:.2} s plant time, gyro {:+.4} rad/s, u {:+.2} V",
                 info.phase, info.plant_time_s, info.sample.gyro_coarse_rad_s, info.u_volts
@@ -425,11 +425,11 @@ pub fn run(args: &TuneArgs) -> Result<()> {
             timing: &mut timing,
         };
         let run = driver::tune_axis(&mut hal, axis, &tune, &drv, &mut |i| progress.tick(axis, i));
-        if let Some(o) = &run.outcome {
-            if !quiet {
-                progress.finish();
-                print_summary(axis, o);
-            }
+        if let Some(o) = &run.outcome
+            && !quiet
+        {
+            progress.finish();
+            print_summary(axis, o);
         }
         let interrupted = matches!(run.result, Err(tuner::experiment::TuneError::Interrupted));
         link_lost = run.result.as_ref().err().is_some_and(is_link_loss);

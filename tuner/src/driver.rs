@@ -435,10 +435,10 @@ pub fn run_experiment<H: Hal<Error = HalError>, E: Experiment>(
         }
     }
     // Every exit path: zero references, enable cleared, both axes, answering the newest tick.
-    if let Some(t) = run.ticks.newest {
-        if let Err(e) = hal.write_zero(t) {
-            tracing::warn!(error = %e, "could not write zero references on exit");
-        }
+    if let Some(t) = run.ticks.newest
+        && let Err(e) = hal.write_zero(t)
+    {
+        tracing::warn!(error = %e, "could not write zero references on exit");
     }
     stats.wall_time_s = started.elapsed().as_secs_f64();
     result.map(|()| stats)

@@ -419,12 +419,12 @@ impl ClosedLoop {
         reference: Reference,
         duration_s: f64,
     ) -> Result<Self, TuneError> {
-        if let Reference::Step(r) = reference {
-            if !(r.is_finite() && r.abs() <= 2.5) {
-                return Err(TuneError::Config(format!(
-                    "reference {r} rad/s must be within ±2.5 rad/s (gyro range)"
-                )));
-            }
+        if let Reference::Step(r) = reference
+            && !(r.is_finite() && r.abs() <= 2.5)
+        {
+            return Err(TuneError::Config(format!(
+                "reference {r} rad/s must be within ±2.5 rad/s (gyro range)"
+            )));
         }
         let pid = Pid::new(gains, cfg).map_err(|e| TuneError::Config(e.to_string()))?;
         let n = ticks_for(duration_s)?;

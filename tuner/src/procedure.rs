@@ -667,7 +667,7 @@ impl AxisTuning {
             .as_mut()
             .ok_or(TuneError::Internal("rls missing"))?;
         let u = rls.handle_sample(tick, y);
-        if self.phase_ticks % 16 == 0 && self.traces.rls_t_s.len() < 1024 {
+        if self.phase_ticks.is_multiple_of(16) && self.traces.rls_t_s.len() < 1024 {
             let (alpha, uf, beta) = rls.estimates();
             self.traces.rls_t_s.push(t);
             self.traces.rls_alpha.push(alpha);
@@ -1482,16 +1482,16 @@ fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> Mea
     if ms > 0.0 {
         m.ms = Some(ms);
     }
-    if props.w_c_rad_s.is_finite() {
-        if let Some(p) = near(props.w_c_rad_s) {
-            let l = loop_at(p);
-            m.pm_deg = Some(180.0 + l.arg().to_degrees());
-        }
+    if props.w_c_rad_s.is_finite()
+        && let Some(p) = near(props.w_c_rad_s)
+    {
+        let l = loop_at(p);
+        m.pm_deg = Some(180.0 + l.arg().to_degrees());
     }
-    if props.w_gm_rad_s.is_finite() {
-        if let Some(p) = near(props.w_gm_rad_s) {
-            m.gm_db = Some(-20.0 * loop_at(p).norm().log10());
-        }
+    if props.w_gm_rad_s.is_finite()
+        && let Some(p) = near(props.w_gm_rad_s)
+    {
+        m.gm_db = Some(-20.0 * loop_at(p).norm().log10());
     }
     m
 }

@@ -852,14 +852,13 @@ impl RelayExperiment {
             l.used = l.reliable && (!us_found || l.d_volts <= us_lin) && l.alpha_hat >= floor;
             any |= l.used;
         }
-        if !any {
-            if let Some(best) = self
+        if !any
+            && let Some(best) = self
                 .levels
                 .iter_mut()
                 .max_by(|a, b| a.snr.total_cmp(&b.snr))
-            {
-                best.used = true;
-            }
+        {
+            best.used = true;
         }
         let Some(mut r) = RelayResult::from_levels(&self.levels, self.cfg.beta_rad_s) else {
             self.fail(RelayError::NoOscillation { d_volts: self.d });

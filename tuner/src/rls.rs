@@ -500,10 +500,12 @@ impl RlsExperiment {
         let db = self.cfg.rate_deadband_rad_s;
         if let Some(p) = self.prev {
             // sgn y(n) must hold over the whole interval for (4.31)/(4.33) to apply
-            if p.y.abs() > db && y.abs() > db && (p.y > 0.0) == (y > 0.0) {
-                if let Err(e) = self.update_models(&p, y) {
-                    return self.fail(e);
-                }
+            if p.y.abs() > db
+                && y.abs() > db
+                && (p.y > 0.0) == (y > 0.0)
+                && let Err(e) = self.update_models(&p, y)
+            {
+                return self.fail(e);
             }
         }
         // Stroke since the last stop (|y| in the deadband) or reversal (module docs).
@@ -583,7 +585,7 @@ impl RlsExperiment {
         }
         self.best = self.choose();
         let ticks = self.m433[self.best].updates();
-        if ticks % self.cfg.history_decimation as u64 == 0
+        if ticks.is_multiple_of(self.cfg.history_decimation as u64)
             && self.history.len() < self.history.capacity()
         {
             let (alpha, uf) = self.params_433();

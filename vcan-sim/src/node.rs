@@ -264,7 +264,7 @@ impl IoNode {
             return;
         }
         self.emit_sensors(out);
-        if self.tick % self.cfg.status_period_ticks == 0 {
+        if self.tick.is_multiple_of(self.cfg.status_period_ticks) {
             out(protocol::encode(&Message::Status(self.status())));
             out(protocol::encode(&Message::Stats(self.stats_frame())));
         }
