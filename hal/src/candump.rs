@@ -37,6 +37,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use crate::error::HalError;
 use crate::frame::{CanFrame, MAX_STD_ID};
+use crate::slcan::codec::{hex_val, parse_hex};
 
 /// Longest line (without its newline) the reader keeps. The longest classic line is far
 /// shorter: 22 bytes of timestamp with nanoseconds, a 16-byte interface name, an 8-digit ID,
@@ -213,25 +214,6 @@ fn excerpt(bytes: &[u8]) -> String {
         s.push('…');
     }
     s
-}
-
-fn hex_val(c: u8) -> Option<u8> {
-    match c {
-        b'0'..=b'9' => Some(c - b'0'),
-        b'a'..=b'f' => Some(c - b'a' + 10),
-        b'A'..=b'F' => Some(c - b'A' + 10),
-        _ => None,
-    }
-}
-
-/// 1..=8 hex digits as a number.
-fn parse_hex(digits: &[u8]) -> Option<u32> {
-    if digits.is_empty() || digits.len() > 8 {
-        return None;
-    }
-    digits
-        .iter()
-        .try_fold(0u32, |acc, &c| Some((acc << 4) | u32::from(hex_val(c)?)))
 }
 
 /// `(seconds.fraction)`: 1–20 digits of seconds (fitting a u64), 1–9 digits of fraction.

@@ -70,30 +70,17 @@ fn write_csv(path: &Path, trace: &Trace) -> Result<()> {
 }
 
 pub fn step(args: &StepArgs) -> Result<()> {
-    let mut exp = OpenLoop::new(
-        Waveform::Step {
-            amplitude_volts: args.amplitude,
-        },
-        args.duration,
-    )?;
-    output::check_file(&args.csv, "--csv")?;
-    let conn = open_moving(&args.iface, "step")?;
-    let res = run_exp(
-        conn,
+    let wave = Waveform::Step {
+        amplitude_volts: args.amplitude,
+    };
+    open_loop(
+        "step",
+        wave,
         &args.iface,
-        axis_of(args.axis),
-        &mut exp,
-        Some(args.duration),
-    );
-    write_csv(&args.csv, &exp.trace)?;
-    res.map(|s| {
-        eprintln!(
-            "step: {} samples to {} ({:.2} s plant time)",
-            exp.trace.t_s.len(),
-            args.csv.display(),
-            s.plant_time_s
-        )
-    })
+        args.axis,
+        args.duration,
+        &args.csv,
+    )
 }
 
 pub fn triangle(args: &TriangleArgs) -> Result<()> {
@@ -101,22 +88,36 @@ pub fn triangle(args: &TriangleArgs) -> Result<()> {
         amplitude_volts: args.amplitude,
         period_s: args.period,
     };
-    let mut exp = OpenLoop::new(wave, args.duration)?;
-    output::check_file(&args.csv, "--csv")?;
-    let conn = open_moving(&args.iface, "triangle")?;
-    let res = run_exp(
-        conn,
+    open_loop(
+        "triangle",
+        wave,
         &args.iface,
-        axis_of(args.axis),
-        &mut exp,
-        Some(args.duration),
-    );
-    write_csv(&args.csv, &exp.trace)?;
+        args.axis,
+        args.duration,
+        &args.csv,
+    )
+}
+
+/// An open-loop waveform on u (`step`, `triangle`): the CSV path checked before anything
+/// moves, the CSV written whether the run completed or not.
+fn open_loop(
+    name: &str,
+    wave: Waveform,
+    iface: &IfaceArgs,
+    axis: AxisArg,
+    duration_s: f64,
+    csv: &Path,
+) -> Result<()> {
+    let mut exp = OpenLoop::new(wave, duration_s)?;
+    output::check_file(csv, "--csv")?;
+    let conn = open_moving(iface, name)?;
+    let res = run_exp(conn, iface, axis_of(axis), &mut exp, Some(duration_s));
+    write_csv(csv, &exp.trace)?;
     res.map(|s| {
         eprintln!(
-            "triangle: {} samples to {} ({:.2} s plant time)",
+            "{name}: {} samples to {} ({:.2} s plant time)",
             exp.trace.t_s.len(),
-            args.csv.display(),
+            csv.display(),
             s.plant_time_s
         )
     })

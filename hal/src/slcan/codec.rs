@@ -446,7 +446,8 @@ fn push_hex(out: &mut Vec<u8>, value: u32, digits: u32) {
     }
 }
 
-fn hex_val(c: u8) -> Option<u8> {
+/// One hex digit's value (either case); shared with the candump reader.
+pub(crate) fn hex_val(c: u8) -> Option<u8> {
     match c {
         b'0'..=b'9' => Some(c - b'0'),
         b'a'..=b'f' => Some(c - b'a' + 10),
@@ -455,8 +456,8 @@ fn hex_val(c: u8) -> Option<u8> {
     }
 }
 
-/// Up to 8 hex digits as a number.
-fn parse_hex(digits: &[u8]) -> Option<u32> {
+/// 1..=8 hex digits as a number; shared with the candump reader.
+pub(crate) fn parse_hex(digits: &[u8]) -> Option<u32> {
     if digits.is_empty() || digits.len() > 8 {
         return None;
     }
