@@ -11,6 +11,7 @@ mod connect;
 mod gains;
 mod montecarlo;
 mod output;
+mod provenance;
 mod report;
 mod rt;
 mod signals;

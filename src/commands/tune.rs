@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use hal::Axis;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use tuner::commutation::Commutation;
 use tuner::design::Rule;
 use tuner::driver::{self, DriverConfig, SoftLimits, TickInfo};
@@ -23,7 +23,7 @@ use crate::report;
 use crate::signals::stop_flag;
 
 /// Optional tuner configuration file (`--config`).
-#[derive(Debug, Clone, Default, Deserialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TunerFile {
     pub soft_limits: SoftLimits,
@@ -35,7 +35,7 @@ pub struct TunerFile {
     pub sensor_timeout_ms: Option<f64>,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RelayFile {
     pub d_start_volts: f64,
@@ -54,7 +54,7 @@ impl Default for RelayFile {
     }
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ExcitationFile {
     /// RMS of the band-pass reference during RLS, rad/s.
@@ -72,7 +72,7 @@ impl Default for ExcitationFile {
     }
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CommutationFile {
     pub pole_pairs: u32,
@@ -394,6 +394,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     connect::require_arm_for(&args.iface, "tune")?;
     let mut conn = connect::open(&args.iface)?;
     let drv = driver_config(conn.is_sim(), &file)?;
+    let conn_is_sim = conn.is_sim();
     let quiet = args.json;
     if !quiet && conn.is_sim() {
         eprintln!(
@@ -510,7 +511,13 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         for (axis, o) in &results {
             out_axes.insert(axis.name().into(), serde_json::to_value(o)?);
         }
-        let v = serde_json::json!({
+        let mut prov = crate::provenance::Provenance::new("tune")
+            .with_iface(&args.iface.iface, args.iface.seed)
+            .with_tuner_config(&file);
+        if conn_is_sim {
+            prov = prov.with_plant(&connect::load_plant(args.iface.plant.as_deref())?);
+        }
+        let v = prov.stamp(serde_json::json!({
             "iface": iface_name,
             "axes": out_axes,
             "errors": errors,
@@ -526,7 +533,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
                 "discontinuities_rejected": stats.discontinuities_rejected,
             },
             "wall_time_s": started.elapsed().as_secs_f64(),
-        });
+        }));
         println!("{}", serde_json::to_string_pretty(&v)?);
     }
     let zero_note = if zeroed {
