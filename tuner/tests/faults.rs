@@ -5,7 +5,7 @@
 //! Path: `IoNode` (in this thread, strict lockstep, `common::truth`) → `hal::fault::FaultIo`
 //! → `Gateway` → `tuner::driver::tune_axis`. The fault is switched on from the driver's
 //! progress callback when the tune has spent `TRIGGER_TICKS` ticks in the target phase
-//! (`check` is the driver's start-up probe; `rest`, `relay`, `probe`, `rls`, `verify` are the
+//! (`check` is the driver's start-up probe; `rest`, `relay`, `probe`, `scan`, `rls`, `verify` are the
 //! procedure's). Every case must end in a completed tune or a clean abort, and:
 //!
 //! * no panic;
@@ -49,7 +49,7 @@ const ZERO_CURRENT_A: f64 = 0.01;
 /// Coast after the run, ticks (1 s).
 const COAST_TICKS: u64 = 512;
 
-const PHASES: [&str; 6] = ["check", "rest", "relay", "probe", "rls", "verify"];
+const PHASES: [&str; 7] = ["check", "rest", "relay", "probe", "scan", "rls", "verify"];
 
 /// What a case must end in.
 #[derive(Debug, Clone, Copy, PartialEq)]
