@@ -317,7 +317,7 @@ pub struct RunArgs {
 
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// Interface: can:IFNAME or slcan:PATH[@BAUD].
+    /// Interface: `can:IFNAME` or `slcan:PATH[@BAUD]`.
     #[arg(long)]
     pub iface: String,
     #[arg(long)]
@@ -334,7 +334,7 @@ pub struct RecordArgs {
 
 #[derive(Debug, Args)]
 pub struct MonitorArgs {
-    /// Interface: can:IFNAME or slcan:PATH[@BAUD] (or sim for a loopback demo).
+    /// Interface: `can:IFNAME` or `slcan:PATH[@BAUD]` (or `sim` for a loopback demo).
     #[arg(long)]
     pub iface: String,
     /// Stop after this many seconds (default: until Ctrl-C; at most a week).

@@ -35,7 +35,7 @@ fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
 pub const SCHEMA_VERSION: u32 = 1;
 
 /// The population: every factor is drawn uniformly in its range (documented in
-/// docs/ROBUSTNESS.md, which quotes [`Distribution::describe`]).
+/// docs/ROBUSTNESS.md, which quotes `Distribution::describe`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Distribution {

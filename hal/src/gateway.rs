@@ -216,7 +216,7 @@ impl<F: FrameIo<Error = HalError>> Gateway<F> {
     }
 
     /// Forget the tick sequence and discard every frame already queued (up to
-    /// [`MAX_RESYNC_FRAMES`]; status and statistics frames are still read): the next complete
+    /// `MAX_RESYNC_FRAMES`; status and statistics frames are still read): the next complete
     /// tick that arrives starts a new sequence. Call it when a link is (re)opened, so a backlog
     /// buffered by the OS or the adapter is never answered as if it were fresh.
     pub fn resync(&mut self) -> Result<u32, HalError> {

@@ -6,7 +6,7 @@
 //! * [`SecondOrderDelay`] is the full linear model (2.18) built from motor parameters, the
 //!   "true plant" designs are checked on.
 //! * [`DiscreteFotd`] samples the identified model exactly (ZOH, fractional input delay), and
-//!   [`predict_step`] closes it with the discrete [`Pid`](crate::pid::Pid) to predict the
+//!   [`predict_step`] closes it with the discrete [`Pid`] to predict the
 //!   verification step the driver then measures on the real axis.
 
 use nalgebra::Complex;

@@ -30,7 +30,7 @@
 //!
 //! **Sliding gate.** (4.33) describes an axis that *slides*: the friction is ±u_f. The
 //! thesis found that at small displacements friction is not Coulomb but a displacement
-//! (pre-sliding, Dahl/LuGre) torque (§3.1, ref. [5]): after every stop or reversal the axis
+//! (pre-sliding, Dahl/LuGre) torque (§3.1, ref. \[5\]): after every stop or reversal the axis
 //! first moves through a pre-sliding range in which the friction torque grows from its old
 //! value through zero to ±u_f — a spring, not a relay. On the emulator that range is
 //! 2·fc/σ0 = 21 mrad in azimuth and 5.7 mrad in elevation; samples taken inside it are
