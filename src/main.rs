@@ -19,7 +19,9 @@ mod timing;
 
 use std::process::ExitCode;
 
-use clap::Parser;
+use std::io::IsTerminal as _;
+
+use clap::{CommandFactory as _, FromArgMatches as _};
 use cli::{Cli, Command};
 use hal::error::Error as _;
 
@@ -84,8 +86,39 @@ pub fn chain_text(e: &anyhow::Error) -> String {
     out
 }
 
+/// Colour on stderr only on a terminal, and never with `NO_COLOR` set (no-color.org).
+fn colour_on_stderr() -> bool {
+    std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty())
+}
+
+/// `--seed` seeds the built-in emulator's noise; on a hardware interface it would mean
+/// nothing, so giving it there is refused (as `--plant` is) instead of being ignored.
+/// `sim` itself is exempt: there the seed is the served emulator's.
+fn refuse_seed_on_hardware(m: &clap::ArgMatches) -> Result<(), String> {
+    let Some((name, sub)) = m.subcommand() else {
+        return Ok(());
+    };
+    if name == "sim" || sub.value_source("seed") != Some(clap::parser::ValueSource::CommandLine) {
+        return Ok(());
+    }
+    match sub.try_get_one::<String>("iface") {
+        Ok(Some(iface)) if iface != "sim" => Err(format!(
+            "--seed only applies to --iface sim (the built-in emulator's noise), not to {iface}"
+        )),
+        _ => Ok(()),
+    }
+}
+
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let matches = Cli::command().get_matches();
+    let cli = match Cli::from_arg_matches(&matches) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
+    if let Err(e) = refuse_seed_on_hardware(&matches) {
+        eprintln!("eodtune: error: {e}");
+        return ExitCode::from(EXIT_BAD_INPUT);
+    }
     let filter = match tracing_subscriber::EnvFilter::try_new(&cli.log) {
         Ok(f) => f,
         Err(e) => {
@@ -100,6 +133,7 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(colour_on_stderr())
         .init();
     // Install the Ctrl-C handler before anything can move.
     let _ = signals::stop_flag();

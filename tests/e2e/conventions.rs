@@ -1,0 +1,95 @@
+//! Command-line conventions shared by every command: colour only on a terminal and never
+//! with `NO_COLOR`; emulator-only options refused on hardware interfaces.
+
+use std::process::Command;
+use std::time::Duration;
+
+use crate::util::{bin, run};
+
+const T: Duration = Duration::from_secs(120);
+
+/// An SGR colour sequence (`ESC [ … m` with a colour or dim attribute), as tracing writes
+/// around levels and timestamps. Cursor control (`ESC [2K`, the progress line) is not colour.
+fn has_colour(text: &str) -> bool {
+    [
+        "\x1b[2m", "\x1b[32m", "\x1b[34m", "\x1b[33m", "\x1b[31m", "\x1b[35m", "\x1b[1m",
+    ]
+    .iter()
+    .any(|sgr| text.contains(sgr))
+}
+
+#[test]
+fn seed_is_refused_on_a_hardware_interface_before_anything_opens() {
+    let o = run(&["tune", "--iface", "can:vcan0", "--arm", "--seed", "5"], T);
+    assert_eq!(o.code, Some(2), "stderr: {}", o.stderr);
+    assert!(
+        o.stderr.contains("--seed only applies to --iface sim"),
+        "{}",
+        o.stderr
+    );
+    // Refused before the interface was opened: no SocketCAN error.
+    assert!(!o.stderr.contains("SocketCAN"), "{}", o.stderr);
+    // Without --seed the same command gets as far as opening the interface.
+    let o = run(&["tune", "--iface", "can:vcan0", "--arm"], T);
+    assert!(!o.stderr.contains("--seed"), "{}", o.stderr);
+    // The seed stays legal where it means something: the emulator and montecarlo.
+    let dir = crate::util::tempdir();
+    let csv = dir.path().join("step.csv");
+    let csv = csv.to_str().expect("utf-8 temp path");
+    let o = run(
+        &[
+            "step",
+            "--seed",
+            "3",
+            "--axis",
+            "az",
+            "--amplitude",
+            "1",
+            "--duration",
+            "0.1",
+            "--csv",
+            csv,
+        ],
+        T,
+    );
+    assert_eq!(o.code, Some(0), "stderr: {}", o.stderr);
+}
+
+#[test]
+fn no_colour_codes_on_a_redirected_stderr() {
+    let o = run(&["--log", "debug", "tune", "--axis", "az"], T);
+    assert_eq!(o.code, Some(0), "stderr: {}", o.stderr);
+    assert!(
+        o.stderr.contains("tuner::procedure"),
+        "debug log expected: {}",
+        o.stderr
+    );
+    assert!(
+        !o.stderr.contains('\x1b'),
+        "escape codes in a redirected stderr"
+    );
+}
+
+/// On a terminal (a pty made by util-linux `script`): colour by default, none with NO_COLOR.
+#[test]
+fn colour_on_a_terminal_only_without_no_color() {
+    let on_tty = |no_color: bool| -> String {
+        let cmd = format!("{} --log debug tune --axis az", bin());
+        let mut c = Command::new("script");
+        c.args(["-qec", &cmd, "/dev/null"]).env_remove("NO_COLOR");
+        if no_color {
+            c.env("NO_COLOR", "1");
+        }
+        let out = c.output().expect("util-linux script (bsdutils) runs");
+        assert!(out.status.success(), "script: {:?}", out.status);
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let plain = on_tty(true);
+    assert!(plain.contains("tuner::procedure"), "{plain}");
+    assert!(!has_colour(&plain), "colour despite NO_COLOR");
+    let coloured = on_tty(false);
+    assert!(
+        has_colour(&coloured),
+        "no colour on a terminal: the test would prove nothing"
+    );
+}
