@@ -114,7 +114,7 @@ fn open_loop(
     let res = run_exp(conn, iface, axis_of(axis), &mut exp, Some(duration_s));
     write_csv(csv, &exp.trace)?;
     res.map(|s| {
-        eprintln!(
+        println!(
             "{name}: {} samples to {} ({:.2} s plant time)",
             exp.trace.t_s.len(),
             csv.display(),
@@ -202,7 +202,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let res = run_exp(conn, &args.iface, axis, &mut exp, Some(args.duration));
     write_csv(&args.csv, &exp.trace)?;
     res.map(|s| {
-        eprintln!(
+        println!(
             "run: {} samples to {} ({:.2} s plant time)",
             exp.trace.t_s.len(),
             args.csv.display(),

@@ -272,9 +272,10 @@ impl Progress {
     }
 }
 
+/// The axis' results, on stdout (progress and diagnostics go to stderr).
 fn print_summary(axis: Axis, o: &AxisOutcome) {
     let id = &o.identified;
-    eprintln!(
+    println!(
         "{axis}: α = {:.4} (relay {:.4}), β = {:.4} 1/s, L = {:.2} ms ({:.2} samples), K180 = {:.4e}, \
          f180 = {:.2} Hz, uf = {:.2} V, us = {:.2} V{}",
         id.alpha,
@@ -294,7 +295,7 @@ fn print_summary(axis: Axis, o: &AxisOutcome) {
     );
     for (name, d) in &o.designs {
         let mark = if *name == o.chosen { " ← chosen" } else { "" };
-        eprintln!(
+        println!(
             "  {name:<10} K {:8.3}  Ti {:9.4e}  Td {:9.3e}  GM {:>6} dB  PM {:5.1}°  fc {:5.2} Hz  Ms {:.2}{mark}",
             d.k,
             d.ti_s,
@@ -306,7 +307,7 @@ fn print_summary(axis: Axis, o: &AxisOutcome) {
         );
     }
     let v = &o.verification;
-    eprintln!(
+    println!(
         "  verification {}: 0.1 rad/s step overshoot {:.1} % (predicted {:.1} %), rise {:.1} ms \
          (predicted {:.1} ms), settling {:.1} ms, rms error {:.4} rad/s",
         if v.passed { "PASSED" } else { "FAILED" },
@@ -320,16 +321,16 @@ fn print_summary(axis: Axis, o: &AxisOutcome) {
     let opt = |x: Option<f64>, unit: &str| {
         x.map_or("not measured".to_string(), |v| format!("{v:.1}{unit}"))
     };
-    eprintln!(
+    println!(
         "  on the axis: gain margin {}, phase margin {} (pre-flight gain margin {})",
         opt(v.measured_gm_db, " dB"),
         opt(v.measured_pm_deg, "°"),
         opt(o.identified.measured_gm_db, " dB")
     );
     for w in &o.warnings {
-        eprintln!("  warning: {w}");
+        println!("  warning: {w}");
     }
-    eprintln!(
+    println!(
         "  {:.2} s plant time, {:.3} s wall time",
         o.plant_time_s, o.wall_time_s
     );

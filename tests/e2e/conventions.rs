@@ -93,3 +93,44 @@ fn colour_on_a_terminal_only_without_no_color() {
         "no colour on a terminal: the test would prove nothing"
     );
 }
+
+#[test]
+fn results_on_stdout_diagnostics_on_stderr() {
+    let o = run(&["tune", "--axis", "az"], T);
+    assert_eq!(o.code, Some(0), "stderr: {}", o.stderr);
+    assert!(
+        o.stdout.contains("az: α = "),
+        "tune's summary on stdout: {}",
+        o.stdout
+    );
+    assert!(o.stdout.contains("verification PASSED"), "{}", o.stdout);
+    assert!(
+        !o.stderr.contains("α = "),
+        "results on stderr: {}",
+        o.stderr
+    );
+    assert!(
+        o.stderr.contains("tuning the built-in emulator"),
+        "the sim notice is a diagnostic: {}",
+        o.stderr
+    );
+    let dir = crate::util::tempdir();
+    let csv = dir.path().join("s.csv");
+    let csv = csv.to_str().expect("utf-8 temp path");
+    let o = run(
+        &[
+            "step",
+            "--axis",
+            "az",
+            "--amplitude",
+            "1",
+            "--duration",
+            "0.1",
+            "--csv",
+            csv,
+        ],
+        T,
+    );
+    assert_eq!(o.code, Some(0), "stderr: {}", o.stderr);
+    assert!(o.stdout.contains("samples to"), "{}", o.stdout);
+}
