@@ -98,7 +98,12 @@ fn refuse_seed_on_hardware(m: &clap::ArgMatches) -> Result<(), String> {
     let Some((name, sub)) = m.subcommand() else {
         return Ok(());
     };
-    if name == "sim" || sub.value_source("seed") != Some(clap::parser::ValueSource::CommandLine) {
+    // `value_source` asserts (in debug builds) that the id exists: ask only where it does.
+    let has_seed = sub.ids().any(|id| id.as_str() == "seed");
+    if name == "sim"
+        || !has_seed
+        || sub.value_source("seed") != Some(clap::parser::ValueSource::CommandLine)
+    {
         return Ok(());
     }
     match sub.try_get_one::<String>("iface") {
