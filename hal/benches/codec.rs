@@ -35,7 +35,7 @@ fn messages() -> Vec<(&'static str, Message)> {
         (
             "NODE_STATUS",
             Message::Status(NodeStatus {
-                state: 1,
+                state: hal::NodeState::from_raw(1),
                 fault_watchdog: false,
                 fault_end_stop: true,
                 fault_overrun: false,

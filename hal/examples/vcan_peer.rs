@@ -90,7 +90,7 @@ fn run() -> Result<bool, HalError> {
         }
     }
     let status = NodeStatus {
-        state: 1,
+        state: hal::NodeState::from_raw(1),
         overrun_count: 7,
         ..NodeStatus::default()
     };

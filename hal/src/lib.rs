@@ -38,4 +38,6 @@ pub mod socketcan;
 pub use error::{Error, ErrorKind, ErrorType, HalError};
 pub use frame::CanFrame;
 pub use io::{FrameIo, RxFrame};
-pub use types::{Axis, AxisSample, FS_HZ, Hal, HalStats, NodeStatus, PhaseRefs, TS_S, TickSample};
+pub use types::{
+    Axis, AxisSample, FS_HZ, Hal, HalStats, NodeState, NodeStatus, PhaseRefs, TS_S, TickSample,
+};

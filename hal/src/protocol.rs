@@ -22,7 +22,7 @@ use std::f64::consts::TAU;
 
 use crate::error::HalError;
 use crate::frame::CanFrame;
-use crate::types::{Axis, AxisSample, NodeStatus, PhaseRefs};
+use crate::types::{Axis, AxisSample, NodeState, NodeStatus, PhaseRefs};
 
 /// Azimuth command frame (controller → I/O node). Lowest IDs: commands win arbitration.
 pub const ID_CMD_AZ: u16 = 0x010;
@@ -566,7 +566,7 @@ pub fn decode(frame: &CanFrame) -> Result<Message, HalError> {
             resolver_raw: get_u16(p, &SIG_RESOLVER),
         }),
         ID_NODE_STATUS => Message::Status(NodeStatus {
-            state: SIG_STATE.extract(p) as u8,
+            state: NodeState::from_raw(SIG_STATE.extract(p) as u8),
             fault_watchdog: get_bool(p, &SIG_FAULT_WATCHDOG),
             fault_end_stop: get_bool(p, &SIG_FAULT_END_STOP),
             fault_overrun: get_bool(p, &SIG_FAULT_OVERRUN),
@@ -610,7 +610,7 @@ pub fn encode(msg: &Message) -> CanFrame {
             SIG_RESOLVER.insert(&mut p, s.resolver_raw.into());
         }
         Message::Status(st) => {
-            SIG_STATE.insert(&mut p, st.state.into());
+            SIG_STATE.insert(&mut p, st.state.raw().into());
             SIG_FAULT_WATCHDOG.insert(&mut p, st.fault_watchdog.into());
             SIG_FAULT_END_STOP.insert(&mut p, st.fault_end_stop.into());
             SIG_FAULT_OVERRUN.insert(&mut p, st.fault_overrun.into());

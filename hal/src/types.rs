@@ -102,11 +102,66 @@ impl PhaseRefs {
     };
 }
 
+/// `NODE_STATUS.state`, from the value table of `docs/protocol.dbc`
+/// (`VAL_ 256 state 0 "idle" 1 "running" 2 "fault"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub enum NodeState {
+    /// Drive disabled, no fault.
+    #[default]
+    Idle,
+    /// Drive enabled.
+    Running,
+    /// A fault latched (watchdog trip, end stop).
+    Fault,
+    /// A value the DBC does not define (a newer node, a corrupted frame): kept, not guessed.
+    Other(u8),
+}
+
+impl NodeState {
+    /// The signal's raw value.
+    pub const fn raw(self) -> u8 {
+        match self {
+            NodeState::Idle => 0,
+            NodeState::Running => 1,
+            NodeState::Fault => 2,
+            NodeState::Other(v) => v,
+        }
+    }
+
+    /// The state a raw value stands for.
+    pub const fn from_raw(v: u8) -> Self {
+        match v {
+            0 => NodeState::Idle,
+            1 => NodeState::Running,
+            2 => NodeState::Fault,
+            v => NodeState::Other(v),
+        }
+    }
+
+    /// The DBC's name of the state (`idle`, `running`, `fault`; `undefined` otherwise).
+    pub const fn name(self) -> &'static str {
+        match self {
+            NodeState::Idle => "idle",
+            NodeState::Running => "running",
+            NodeState::Fault => "fault",
+            NodeState::Other(_) => "undefined",
+        }
+    }
+}
+
+impl std::fmt::Display for NodeState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            NodeState::Other(v) => write!(f, "undefined ({v})"),
+            s => f.write_str(s.name()),
+        }
+    }
+}
+
 /// The I/O node's last status frame, decoded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct NodeStatus {
-    /// 0 idle (drive disabled), 1 running (drive enabled), 2 fault.
-    pub state: u8,
+    pub state: NodeState,
     pub fault_watchdog: bool,
     pub fault_end_stop: bool,
     pub fault_overrun: bool,
@@ -194,23 +249,21 @@ impl<T: Hal + ?Sized> Hal for &mut T {
     }
 }
 
-impl<T: Hal + ?Sized> Hal for Box<T> {
-    fn read_tick(&mut self, timeout: Duration) -> Result<TickSample, Self::Error> {
-        T::read_tick(self, timeout)
-    }
-    fn write_axis(&mut self, tick: u16, axis: Axis, refs: PhaseRefs) -> Result<(), Self::Error> {
-        T::write_axis(self, tick, axis, refs)
-    }
-    fn arm(&mut self) -> Result<(), Self::Error> {
-        T::arm(self)
-    }
-    fn disarm(&mut self) -> Result<(), Self::Error> {
-        T::disarm(self)
-    }
-    fn node_status(&self) -> Option<NodeStatus> {
-        T::node_status(self)
-    }
-    fn stats(&self) -> HalStats {
-        T::stats(self)
+#[cfg(test)]
+mod node_state_tests {
+    use super::NodeState;
+
+    /// The value table of docs/protocol.dbc, and every other raw value kept as it came.
+    #[test]
+    fn raw_values_round_trip_and_follow_the_dbc_value_table() {
+        assert_eq!(NodeState::from_raw(0), NodeState::Idle);
+        assert_eq!(NodeState::from_raw(1), NodeState::Running);
+        assert_eq!(NodeState::from_raw(2), NodeState::Fault);
+        assert_eq!(NodeState::from_raw(7), NodeState::Other(7));
+        for v in 0..=u8::MAX {
+            assert_eq!(NodeState::from_raw(v).raw(), v);
+        }
+        assert_eq!(NodeState::Fault.to_string(), "fault");
+        assert_eq!(NodeState::Other(9).to_string(), "undefined (9)");
     }
 }

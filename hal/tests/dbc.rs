@@ -217,7 +217,7 @@ fn codec_physical(msg: &Message) -> Vec<(&'static str, f64)> {
             ]
         }
         Message::Status(st) => vec![
-            ("state", f64::from(st.state)),
+            ("state", f64::from(st.state.raw())),
             ("fault_watchdog", f64::from(u8::from(st.fault_watchdog))),
             ("fault_end_stop", f64::from(u8::from(st.fault_end_stop))),
             ("fault_overrun", f64::from(u8::from(st.fault_overrun))),
@@ -267,7 +267,7 @@ fn sample_messages() -> Vec<Message> {
         }
     }
     v.push(Message::Status(NodeStatus {
-        state: 2,
+        state: hal::NodeState::from_raw(2),
         fault_watchdog: true,
         fault_end_stop: false,
         fault_overrun: true,
@@ -277,7 +277,7 @@ fn sample_messages() -> Vec<Message> {
         watchdog_count: 0x8000,
     }));
     v.push(Message::Status(NodeStatus {
-        state: 1,
+        state: hal::NodeState::from_raw(1),
         fault_end_stop: true,
         ..Default::default()
     }));
@@ -420,7 +420,7 @@ fn cantools_decodes_our_candump_log_to_the_physical_values_we_encoded() {
     }
     push(
         Message::Status(NodeStatus {
-            state: 2,
+            state: hal::NodeState::from_raw(2),
             fault_watchdog: true,
             watchdog_count: 3,
             overrun_count: 65535,

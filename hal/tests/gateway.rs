@@ -409,7 +409,7 @@ fn the_deadline_holds_while_other_frames_keep_arriving() {
 fn status_stats_and_foreign_commands_are_handled_and_malformed_frames_counted() {
     let (mut gw, mut peer) = setup(false);
     let status = NodeStatus {
-        state: 2,
+        state: hal::NodeState::from_raw(2),
         fault_watchdog: true,
         watchdog_count: 4,
         ..Default::default()

@@ -54,7 +54,7 @@ fn message() -> impl Strategy<Value = Message> {
             }),
         (any::<u8>(), any::<[bool; 4]>(), any::<[u16; 3]>()).prop_map(|(state, f, c)| {
             Message::Status(NodeStatus {
-                state,
+                state: hal::NodeState::from_raw(state),
                 fault_watchdog: f[0],
                 fault_end_stop: f[1],
                 fault_overrun: f[2],

@@ -51,7 +51,7 @@ fn all_messages() -> Vec<Message> {
         }
     }
     v.push(Message::Status(NodeStatus {
-        state: 2,
+        state: hal::NodeState::from_raw(2),
         fault_watchdog: true,
         fault_end_stop: false,
         fault_overrun: true,
@@ -350,7 +350,10 @@ fn vcan_backend_talks_to_a_second_process() {
     assert_eq!(stdout.trim(), want);
     assert_eq!(answered, 2 * u32::from(TICKS));
     assert_eq!(last_tick, Some(TICKS - 1));
-    assert_eq!(status.map(|s| (s.state, s.overrun_count)), Some((1, 7)));
+    assert_eq!(
+        status.map(|s| (s.state, s.overrun_count)),
+        Some((hal::NodeState::Running, 7))
+    );
     let stats = stats.expect("NODE_STATS from the peer");
     assert_eq!(
         (stats.commands_received, stats.lockstep_timeouts),

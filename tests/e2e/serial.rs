@@ -411,7 +411,7 @@ fn realtime_watchdog_over_the_pty_zeroes_the_current_and_recovers() {
     assert!((7..=9).contains(&knee), "knee at +{knee} ticks: {rates:?}");
     let status = gw.node_status().expect("status frames");
     assert!(status.fault_watchdog, "{status:?}");
-    assert_eq!(status.state, 2);
+    assert_eq!(status.state, hal::NodeState::Fault);
     // Resume: the next valid enabled command recovers (rate ramps again, fault clears).
     let before = gw.read_tick(timeout).expect("tick").az.gyro_fine_rad_s;
     drive(&mut gw, 120, 1.0);

@@ -7,7 +7,7 @@
 //! decide *when* [`IoNode::advance`] is called (lockstep or real time).
 
 use hal::protocol::{self, CommandFrame, Message, SensorFrame, StatsFrame};
-use hal::{Axis, CanFrame, NodeStatus, PhaseRefs};
+use hal::{Axis, CanFrame, NodeState, NodeStatus, PhaseRefs};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -311,11 +311,11 @@ impl IoNode {
         let sat = |v: u64| v.min(u64::from(u16::MAX)) as u16;
         NodeStatus {
             state: if watchdog || end_stop {
-                2
+                NodeState::Fault
             } else if enabled {
-                1
+                NodeState::Running
             } else {
-                0
+                NodeState::Idle
             },
             fault_watchdog: watchdog,
             fault_end_stop: end_stop,

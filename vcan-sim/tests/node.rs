@@ -223,7 +223,7 @@ fn watchdog_zeroes_the_current_after_10_ms_and_the_next_command_recovers() {
     assert_eq!(tripped_at, Some(7));
     let st = node.status();
     assert!(st.fault_watchdog);
-    assert_eq!(st.state, 2, "fault state");
+    assert_eq!(st.state, hal::NodeState::Fault, "fault state");
     // Elevation was enabled (at 0 V) and went silent too: both axes tripped.
     assert!(node.watchdog_tripped(Axis::El));
     assert_eq!(st.watchdog_count, 2);
@@ -395,7 +395,7 @@ fn status_and_stats_every_51_ticks_with_the_counters() {
     assert_eq!(st.rejected_count, 1);
     assert!(st.fault_cmd_rejected);
     assert!(!st.fault_watchdog && !st.fault_overrun);
-    assert_eq!(st.state, 1, "drive enabled, no fault");
+    assert_eq!(st.state, hal::NodeState::Running, "drive enabled, no fault");
     assert_eq!(node.counters().malformed, 1);
 }
 
