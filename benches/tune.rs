@@ -54,7 +54,7 @@ fn tune_both(cfg: &PlantConfig, seed: u64, threaded: bool) -> ([f64; 2], Duratio
     (r.0, t0.elapsed(), r.1)
 }
 
-fn tune_on<F: hal::FrameIo<Error = hal::HalError>>(mut hal: Gateway<F>) -> ([f64; 2], Vec<String>) {
+fn tune_on<F: hal::FrameIo>(mut hal: Gateway<F>) -> ([f64; 2], Vec<String>) {
     // As `eodtune tune --iface sim`: virtual time, so only a dead emulator trips the timeout.
     let drv = DriverConfig {
         read_timeout: Duration::from_secs(2),

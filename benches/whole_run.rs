@@ -65,7 +65,7 @@ fn node(seed: u64) -> IoNode {
 }
 
 /// Read `n` ticks and answer each on both axes.
-fn run_ticks<F: FrameIo<Error = HalError>>(hal: &mut Gateway<F>, n: u64) -> Result<(), HalError> {
+fn run_ticks<F: FrameIo>(hal: &mut Gateway<F>, n: u64) -> Result<(), HalError> {
     for _ in 0..n {
         let s = hal.read_tick(READ_TIMEOUT)?;
         hal.write_axis(s.tick, Axis::Az, REFS)?;
@@ -150,7 +150,7 @@ fn bench_in_process(c: &mut Criterion) {
 }
 
 /// An emulator served on a thread over some link, and the controller's gateway on it.
-struct Served<F: FrameIo<Error = HalError>> {
+struct Served<F: FrameIo> {
     hal: Gateway<F>,
     stop: Arc<AtomicBool>,
     server: JoinHandle<Result<ServeSummary, HalError>>,
@@ -164,8 +164,8 @@ fn serve_on_thread<N, F>(
     open: impl FnOnce() -> Result<F, HalError>,
 ) -> Result<Served<F>, HalError>
 where
-    N: FrameIo<Error = HalError> + Send + 'static,
-    F: FrameIo<Error = HalError>,
+    N: FrameIo + Send + 'static,
+    F: FrameIo,
 {
     let mut cfg = ServeConfig::new(LINK_LOCKSTEP);
     cfg.garbage = garbage;
@@ -181,7 +181,7 @@ where
     Ok(Served { hal, stop, server })
 }
 
-impl<F: FrameIo<Error = HalError>> Served<F> {
+impl<F: FrameIo> Served<F> {
     /// Close the controller, stop the emulator and print its counters.
     fn close(self, name: &str) {
         let Served { hal, stop, server } = self;
@@ -200,7 +200,7 @@ impl<F: FrameIo<Error = HalError>> Served<F> {
 }
 
 /// Criterion's iterations over a link opened by `setup` on first use, `TICKS_LINK` ticks each.
-fn bench_link<F: FrameIo<Error = HalError>>(
+fn bench_link<F: FrameIo>(
     c: &mut Criterion,
     id: &str,
     setup: impl Fn() -> Result<Served<F>, HalError>,

@@ -4,10 +4,10 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
+use hal::FrameIo;
 use hal::gateway::{Gateway, GatewayConfig};
 use hal::iface::Iface;
 use hal::recorder::{Recorder, RecorderHandle};
-use hal::{FrameIo, HalError};
 use vcan_sim::config::PlantConfig;
 use vcan_sim::direct::DirectIo;
 use vcan_sim::node::{IoNode, NodeConfig};
@@ -16,7 +16,7 @@ use vcan_sim::plant::Plant;
 use crate::cli::IfaceArgs;
 
 /// Any raw-frame backend, boxed so the interface can be chosen at run time.
-pub type DynIo = Box<dyn FrameIo<Error = HalError> + Send>;
+pub type DynIo = Box<dyn FrameIo + Send>;
 
 /// An open interface. Dropping it zeroes the references (the gateway does).
 pub struct Connection {
@@ -178,7 +178,6 @@ pub fn open(args: &IfaceArgs) -> Result<Connection> {
         hal.resync().context("resynchronising with the I/O node")?;
     }
     if args.arm || iface == Iface::Sim {
-        use hal::Hal as _;
         hal.arm()?;
     }
     Ok(Connection {

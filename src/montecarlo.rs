@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use std::f64::consts::PI;
 
 use hal::gateway::{Gateway, GatewayConfig};
-use hal::{Axis, Hal as _, TS_S};
+use hal::{Axis, TS_S};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};

@@ -11,7 +11,8 @@ use std::path::Path;
 use std::time::{Duration, Instant, SystemTime};
 
 use anyhow::Result;
-use hal::{Axis, Hal, HalStats, NodeStatus, PhaseRefs, TickSample};
+use hal::gateway::Gateway;
+use hal::{Axis, FrameIo, Hal, HalError, NodeStatus, PhaseRefs, TickSample};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
@@ -298,19 +299,16 @@ pub struct NodeCounters {
     pub watchdog_trips: u16,
 }
 
-/// A [`Hal`] that times the loop running through it.
+/// A [`Hal`] over a gateway that times the loop running through it (and keeps the node's
+/// last status for the timing summary).
 #[derive(Debug)]
-pub struct Timed<'t, H> {
-    pub inner: H,
+pub struct Timed<'t, F: FrameIo> {
+    pub inner: &'t mut Gateway<F>,
     pub timing: &'t mut TickTiming,
 }
 
-impl<H: Hal> hal::error::ErrorType for Timed<'_, H> {
-    type Error = H::Error;
-}
-
-impl<H: Hal> Hal for Timed<'_, H> {
-    fn read_tick(&mut self, timeout: Duration) -> Result<TickSample, Self::Error> {
+impl<F: FrameIo> Hal for Timed<'_, F> {
+    fn read_tick(&mut self, timeout: Duration) -> Result<TickSample, HalError> {
         let s = self.inner.read_tick(timeout).inspect_err(|_| {
             self.timing.on_read_failed();
         })?;
@@ -318,22 +316,10 @@ impl<H: Hal> Hal for Timed<'_, H> {
         self.timing.node = self.inner.node_status();
         Ok(s)
     }
-    fn write_axis(&mut self, tick: u16, axis: Axis, refs: PhaseRefs) -> Result<(), Self::Error> {
+    fn write_axis(&mut self, tick: u16, axis: Axis, refs: PhaseRefs) -> Result<(), HalError> {
         let r = self.inner.write_axis(tick, axis, refs);
         self.timing.on_write(tick);
         r
-    }
-    fn arm(&mut self) -> Result<(), Self::Error> {
-        self.inner.arm()
-    }
-    fn disarm(&mut self) -> Result<(), Self::Error> {
-        self.inner.disarm()
-    }
-    fn node_status(&self) -> Option<NodeStatus> {
-        self.inner.node_status()
-    }
-    fn stats(&self) -> HalStats {
-        self.inner.stats()
     }
 }
 

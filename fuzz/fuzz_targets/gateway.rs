@@ -23,7 +23,7 @@ use std::rc::Rc;
 use std::time::Duration;
 
 use arbitrary::Arbitrary;
-use hal::error::{Error as _, ErrorType};
+use hal::error::{Error as _};
 use hal::gateway::{Gateway, GatewayConfig};
 use hal::protocol::{self, Message, SensorFrame, StatsFrame};
 use hal::{Axis, CanFrame, ErrorKind, FrameIo, Hal, HalError, NodeStatus, PhaseRefs, RxFrame};
@@ -48,9 +48,6 @@ struct Wire {
 #[derive(Debug)]
 struct Scripted(Rc<RefCell<Wire>>);
 
-impl ErrorType for Scripted {
-    type Error = HalError;
-}
 
 impl FrameIo for Scripted {
     fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {

@@ -1,5 +1,5 @@
-//! Error handling in the embedded-hal style: one [`ErrorType`] supertrait whose error has a
-//! [`kind()`](Error::kind). All backends in this crate use the concrete [`HalError`].
+//! One error type for every backend, [`HalError`], with a coarse [`kind()`](Error::kind) so
+//! callers can react (time out, reconnect, refuse) without matching on backend details.
 
 use std::time::Duration;
 
@@ -26,15 +26,6 @@ pub enum ErrorKind {
 /// A HAL error: anything with a [`kind`](Error::kind).
 pub trait Error: std::error::Error + Send + Sync + 'static {
     fn kind(&self) -> ErrorKind;
-}
-
-/// Names the error type of a backend.
-pub trait ErrorType {
-    type Error: Error;
-}
-
-impl<T: ErrorType + ?Sized> ErrorType for &mut T {
-    type Error = T::Error;
 }
 
 /// The concrete error every backend in this crate returns.

@@ -17,7 +17,7 @@ use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use crate::error::{ErrorType, HalError};
+use crate::error::HalError;
 use crate::frame::CanFrame;
 use crate::io::{FrameIo, RxFrame};
 use crate::protocol::{self, Message, SensorFrame};
@@ -215,11 +215,7 @@ fn reencode(s: &SensorFrame, rx: &RxFrame) -> RxFrame {
     }
 }
 
-impl<F: FrameIo<Error = HalError>> ErrorType for FaultIo<F> {
-    type Error = HalError;
-}
-
-impl<F: FrameIo<Error = HalError>> FrameIo for FaultIo<F> {
+impl<F: FrameIo> FrameIo for FaultIo<F> {
     fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {
         if let (Some(by), Ok(Message::Command(mut c))) = (self.shift, protocol::decode(frame)) {
             c.tick = c.tick.wrapping_add(by);

@@ -7,7 +7,7 @@
 //!
 //! The limits that sit *below* the algorithm live here: non-finite references become zero,
 //! references outside ±10 V are clamped, both counted in [`HalStats`] and never sent raw; with
-//! `require_arm` (hardware backends) drive enable is refused until [`Hal::arm`]; dropping the
+//! `require_arm` (hardware backends) drive enable is refused until [`Gateway::arm`]; dropping the
 //! gateway sends zero references with enable cleared on both axes.
 //!
 //! `read_tick(timeout)` treats `timeout` as one overall deadline: status, statistics, foreign
@@ -25,7 +25,7 @@
 
 use std::time::{Duration, Instant};
 
-use crate::error::{ErrorType, HalError};
+use crate::error::HalError;
 use crate::io::{FrameIo, RxFrame};
 use crate::protocol::{self, CommandFrame, Message, SensorFrame, StatsFrame};
 use crate::types::{Axis, AxisSample, Hal, HalStats, NodeStatus, PhaseRefs, TickSample};
@@ -72,7 +72,7 @@ const MAX_RESYNC_FRAMES: u32 = 4096;
 /// How the gateway treats drive enable.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct GatewayConfig {
-    /// Refuse `enable` until [`Hal::arm`]: true for the hardware backends (`can:`, `slcan:`),
+    /// Refuse `enable` until [`Gateway::arm`]: true for the hardware backends (`can:`, `slcan:`),
     /// false for `sim`.
     pub require_arm: bool,
 }
@@ -96,7 +96,7 @@ struct Candidate {
 
 /// [`Hal`] over a raw frame backend. See the module docs.
 #[derive(Debug)]
-pub struct Gateway<F: FrameIo<Error = HalError>> {
+pub struct Gateway<F: FrameIo> {
     io: F,
     config: GatewayConfig,
     armed: bool,
@@ -129,7 +129,7 @@ fn in_forward_window(tick: u16, last: u16) -> bool {
     (1..=FORWARD_WINDOW_TICKS).contains(&tick_diff(tick, last))
 }
 
-impl<F: FrameIo<Error = HalError>> Gateway<F> {
+impl<F: FrameIo> Gateway<F> {
     /// Take the backend by value; starts disarmed.
     pub fn new(io: F, config: GatewayConfig) -> Self {
         Gateway {
@@ -450,7 +450,7 @@ impl<F: FrameIo<Error = HalError>> Gateway<F> {
     }
 }
 
-impl<F: FrameIo<Error = HalError>> Gateway<F> {
+impl<F: FrameIo> Gateway<F> {
     /// No tick in time: a plain timeout, unless sensor frames did come and every one was
     /// refused as implausible — then say so (a gyro wiring fault must not read as link loss).
     fn timeout_error(&mut self, timeout: Duration) -> HalError {
@@ -463,11 +463,7 @@ impl<F: FrameIo<Error = HalError>> Gateway<F> {
     }
 }
 
-impl<F: FrameIo<Error = HalError>> ErrorType for Gateway<F> {
-    type Error = HalError;
-}
-
-impl<F: FrameIo<Error = HalError>> Hal for Gateway<F> {
+impl<F: FrameIo> Hal for Gateway<F> {
     fn read_tick(&mut self, timeout: Duration) -> Result<TickSample, HalError> {
         let deadline = Instant::now() + timeout;
         let mut after_deadline = 0u32;
@@ -532,27 +528,35 @@ impl<F: FrameIo<Error = HalError>> Hal for Gateway<F> {
         let (frame, _) = CommandFrame::from_refs(axis, tick, &refs, alive);
         self.send_command(frame)
     }
+}
 
-    fn arm(&mut self) -> Result<(), HalError> {
+/// The gateway's own API, beside the [`Hal`] the algorithms use.
+impl<F: FrameIo> Gateway<F> {
+    /// Allow drive enable (where [`GatewayConfig::require_arm`] is set, enable is refused
+    /// until this is called).
+    pub fn arm(&mut self) -> Result<(), HalError> {
         self.armed = true;
         Ok(())
     }
 
-    fn disarm(&mut self) -> Result<(), HalError> {
+    /// Forbid drive enable and send zero references with enable cleared on both axes.
+    pub fn disarm(&mut self) -> Result<(), HalError> {
         self.armed = false;
         self.zero_both()
     }
 
-    fn node_status(&self) -> Option<NodeStatus> {
+    /// The I/O node's last status frame, if one has been received.
+    pub fn node_status(&self) -> Option<NodeStatus> {
         self.node_status
     }
 
-    fn stats(&self) -> HalStats {
+    /// The gateway's own counters.
+    pub fn stats(&self) -> HalStats {
         self.stats
     }
 }
 
-impl<F: FrameIo<Error = HalError>> Drop for Gateway<F> {
+impl<F: FrameIo> Drop for Gateway<F> {
     fn drop(&mut self) {
         // Best effort: the link may already be gone.
         if let Err(e) = self.zero_both() {

@@ -2,7 +2,7 @@
 
 use std::time::{Duration, SystemTime};
 
-use crate::error::ErrorType;
+use crate::error::HalError;
 use crate::frame::CanFrame;
 
 /// A received frame with the receive time, where the backend knows it (kernel timestamp on
@@ -14,32 +14,28 @@ pub struct RxFrame {
 }
 
 /// Send and receive raw CAN frames.
-pub trait FrameIo: ErrorType {
+pub trait FrameIo {
     /// Queue one frame for transmission.
-    fn send(&mut self, frame: &CanFrame) -> Result<(), Self::Error>;
+    fn send(&mut self, frame: &CanFrame) -> Result<(), HalError>;
 
     /// Wait at most `timeout` for the next frame; `Ok(None)` when none came in time.
-    fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, Self::Error>;
+    fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, HalError>;
 }
 
 impl<T: FrameIo + ?Sized> FrameIo for &mut T {
-    fn send(&mut self, frame: &CanFrame) -> Result<(), Self::Error> {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {
         T::send(self, frame)
     }
-    fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, Self::Error> {
+    fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, HalError> {
         T::recv(self, timeout)
     }
 }
 
-impl<T: ErrorType + ?Sized> ErrorType for Box<T> {
-    type Error = T::Error;
-}
-
 impl<T: FrameIo + ?Sized> FrameIo for Box<T> {
-    fn send(&mut self, frame: &CanFrame) -> Result<(), Self::Error> {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {
         T::send(self, frame)
     }
-    fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, Self::Error> {
+    fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, HalError> {
         T::recv(self, timeout)
     }
 }

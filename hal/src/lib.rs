@@ -35,7 +35,7 @@ pub mod recorder;
 pub mod slcan;
 pub mod socketcan;
 
-pub use error::{Error, ErrorKind, ErrorType, HalError};
+pub use error::{Error, ErrorKind, HalError};
 pub use frame::CanFrame;
 pub use io::{FrameIo, RxFrame};
 pub use types::{

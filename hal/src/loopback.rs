@@ -15,7 +15,7 @@ use crossbeam_channel::{
     Receiver, RecvTimeoutError, SendTimeoutError, Sender, TryRecvError, bounded,
 };
 
-use crate::error::{ErrorType, HalError};
+use crate::error::HalError;
 use crate::frame::CanFrame;
 use crate::io::{FrameIo, RxFrame};
 
@@ -60,10 +60,6 @@ impl LoopbackIo {
     pub fn pending(&self) -> usize {
         self.rx.len()
     }
-}
-
-impl ErrorType for LoopbackIo {
-    type Error = HalError;
 }
 
 impl FrameIo for LoopbackIo {

@@ -31,7 +31,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
 
-use crate::error::{ErrorType, HalError};
+use crate::error::HalError;
 use crate::frame::CanFrame;
 use crate::io::{FrameIo, RxFrame};
 
@@ -171,12 +171,12 @@ impl Drop for Core {
 
 /// A [`FrameIo`] decorator that logs every frame sent and received (see the module docs).
 #[derive(Debug)]
-pub struct Recorder<F: FrameIo<Error = HalError>> {
+pub struct Recorder<F: FrameIo> {
     inner: F,
     core: Core,
 }
 
-impl<F: FrameIo<Error = HalError>> Recorder<F> {
+impl<F: FrameIo> Recorder<F> {
     /// Wrap `inner`, logging lines naming `iface` (e.g. `can0`, `vcan0`, `slcan0`) to `writer`
     /// through a channel of `capacity` lines (at least 1; [`DEFAULT_CAPACITY`] is a good
     /// choice).
@@ -261,11 +261,7 @@ impl<F: FrameIo<Error = HalError>> Recorder<F> {
     }
 }
 
-impl<F: FrameIo<Error = HalError>> ErrorType for Recorder<F> {
-    type Error = HalError;
-}
-
-impl<F: FrameIo<Error = HalError>> FrameIo for Recorder<F> {
+impl<F: FrameIo> FrameIo for Recorder<F> {
     fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {
         let time = SystemTime::now();
         self.inner.send(frame)?;

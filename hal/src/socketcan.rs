@@ -31,7 +31,7 @@ use socketcan::{
     SocketOptions, StandardId,
 };
 
-use crate::error::{ErrorType, HalError};
+use crate::error::HalError;
 use crate::frame::CanFrame;
 use crate::io::{FrameIo, RxFrame};
 use crate::protocol::{
@@ -186,10 +186,6 @@ impl SocketCanIo {
         }
         Ok(())
     }
-}
-
-impl ErrorType for SocketCanIo {
-    type Error = HalError;
 }
 
 impl FrameIo for SocketCanIo {

@@ -2,7 +2,7 @@
 
 use std::time::{Duration, SystemTime};
 
-use crate::error::ErrorType;
+use crate::error::HalError;
 
 /// Controller rate, Hz (docs/MODEL.md §1).
 pub const FS_HZ: f64 = 512.0;
@@ -197,55 +197,36 @@ pub struct HalStats {
     pub frames_received: u64,
 }
 
-/// Read gyro + resolver samples, write current references.
+/// What the tuner needs of the I/O node: read a tick, write an axis, write zero.
 ///
-/// Implementations must clamp references to ±10 V, refuse `enable` until [`arm`](Hal::arm)
-/// where the backend drives hardware, and leave zero current with enable cleared when dropped.
-pub trait Hal: ErrorType {
+/// Implementations must clamp references to ±10 V, refuse `enable` where the backend drives
+/// hardware and has not been armed, and leave zero current with enable cleared when dropped.
+/// Arming, the node's status and the link statistics are the gateway's own API
+/// ([`Gateway::arm`](crate::gateway::Gateway::arm), ...): the algorithms never arm anything.
+pub trait Hal {
     /// Block until the next complete tick (both axes' sensor frames) or `timeout`
     /// (error of kind `Timeout`).
-    fn read_tick(&mut self, timeout: Duration) -> Result<TickSample, Self::Error>;
+    fn read_tick(&mut self, timeout: Duration) -> Result<TickSample, HalError>;
 
     /// Send one axis' phase references answering `tick`.
-    fn write_axis(&mut self, tick: u16, axis: Axis, refs: PhaseRefs) -> Result<(), Self::Error>;
-
-    /// Allow drive enable (hardware backends refuse enable until armed).
-    fn arm(&mut self) -> Result<(), Self::Error>;
-
-    /// Forbid drive enable and send zero references with enable cleared on both axes.
-    fn disarm(&mut self) -> Result<(), Self::Error>;
-
-    /// The I/O node's last status frame, if one has been received.
-    fn node_status(&self) -> Option<NodeStatus>;
-
-    /// The gateway's own counters.
-    fn stats(&self) -> HalStats;
+    fn write_axis(&mut self, tick: u16, axis: Axis, refs: PhaseRefs) -> Result<(), HalError>;
 
     /// Zero references with enable cleared on both axes (provided).
-    fn write_zero(&mut self, tick: u16) -> Result<(), Self::Error> {
+    fn write_zero(&mut self, tick: u16) -> Result<(), HalError> {
         self.write_axis(tick, Axis::Az, PhaseRefs::ZERO)?;
         self.write_axis(tick, Axis::El, PhaseRefs::ZERO)
     }
 }
 
 impl<T: Hal + ?Sized> Hal for &mut T {
-    fn read_tick(&mut self, timeout: Duration) -> Result<TickSample, Self::Error> {
+    fn read_tick(&mut self, timeout: Duration) -> Result<TickSample, HalError> {
         T::read_tick(self, timeout)
     }
-    fn write_axis(&mut self, tick: u16, axis: Axis, refs: PhaseRefs) -> Result<(), Self::Error> {
+    fn write_axis(&mut self, tick: u16, axis: Axis, refs: PhaseRefs) -> Result<(), HalError> {
         T::write_axis(self, tick, axis, refs)
     }
-    fn arm(&mut self) -> Result<(), Self::Error> {
-        T::arm(self)
-    }
-    fn disarm(&mut self) -> Result<(), Self::Error> {
-        T::disarm(self)
-    }
-    fn node_status(&self) -> Option<NodeStatus> {
-        T::node_status(self)
-    }
-    fn stats(&self) -> HalStats {
-        T::stats(self)
+    fn write_zero(&mut self, tick: u16) -> Result<(), HalError> {
+        T::write_zero(self, tick)
     }
 }
 

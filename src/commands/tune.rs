@@ -365,7 +365,7 @@ pub fn is_link_loss(e: &tuner::experiment::TuneError) -> bool {
 }
 
 /// Read (and not answer) ticks until one arrives or `wait` passes; true if the link is back.
-pub fn wait_for_link<H: hal::Hal<Error = hal::HalError>>(hal: &mut H, wait: Duration) -> bool {
+pub fn wait_for_link<H: hal::Hal>(hal: &mut H, wait: Duration) -> bool {
     let end = Instant::now() + wait;
     while Instant::now() < end {
         if hal.read_tick(Duration::from_millis(100)).is_ok() {
@@ -446,10 +446,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     }
     progress.finish();
     let iface_name = conn.iface.to_string();
-    let (stats, zeroed) = {
-        use hal::Hal as _;
-        (conn.hal.stats(), conn.hal.zero_sent())
-    };
+    let (stats, zeroed) = { (conn.hal.stats(), conn.hal.zero_sent()) };
     conn.close();
 
     // Every output is attempted, whatever happened to the others: a failed report must not

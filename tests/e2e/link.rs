@@ -24,7 +24,7 @@ fn node(seed: u64) -> IoNode {
 }
 
 /// Answer `n` ticks with zero; return the ticks seen.
-fn answer<G: Hal<Error = hal::HalError>>(gw: &mut G, n: usize, timeout: Duration) -> Vec<u16> {
+fn answer<G: Hal>(gw: &mut G, n: usize, timeout: Duration) -> Vec<u16> {
     let mut seen = Vec::with_capacity(n);
     for _ in 0..n {
         let t = gw

@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use hal::error::Error as _;
-use hal::{Axis, AxisSample, ErrorKind, Hal, HalError, PhaseRefs, TS_S};
+use hal::{Axis, AxisSample, ErrorKind, Hal, PhaseRefs, TS_S};
 
 use crate::commutation::Commutation;
 use crate::experiment::{Control, Experiment, TuneError};
@@ -223,7 +223,7 @@ impl Run {
 
 /// Write `u` (commutated) on `axis` and zero on the other one, answering `tick`; the guard
 /// notes the command.
-fn command<H: Hal<Error = HalError>>(
+fn command<H: Hal>(
     hal: &mut H,
     cfg: &DriverConfig,
     run: &mut Run,
@@ -243,7 +243,7 @@ fn command<H: Hal<Error = HalError>>(
 }
 
 /// The next tick, checked: finite values and the sensor cross-checks on `axis`.
-fn next_checked<H: Hal<Error = HalError>>(
+fn next_checked<H: Hal>(
     hal: &mut H,
     cfg: &DriverConfig,
     run: &mut Run,
@@ -272,7 +272,7 @@ fn next_checked<H: Hal<Error = HalError>>(
 /// resolver agree (every tick through the sensor guard), and gives up — the caller writes
 /// zero — when the rate is not falling or the resolver angle runs beyond the band.
 /// Returns the ticks braked.
-fn brake<H: Hal<Error = HalError>>(
+fn brake<H: Hal>(
     hal: &mut H,
     axis: Axis,
     cfg: &DriverConfig,
@@ -347,10 +347,7 @@ pub fn signed_angle(resolver_rad: f64) -> f64 {
     }
 }
 
-fn read<H: Hal<Error = HalError>>(
-    hal: &mut H,
-    timeout: Duration,
-) -> Result<hal::TickSample, TuneError> {
+fn read<H: Hal>(hal: &mut H, timeout: Duration) -> Result<hal::TickSample, TuneError> {
     let t0 = Instant::now();
     match hal.read_tick(timeout) {
         Ok(s) => Ok(s),
@@ -366,7 +363,7 @@ fn read<H: Hal<Error = HalError>>(
 /// counter (or a jump of more than half its range) and an error, as is a gap of more than
 /// `max_tick_gap` missing ticks. Updates `ticks` (the newest tick seen is what the zero on
 /// exit answers).
-fn next_tick<H: Hal<Error = HalError>>(
+fn next_tick<H: Hal>(
     hal: &mut H,
     cfg: &DriverConfig,
     ticks: &mut Ticks,
@@ -403,7 +400,7 @@ fn next_tick<H: Hal<Error = HalError>>(
 }
 
 /// Run `exp` on `axis` until it is done or something aborts it; zero on every exit.
-pub fn run_experiment<H: Hal<Error = HalError>, E: Experiment>(
+pub fn run_experiment<H: Hal, E: Experiment>(
     hal: &mut H,
     axis: Axis,
     exp: &mut E,
@@ -444,7 +441,7 @@ pub fn run_experiment<H: Hal<Error = HalError>, E: Experiment>(
     result.map(|()| stats)
 }
 
-fn run_inner<H: Hal<Error = HalError>, E: Experiment>(
+fn run_inner<H: Hal, E: Experiment>(
     hal: &mut H,
     axis: Axis,
     exp: &mut E,
@@ -569,7 +566,7 @@ pub struct AxisRun {
 }
 
 /// Tune one axis through `hal`.
-pub fn tune_axis<H: Hal<Error = HalError>>(
+pub fn tune_axis<H: Hal>(
     hal: &mut H,
     axis: Axis,
     tune: &TuneConfig,

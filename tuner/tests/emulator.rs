@@ -25,7 +25,7 @@
 use std::sync::atomic::{AtomicU32, Ordering};
 
 use hal::gateway::{Gateway, GatewayConfig};
-use hal::{Axis, Hal as _, TS_S};
+use hal::{Axis, TS_S};
 use tuner::analysis::{self, ControllerForm};
 use tuner::design::{self, Rule};
 use tuner::driver::{self, DriverConfig, SoftLimits};

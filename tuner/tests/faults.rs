@@ -33,7 +33,7 @@ use std::time::{Duration, Instant};
 use common::truth::{Truth, truth_sim};
 use hal::fault::{Fault, FaultHandle, FaultIo, GyroFault};
 use hal::gateway::{Gateway, GatewayConfig};
-use hal::{Axis, Hal as _, PhaseRefs};
+use hal::{Axis, PhaseRefs};
 use tuner::driver::{DriverConfig, SoftLimits, tune_axis};
 use tuner::experiment::TuneError;
 use tuner::guard::SensorCheck;

@@ -17,9 +17,7 @@ use std::time::Duration;
 use common::{Sim, TapFaults, driver_config, gains, plant, sim, sim_with};
 use hal::gateway::GatewayConfig;
 use hal::protocol::CommandFrame;
-use hal::{
-    Axis, AxisSample, ErrorType, Hal, HalError, HalStats, NodeStatus, PhaseRefs, TickSample,
-};
+use hal::{Axis, AxisSample, Hal, HalError, PhaseRefs, TickSample};
 use tuner::design::Rule;
 use tuner::driver::{DriverConfig, run_experiment, signed_angle, tune_axis};
 use tuner::experiment::TuneError;
@@ -71,10 +69,6 @@ impl FakeHal {
     }
 }
 
-impl ErrorType for FakeHal {
-    type Error = HalError;
-}
-
 impl Hal for FakeHal {
     fn read_tick(&mut self, _timeout: Duration) -> Result<TickSample, HalError> {
         let n = self.reads;
@@ -89,22 +83,6 @@ impl Hal for FakeHal {
         }
         self.writes.push((tick, axis, refs));
         Ok(())
-    }
-
-    fn arm(&mut self) -> Result<(), HalError> {
-        Ok(())
-    }
-
-    fn disarm(&mut self) -> Result<(), HalError> {
-        Ok(())
-    }
-
-    fn node_status(&self) -> Option<NodeStatus> {
-        None
-    }
-
-    fn stats(&self) -> HalStats {
-        HalStats::default()
     }
 }
 

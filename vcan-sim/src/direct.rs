@@ -10,7 +10,7 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
-use hal::{CanFrame, ErrorType, FrameIo, HalError, RxFrame};
+use hal::{CanFrame, FrameIo, HalError, RxFrame};
 
 use crate::node::IoNode;
 
@@ -55,10 +55,6 @@ impl DirectIo {
         self.node.advance(&mut |f| rx.push_back(f));
         true
     }
-}
-
-impl ErrorType for DirectIo {
-    type Error = HalError;
 }
 
 impl FrameIo for DirectIo {

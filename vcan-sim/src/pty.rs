@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use hal::slcan::{DeviceEvent, SlcanDevice};
-use hal::{CanFrame, ErrorType, FrameIo, HalError, RxFrame};
+use hal::{CanFrame, FrameIo, HalError, RxFrame};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serialport::{SerialPort, TTYPort};
@@ -156,10 +156,6 @@ impl SlcanPty {
             self.garbage.fetch_add(after - before, Ordering::Relaxed);
         }
     }
-}
-
-impl ErrorType for SlcanPty {
-    type Error = HalError;
 }
 
 impl FrameIo for SlcanPty {

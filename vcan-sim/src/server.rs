@@ -73,7 +73,7 @@ pub struct ServeSummary {
     pub max_late_s: f64,
 }
 
-fn send_all<F: FrameIo<Error = HalError>>(io: &mut F, frames: &[CanFrame]) -> Result<(), HalError> {
+fn send_all<F: FrameIo>(io: &mut F, frames: &[CanFrame]) -> Result<(), HalError> {
     for f in frames {
         match io.send(f) {
             Ok(()) => {}
@@ -85,11 +85,7 @@ fn send_all<F: FrameIo<Error = HalError>>(io: &mut F, frames: &[CanFrame]) -> Re
 }
 
 /// Receive one frame (or time out) and hand it to the node. `Err` only when the peer is gone.
-fn pump<F: FrameIo<Error = HalError>>(
-    node: &mut IoNode,
-    io: &mut F,
-    timeout: Duration,
-) -> Result<(), HalError> {
+fn pump<F: FrameIo>(node: &mut IoNode, io: &mut F, timeout: Duration) -> Result<(), HalError> {
     match io.recv(timeout) {
         Ok(Some(rx)) => node.handle_frame(&rx.frame),
         Ok(None) => {}
@@ -106,7 +102,7 @@ fn pump<F: FrameIo<Error = HalError>>(
 
 /// Serve `node` over `io` until the duration elapses, the stop flag is raised or the peer
 /// goes away.
-pub fn serve<F: FrameIo<Error = HalError>>(
+pub fn serve<F: FrameIo>(
     node: &mut IoNode,
     io: &mut F,
     cfg: &ServeConfig,

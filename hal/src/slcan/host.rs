@@ -6,7 +6,7 @@ use std::time::{Duration, Instant, SystemTime};
 use serialport::SerialPort;
 
 use super::codec::{Bitrate, LineParser, SlcanCommand, SlcanItem, format_frame};
-use crate::error::{ErrorType, HalError};
+use crate::error::HalError;
 use crate::frame::CanFrame;
 use crate::io::{FrameIo, RxFrame};
 
@@ -429,10 +429,6 @@ fn is_disconnect(e: &io::Error) -> bool {
     ["I/O error", "No such device", "Broken pipe"]
         .iter()
         .any(|m| msg.contains(m))
-}
-
-impl ErrorType for SlcanIo {
-    type Error = HalError;
 }
 
 impl FrameIo for SlcanIo {

@@ -13,7 +13,7 @@ use std::time::Duration;
 use hal::gateway::{Gateway, GatewayConfig};
 use hal::loopback::LoopbackIo;
 use hal::protocol::{self, CommandFrame, Message};
-use hal::{Axis, CanFrame, ErrorType, FrameIo, HalError, RxFrame};
+use hal::{Axis, CanFrame, FrameIo, HalError, RxFrame};
 use tuner::design::{Identified, PidGains, Rule, design};
 use tuner::driver::{DriverConfig, run_experiment};
 use tuner::experiments::{ClosedLoop, Reference, Trace};
@@ -62,11 +62,7 @@ pub struct Tap<F> {
     commands: u64,
 }
 
-impl<F: FrameIo<Error = HalError>> ErrorType for Tap<F> {
-    type Error = HalError;
-}
-
-impl<F: FrameIo<Error = HalError>> FrameIo for Tap<F> {
+impl<F: FrameIo> FrameIo for Tap<F> {
     fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {
         if let Ok(Message::Command(_)) = protocol::decode(frame) {
             let n = self.commands;

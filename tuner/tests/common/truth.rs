@@ -14,7 +14,7 @@ use std::rc::Rc;
 use std::time::Duration;
 
 use hal::protocol::{self, CommandFrame, Message};
-use hal::{Axis, CanFrame, ErrorType, FrameIo, HalError, RxFrame};
+use hal::{Axis, CanFrame, FrameIo, HalError, RxFrame};
 use vcan_sim::node::{IoNode, NodeConfig};
 use vcan_sim::plant::AxisTruth;
 use vcan_sim::{Plant, PlantConfig};
@@ -71,10 +71,6 @@ pub type Truth = Rc<RefCell<TruthState>>;
 /// The [`FrameIo`] end the gateway talks to.
 #[derive(Debug)]
 pub struct TruthIo(pub Truth);
-
-impl ErrorType for TruthIo {
-    type Error = HalError;
-}
 
 impl FrameIo for TruthIo {
     fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {
