@@ -169,6 +169,10 @@ pub struct TuneArgs {
     /// Tuner configuration file (TOML): soft limits, experiment levels, ...
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Print the effective tuner configuration (defaults, or --config merged with them) as
+    /// TOML and exit; nothing is opened.
+    #[arg(long)]
+    pub print_config: bool,
 }
 
 #[derive(Debug, Args)]
@@ -265,6 +269,12 @@ pub struct IdentifyArgs {
     pub axis: AxesArg,
     #[arg(long)]
     pub json: bool,
+    /// Tuner configuration file (TOML), as for `tune --config`.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Print the effective tuner configuration as TOML and exit; nothing is opened.
+    #[arg(long)]
+    pub print_config: bool,
 }
 
 #[derive(Debug, Args)]

@@ -16,6 +16,8 @@ mod link;
 mod meta;
 #[path = "e2e/montecarlo.rs"]
 mod montecarlo;
+#[path = "e2e/provenance.rs"]
+mod provenance;
 #[path = "e2e/serial.rs"]
 mod serial;
 #[path = "e2e/vcan.rs"]

@@ -15,7 +15,8 @@ use crate::cli::{
     AxisArg, FraArgs, IdentifyArgs, IfaceArgs, RelayArgs, RunArgs, StepArgs, TriangleArgs,
 };
 use crate::commands::tune::{
-    LINK_WAIT, TunerFile, axes_of, driver_config, is_link_loss, wait_for_link,
+    LINK_WAIT, TunerFile, apply_file, axes_of, driver_config, is_link_loss, print_config,
+    provenance_for, wait_for_link,
 };
 use crate::connect::{self, Connection};
 use crate::gains::GainsFile;
@@ -290,12 +291,18 @@ pub fn fra(args: &FraArgs) -> Result<()> {
 }
 
 pub fn identify(args: &IdentifyArgs) -> Result<()> {
-    let mut conn = open_moving(&args.iface, "identify")?;
-    let tune = TuneConfig {
+    let file = TunerFile::load(args.config.as_deref())?;
+    if args.print_config {
+        return print_config(&file);
+    }
+    let mut tune = TuneConfig {
         skip_verification: true,
         ..TuneConfig::default()
     };
-    let drv = driver_config(conn.is_sim(), &TunerFile::default())?;
+    apply_file(&mut tune, &file);
+    let mut conn = open_moving(&args.iface, "identify")?;
+    let drv = driver_config(conn.is_sim(), &file)?;
+    let mut prov = provenance_for("identify", &args.iface, &file, conn.is_sim())?;
     let mut out = serde_json::Map::new();
     let mut failed = Vec::new();
     let mut link_lost = false;
@@ -331,10 +338,16 @@ pub fn identify(args: &IdentifyArgs) -> Result<()> {
                     id.us_volts
                 );
             }
-            out.insert(axis.name().into(), serde_json::to_value(o.identified)?);
+            // The shape of `tune --json` (`axes.<axis>.identified`), so either file can be
+            // the model of `gains compare --model`.
+            out.insert(
+                axis.name().into(),
+                serde_json::json!({ "identified": o.identified }),
+            );
         }
     }
     conn.close();
+    prov.created_utc = crate::provenance::utc_now();
     if let Some(path) = &args.iface.timing_json {
         let outcome = if failed.is_empty() {
             "ok".to_string()
@@ -346,7 +359,7 @@ pub fn identify(args: &IdentifyArgs) -> Result<()> {
     if args.json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&serde_json::json!({ "axes": out }))?
+            serde_json::to_string_pretty(&prov.stamp(serde_json::json!({ "axes": out })))?
         );
     }
     if !failed.is_empty() {

@@ -22,20 +22,39 @@ use crate::output;
 use crate::report;
 use crate::signals::stop_flag;
 
-/// Optional tuner configuration file (`--config`).
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+/// Optional tuner configuration file (`--config`). `tune --print-config` prints the
+/// effective one (this struct with the defaults filled in) as TOML; that text loads back
+/// through `--config` unchanged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TunerFile {
+    /// Sensor-loss bound on hardware interfaces, ms (10 ms by default, docs/ARCHITECTURE.md
+    /// T4; the in-process emulator runs in virtual time and does not use it).
+    pub sensor_timeout_ms: f64,
     pub soft_limits: SoftLimits,
-    pub verify: VerifyCriteria,
     pub relay: RelayFile,
     pub excitation: ExcitationFile,
     pub commutation: CommutationFile,
-    /// Sensor-loss bound on hardware interfaces, ms (10 ms by default, docs/ARCHITECTURE.md T4).
-    pub sensor_timeout_ms: Option<f64>,
+    pub verify: VerifyCriteria,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+/// The hardware sensor-loss bound when the configuration names none, ms.
+pub const DEFAULT_SENSOR_TIMEOUT_MS: f64 = 10.0;
+
+impl Default for TunerFile {
+    fn default() -> Self {
+        TunerFile {
+            sensor_timeout_ms: DEFAULT_SENSOR_TIMEOUT_MS,
+            soft_limits: SoftLimits::default(),
+            relay: RelayFile::default(),
+            excitation: ExcitationFile::default(),
+            commutation: CommutationFile::default(),
+            verify: VerifyCriteria::default(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RelayFile {
     pub d_start_volts: f64,
@@ -54,7 +73,7 @@ impl Default for RelayFile {
     }
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ExcitationFile {
     /// RMS of the band-pass reference during RLS, rad/s.
@@ -72,7 +91,7 @@ impl Default for ExcitationFile {
     }
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CommutationFile {
     pub pole_pairs: u32,
@@ -151,18 +170,60 @@ impl TunerFile {
             (tau, Closed),
             "rad",
         )?;
-        if let Some(ms) = self.sensor_timeout_ms {
-            // Below one tick (1.95 ms) every read would time out.
-            check_range(
-                "sensor_timeout_ms",
-                ms,
-                (2.0, Closed),
-                (MAX_SENSOR_TIMEOUT_MS, Closed),
-                "ms",
-            )?;
-        }
+        // Below one tick (1.95 ms) every read would time out.
+        check_range(
+            "sensor_timeout_ms",
+            self.sensor_timeout_ms,
+            (2.0, Closed),
+            (MAX_SENSOR_TIMEOUT_MS, Closed),
+            "ms",
+        )?;
         Ok(())
     }
+
+    /// The configuration as the TOML file `--config` reads (every key, defaults filled in).
+    pub fn to_toml(&self) -> Result<String> {
+        let body = toml::to_string_pretty(self).context("serialising the tuner configuration")?;
+        Ok(format!(
+            "# eodtune tuner configuration (`eodtune tune --print-config`): every key with its \
+             effective value.\n# Keep only what you change; pass the file with --config FILE \
+             (docs/GUIDE.md §9).\n{body}"
+        ))
+    }
+}
+
+/// `--print-config`: the effective configuration (the `--config` file merged with the
+/// defaults) on stdout. Nothing is opened.
+pub fn print_config(file: &TunerFile) -> Result<()> {
+    print!("{}", file.to_toml()?);
+    Ok(())
+}
+
+/// Copy the file's experiment levels into the procedure's configuration.
+pub fn apply_file(t: &mut TuneConfig, file: &TunerFile) {
+    t.verify = file.verify;
+    t.relay.d_start_volts = file.relay.d_start_volts;
+    t.relay.d_factor = file.relay.d_factor;
+    t.relay.d_max_volts = file.relay.d_max_volts;
+    t.excitation.rms_rad_s = file.excitation.rms_rad_s;
+    t.excitation.seed = file.excitation.seed;
+}
+
+/// The provenance header of a result made on `iface` with the effective configuration
+/// `file` (and, on the emulator, the effective plant file).
+pub fn provenance_for(
+    command: &str,
+    iface: &crate::cli::IfaceArgs,
+    file: &TunerFile,
+    is_sim: bool,
+) -> Result<crate::provenance::Provenance> {
+    let mut prov = crate::provenance::Provenance::new(command)
+        .with_iface(&iface.iface, iface.seed)
+        .with_tuner_config(file);
+    if is_sim {
+        prov = prov.with_plant(&connect::load_plant(iface.plant.as_deref())?);
+    }
+    Ok(prov)
 }
 
 pub fn rule_of(r: RuleArg) -> Rule {
@@ -199,7 +260,7 @@ pub fn driver_config(is_sim: bool, file: &TunerFile) -> Result<DriverConfig> {
         // dead emulator thread. Tick gaps are still checked in plant time.
         Duration::from_secs(2)
     } else {
-        Duration::from_secs_f64(file.sensor_timeout_ms.unwrap_or(10.0) / 1000.0)
+        Duration::from_secs_f64(file.sensor_timeout_ms / 1000.0)
     };
     Ok(cfg)
 }
@@ -216,12 +277,7 @@ pub fn tune_config(args: &TuneArgs, file: &TunerFile) -> Result<TuneConfig> {
         );
     }
     t.margin.pm_deg = args.pm;
-    t.verify = file.verify;
-    t.relay.d_start_volts = file.relay.d_start_volts;
-    t.relay.d_factor = file.relay.d_factor;
-    t.relay.d_max_volts = file.relay.d_max_volts;
-    t.excitation.rms_rad_s = file.excitation.rms_rad_s;
-    t.excitation.seed = file.excitation.seed;
+    apply_file(&mut t, file);
     Ok(t)
 }
 
@@ -389,12 +445,17 @@ struct AxisResult {
 
 pub fn run(args: &TuneArgs) -> Result<()> {
     let file = TunerFile::load(args.config.as_deref())?;
+    if args.print_config {
+        return print_config(&file);
+    }
     let tune = tune_config(args, &file)?;
     check_outputs(args)?;
     connect::require_arm_for(&args.iface, "tune")?;
     let mut conn = connect::open(&args.iface)?;
     let drv = driver_config(conn.is_sim(), &file)?;
-    let conn_is_sim = conn.is_sim();
+    // Built before anything moves (a plant file that cannot be read again fails here), stamped
+    // again when the results are written.
+    let mut prov = provenance_for("tune", &args.iface, &file, conn.is_sim())?;
     let quiet = args.json;
     if !quiet && conn.is_sim() {
         eprintln!(
@@ -450,6 +511,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         (conn.hal.stats(), conn.hal.zero_sent())
     };
     conn.close();
+    prov.created_utc = crate::provenance::utc_now();
 
     // Every output is attempted, whatever happened to the others: a failed report must not
     // lose the gains or the JSON.
@@ -510,12 +572,6 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         let mut out_axes = serde_json::Map::new();
         for (axis, o) in &results {
             out_axes.insert(axis.name().into(), serde_json::to_value(o)?);
-        }
-        let mut prov = crate::provenance::Provenance::new("tune")
-            .with_iface(&args.iface.iface, args.iface.seed)
-            .with_tuner_config(&file);
-        if conn_is_sim {
-            prov = prov.with_plant(&connect::load_plant(args.iface.plant.as_deref())?);
         }
         let v = prov.stamp(serde_json::json!({
             "iface": iface_name,
