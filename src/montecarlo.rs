@@ -31,9 +31,6 @@ fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
-/// Version of the result format (`montecarlo --json`, `--out`, `merge`).
-pub const SCHEMA_VERSION: u32 = 1;
-
 /// The population: every factor is drawn uniformly in its range (documented in
 /// docs/ROBUSTNESS.md, which quotes [`Distribution::describe`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -310,12 +307,13 @@ pub struct DrawResult {
     pub loops: Vec<LoopResult>,
 }
 
-/// What one run (or a merge of slices) produced.
+/// What one run (or a merge of slices) produced. The provenance header's keys sit at the
+/// top level (`schema_version`, `eodtune_version`, `command`, `created_utc`, `iface`,
+/// `seed` — the population seed —, `tuner_config`, `plant`), as in every JSON result.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Results {
-    pub schema_version: u32,
-    pub eodtune_version: String,
-    pub seed: u64,
+    #[serde(flatten)]
+    pub provenance: crate::provenance::Provenance,
     pub n: u64,
     pub rule: String,
     pub distribution: Distribution,
@@ -756,21 +754,107 @@ impl std::str::FromStr for Shard {
     }
 }
 
-/// Join slices of one population. Refuses slices of different populations or overlapping ones.
-pub fn merge(parts: Vec<Results>) -> anyhow::Result<Results> {
+impl Results {
+    /// The population seed (director i depends only on (seed, i)).
+    pub fn seed(&self) -> u64 {
+        self.provenance.seed.unwrap_or_default()
+    }
+}
+
+/// Why slice `b` (named `b_name`) cannot be merged with `a` (named `a_name`): a different
+/// population, eodtune build or configuration. `None` when it can.
+fn merge_refusal(a: &Results, a_name: &str, b: &Results, b_name: &str) -> Option<String> {
+    let (pa, pb) = (&a.provenance, &b.provenance);
+    // `detail` says how b differs from a.
+    let differs = |what: &str, detail: String| {
+        Some(format!(
+            "merge: {b_name} and {a_name} were made with different {what} ({detail}); only \
+             slices of one run (same eodtune build, population and configuration) merge"
+        ))
+    };
+    if pa.schema_version != pb.schema_version {
+        let d = format!("{} vs {}", pb.schema_version, pa.schema_version);
+        return differs("result schemas", d);
+    }
+    if pa.eodtune_version != pb.eodtune_version {
+        let d = format!("{} vs {}", pb.eodtune_version, pa.eodtune_version);
+        return differs("eodtune versions", d);
+    }
+    if pa.seed != pb.seed || a.rule != b.rule || a.distribution != b.distribution {
+        let d = format!(
+            "seed {}, rule {} vs seed {}, rule {}",
+            b.seed(),
+            b.rule,
+            a.seed(),
+            a.rule
+        );
+        return differs("populations (seed, rule or distribution)", d);
+    }
+    if pa.tuner_config != pb.tuner_config {
+        let mut keys = Vec::new();
+        let null = serde_json::Value::Null;
+        json_diff(
+            pa.tuner_config.as_ref().unwrap_or(&null),
+            pb.tuner_config.as_ref().unwrap_or(&null),
+            "",
+            &mut keys,
+        );
+        return differs("tuner configurations", keys.join(", "));
+    }
+    if pa.plant != pb.plant || pa.iface != pb.iface || pa.command != pb.command {
+        let d = format!(
+            "{} on {:?} vs {} on {:?}",
+            pb.command, pb.iface, pa.command, pa.iface
+        );
+        return differs("commands, interfaces or plants", d);
+    }
+    None
+}
+
+/// The keys (dotted paths) where two JSON values differ, as `key: b vs a`.
+fn json_diff(a: &serde_json::Value, b: &serde_json::Value, at: &str, out: &mut Vec<String>) {
+    use serde_json::Value::{Null, Object};
+    match (a, b) {
+        (Object(ma), Object(mb)) => {
+            let mut keys: Vec<&String> = ma.keys().chain(mb.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            for k in keys {
+                let path = if at.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{at}.{k}")
+                };
+                json_diff(ma.get(k).unwrap_or(&Null), mb.get(k).unwrap_or(&Null), &path, out);
+            }
+        }
+        _ if a != b => out.push(format!("{at}: {b} vs {a}")),
+        _ => {}
+    }
+}
+
+/// Join slices of one population, each given with a name for the messages (its file).
+/// Refuses slices of different populations, eodtune builds or configurations, and
+/// overlapping ones. The merged result keeps the slices' common header, stamped with the
+/// latest slice's `created_utc`.
+pub fn merge(parts: Vec<(String, Results)>) -> anyhow::Result<Results> {
     let mut it = parts.into_iter();
-    let Some(mut all) = it.next() else {
+    let Some((first_name, mut all)) = it.next() else {
         anyhow::bail!("merge: no result files given");
     };
-    for p in it {
-        if p.seed != all.seed || p.rule != all.rule || p.distribution != all.distribution {
-            anyhow::bail!(
-                "merge: slices of different populations (seed {} vs {}, rule {} vs {})",
-                p.seed,
-                all.seed,
-                p.rule,
-                all.rule
-            );
+    if all.provenance.schema_version != crate::provenance::SCHEMA_VERSION {
+        anyhow::bail!(
+            "merge: {first_name} has result schema {}, this eodtune reads schema {}",
+            all.provenance.schema_version,
+            crate::provenance::SCHEMA_VERSION
+        );
+    }
+    for (name, p) in it {
+        if let Some(why) = merge_refusal(&all, &first_name, &p, &name) {
+            anyhow::bail!(why);
+        }
+        if p.provenance.created_utc > all.provenance.created_utc {
+            all.provenance.created_utc = p.provenance.created_utc;
         }
         all.draws.extend(p.draws);
         all.n = all.n.max(p.n);

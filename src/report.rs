@@ -1,8 +1,9 @@
 //! The tune report (`eodtune tune --report DIR`): one `report.md` and four SVG plots per axis.
 //!
 //! Data flows one way: the tuner's [`AxisOutcome`]s (numbers + bounded traces) → Markdown
-//! tables and `plotters` SVGs in `DIR`. The content is deterministic (no dates), so two
-//! reports of the same tune diff cleanly. Non-finite numbers print as "—", an infinite gain
+//! tables and `plotters` SVGs in `DIR`. The content is deterministic, so two reports of the
+//! same tune diff cleanly: the only date is the provenance header's `created_utc` (see
+//! [`provenance_block`]; `SOURCE_DATE_EPOCH` fixes it). Non-finite numbers print as "—", an infinite gain
 //! margin as "∞"; a missing trace skips its plot with a note instead of failing the run.
 
 use std::fmt::Write as _;
@@ -17,6 +18,8 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use tuner::outcome::{AxisOutcome, DesignOutcome};
+
+use crate::provenance::Provenance;
 
 /// Plot width, px.
 const WIDTH: u32 = 1000;
@@ -39,11 +42,34 @@ const C_BLACK: RGBColor = RGBColor(0, 0, 0);
 /// `<axis>_bode.svg` and `<axis>_verify.svg`; creates `dir` if needed. Returns the path of
 /// `report.md`. A plot whose trace is empty is skipped (and any stale file of that name
 /// removed) with a note in the report.
+// The binary writes stamped reports only; the unstamped form stays for the tests.
+#[cfg_attr(not(test), allow(dead_code))]
 pub fn write_report(
     dir: &Path,
     title: &str,
     iface: &str,
     axes: &[(Axis, AxisOutcome)],
+) -> Result<PathBuf> {
+    write_report_with(dir, title, iface, axes, None)
+}
+
+/// [`write_report`] with the provenance header block ([`provenance_block`]) under the title.
+pub fn write_stamped_report(
+    dir: &Path,
+    title: &str,
+    iface: &str,
+    axes: &[(Axis, AxisOutcome)],
+    provenance: &Provenance,
+) -> Result<PathBuf> {
+    write_report_with(dir, title, iface, axes, Some(provenance))
+}
+
+fn write_report_with(
+    dir: &Path,
+    title: &str,
+    iface: &str,
+    axes: &[(Axis, AxisOutcome)],
+    provenance: Option<&Provenance>,
 ) -> Result<PathBuf> {
     for (i, (a, _)) in axes.iter().enumerate() {
         ensure!(
@@ -55,7 +81,7 @@ pub fn write_report(
         .with_context(|| format!("creating the report directory {}", dir.display()))?;
 
     let mut md = String::new();
-    header(&mut md, title, iface, axes);
+    header(&mut md, title, iface, axes, provenance);
     for (axis, out) in axes {
         let mut plots = Vec::new();
         for kind in PlotKind::ALL {
@@ -72,8 +98,58 @@ pub fn write_report(
 // ---------------------------------------------------------------------------------------------
 // Markdown
 
-fn header(md: &mut String, title: &str, iface: &str, axes: &[(Axis, AxisOutcome)]) {
+/// The provenance header as Markdown: a table of the same fields every JSON result carries
+/// (schema and eodtune version, command, UTC time, interface, seed), then the effective
+/// tuner configuration and plant file as collapsed TOML blocks.
+pub fn provenance_block(p: &Provenance) -> String {
+    let mut md = String::new();
+    let opt = |v: Option<String>| v.map_or("—".to_string(), |v| format!("`{}`", cell(&v)));
+    let _ = writeln!(md, "| Provenance | |\n|---|---|");
+    let rows = [
+        ("command", opt(Some(format!("eodtune {}", p.command)))),
+        ("eodtune_version", opt(Some(p.eodtune_version.clone()))),
+        ("schema_version", p.schema_version.to_string()),
+        ("created_utc", opt(Some(p.created_utc.clone()))),
+        ("iface", opt(p.iface.clone())),
+        ("seed", opt(p.seed.map(|s| s.to_string()))),
+    ];
+    for (k, v) in rows {
+        let _ = writeln!(md, "| {k} | {v} |");
+    }
+    for (name, what, value) in [
+        ("tuner_config", "effective tuner configuration", &p.tuner_config),
+        ("plant", "effective plant file of the emulator", &p.plant),
+    ] {
+        let Some(v) = value else {
+            let _ = writeln!(md, "| {name} | — |");
+            continue;
+        };
+        let _ = writeln!(md, "| {name} | below |");
+        let (lang, text) = match toml::to_string(v) {
+            Ok(t) => ("toml", t),
+            Err(_) => ("json", serde_json::to_string_pretty(v).unwrap_or_default()),
+        };
+        let _ = write!(
+            md,
+            "\n<details><summary>{name}: {what}</summary>\n\n```{lang}\n{}\n```\n\n</details>\n",
+            text.trim_end()
+        );
+    }
+    md.push('\n');
+    md
+}
+
+fn header(
+    md: &mut String,
+    title: &str,
+    iface: &str,
+    axes: &[(Axis, AxisOutcome)],
+    provenance: Option<&Provenance>,
+) {
     let _ = writeln!(md, "# {}\n", title.trim());
+    if let Some(p) = provenance {
+        md.push_str(&provenance_block(p));
+    }
     let _ = writeln!(md, "Interface: `{iface}`\n");
     if axes.is_empty() {
         let _ = writeln!(md, "No axis was tuned.");
@@ -1423,6 +1499,32 @@ mod tests {
         // Deterministic: the same input gives the same bytes.
         let again = write_report(&sub, "Tune of director 7", "vcan0", &axes).unwrap();
         assert_eq!(std::fs::read_to_string(again).unwrap(), md);
+    }
+
+    #[test]
+    fn the_stamped_report_lists_the_provenance_under_the_title() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut p = Provenance::new("tune")
+            .with_iface("sim", 7)
+            .with_tuner_config(&serde_json::json!({"relay": {"d_factor": 2.0}}));
+        p.created_utc = "2026-12-17T10:04:05Z".into();
+        let path = write_stamped_report(dir.path(), "t", "sim", &[(Axis::Az, outcome(true))], &p)
+            .unwrap();
+        let md = std::fs::read_to_string(path).unwrap();
+        assert!(md.starts_with("# t\n\n| Provenance | |\n"), "{md}");
+        for needle in [
+            "| command | `eodtune tune` |",
+            &format!("| eodtune_version | `{}` |", crate::provenance::EODTUNE_VERSION),
+            "| created_utc | `2026-12-17T10:04:05Z` |",
+            "| iface | `sim` |",
+            "| seed | `7` |",
+            "| plant | — |",
+            "```toml\n[relay]\nd_factor = 2.0\n```",
+        ] {
+            assert!(md.contains(needle), "report.md lacks {needle:?}:\n{md}");
+        }
+        let block = md.find("| Provenance").unwrap();
+        assert!(block < md.find("## Summary").unwrap());
     }
 
     #[test]

@@ -8,7 +8,8 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 
 use crate::cli::{MontecarloArgs, MontecarloCommand, MontecarloOutput};
-use crate::commands::tune::rule_of;
+use crate::commands::tune::{TunerFile, rule_of};
+use crate::provenance::Provenance;
 use crate::montecarlo::{self as mc, Distribution, Results, Summary};
 
 pub fn run(args: &MontecarloArgs) -> Result<()> {
@@ -23,7 +24,13 @@ pub fn run(args: &MontecarloArgs) -> Result<()> {
                 Ok(r) => r,
                 Err(e) => crate::bad_input!("{} is not a montecarlo result file: {e}", f.display()),
             };
-            parts.push(r);
+            if r.provenance.seed.is_none() {
+                crate::bad_input!(
+                    "{} is not a montecarlo result file: it names no population seed",
+                    f.display()
+                );
+            }
+            parts.push((f.display().to_string(), r));
         }
         let all = match mc::merge(parts) {
             Ok(a) => a,
@@ -32,6 +39,9 @@ pub fn run(args: &MontecarloArgs) -> Result<()> {
         return emit(&all, output, None);
     }
     let o = &args.output;
+    if let Some(path) = &o.out {
+        crate::output::check_file(path, "--out")?;
+    }
     if let Some(dir) = &o.report {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating report directory {}", dir.display()))?;
@@ -43,10 +53,13 @@ pub fn run(args: &MontecarloArgs) -> Result<()> {
         .collect();
     let started = Instant::now();
     let draws = mc::run(&dist, args.seed, &indices, rule, args.jobs)?;
+    // The population's tuner configuration is the default one (every director is tuned the
+    // way `eodtune tune` is without --config); the plants are the distribution's.
+    let provenance = Provenance::new("montecarlo")
+        .with_iface("sim", args.seed)
+        .with_tuner_config(&TunerFile::default());
     let results = Results {
-        schema_version: mc::SCHEMA_VERSION,
-        eodtune_version: env!("CARGO_PKG_VERSION").to_string(),
-        seed: args.seed,
+        provenance,
         n: args.n,
         rule: rule.name().to_string(),
         distribution: dist,
@@ -59,17 +72,13 @@ fn emit(r: &Results, o: &MontecarloOutput, wall_s: Option<f64>) -> Result<()> {
     let s = mc::summarize(&r.draws);
     let worst = mc::worst(&r.draws, 10);
     if let Some(path) = &o.out {
-        std::fs::write(path, serde_json::to_string(r)?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        crate::output::write_atomic(path, serde_json::to_string(r)?.as_bytes())?;
     }
     if let Some(dir) = &o.report {
         write_report(dir, r, &s, &worst)?;
     }
     if o.json {
-        let v = serde_json::json!({
-            "schema_version": r.schema_version,
-            "eodtune_version": r.eodtune_version,
-            "seed": r.seed,
+        let v = r.provenance.stamp(serde_json::json!({
             "n": r.n,
             "draws": r.draws.len(),
             "rule": r.rule,
@@ -78,7 +87,7 @@ fn emit(r: &Results, o: &MontecarloOutput, wall_s: Option<f64>) -> Result<()> {
             "worst": worst.iter().map(|(i, a, why, _)| serde_json::json!({
                 "index": i, "axis": a, "why": why})).collect::<Vec<_>>(),
             "wall_time_s": wall_s,
-        });
+        }));
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         print!("{}", summary_text(r, &s, &worst, wall_s));
@@ -98,7 +107,7 @@ fn summary_text(
         "montecarlo: {} directors ({} loops), seed {}, rule {}{}",
         r.draws.len(),
         s.loops,
-        r.seed,
+        r.seed(),
         r.rule,
         wall_s.map_or(String::new(), |w| format!(", {w:.1} s"))
     );
@@ -147,13 +156,15 @@ fn write_report(
     worst: &[(u64, String, String, f64)],
 ) -> Result<()> {
     let mut md = String::new();
-    let _ = writeln!(md, "# eodtune montecarlo\n\n```text");
+    let _ = writeln!(md, "# eodtune montecarlo\n");
+    md.push_str(&crate::report::provenance_block(&r.provenance));
+    let _ = writeln!(md, "```text");
     md.push_str(&summary_text(r, s, worst, None));
     let _ = writeln!(md, "```\n\n## Worst cases\n");
     let _ = writeln!(md, "| draw | axis | why | reproduce |\n|---|---|---|---|");
     let dist = r.distribution;
     for (i, a, why, _) in worst {
-        let d = mc::draw(&dist, r.seed, *i);
+        let d = mc::draw(&dist, r.seed(), *i);
         let file = format!("draw-{i}.toml");
         let toml = toml::to_string(&d.config).context("serialising a plant file")?;
         std::fs::write(dir.join(&file), toml)
@@ -172,7 +183,7 @@ fn write_report(
             .any(|l| !l.saved || l.true_stable != Some(true));
         let file = dir.join(format!("draw-{}.toml", d.index));
         if bad && !file.exists() {
-            let dr = mc::draw(&dist, r.seed, d.index);
+            let dr = mc::draw(&dist, r.seed(), d.index);
             let toml = toml::to_string(&dr.config).context("serialising a plant file")?;
             std::fs::write(&file, toml).with_context(|| format!("writing {}", file.display()))?;
         }

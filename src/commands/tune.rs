@@ -536,7 +536,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         }
     }
     if let Some(dir) = &args.report {
-        match write_full_report(dir, &iface_name, &results, &axes) {
+        match write_full_report(dir, &iface_name, &results, &axes, &prov) {
             Ok(path) if !quiet => eprintln!("report: {}", path.display()),
             Ok(_) => {}
             Err(e) => write_errors.push(format!("report: {}", crate::chain_text(&e))),
@@ -615,8 +615,9 @@ fn write_full_report(
     iface: &str,
     results: &[(Axis, AxisOutcome)],
     axes: &[AxisResult],
+    prov: &crate::provenance::Provenance,
 ) -> Result<std::path::PathBuf> {
-    let path = report::write_report(dir, "eodtune tune report", iface, results)?;
+    let path = report::write_stamped_report(dir, "eodtune tune report", iface, results, prov)?;
     let failed: Vec<&AxisResult> = axes.iter().filter(|a| a.error.is_some()).collect();
     if failed.is_empty() {
         return Ok(path);
