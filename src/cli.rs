@@ -142,6 +142,8 @@ pub enum Command {
     Monitor(MonitorArgs),
     /// Tune a population of emulated directors and judge each controller on its true plant.
     Montecarlo(MontecarloArgs),
+    /// Controller files: compare two side by side with their margins, or show one.
+    Gains(crate::commands::gains::GainsArgs),
     #[command(flatten)]
     Meta(crate::commands::meta::MetaCommand),
 }

@@ -1,4 +1,14 @@
 //! The controller file `tune --gains-out` writes and `run`/`fra` load (TOML).
+//!
+//! Besides `[az]` and `[el]`, files written since the provenance header carry a
+//! `[provenance]` table: which command and build made them, when, on which interface (and
+//! seed), and per axis the identified model the gains were designed on and the design's
+//! margins on it. The loader accepts files without it, and never refuses a file because of
+//! it: an unreadable `[provenance]` is ignored (it changes nothing `run` does).
+//!
+//! This module depends on nothing in the binary but `crate::BadInput` and
+//! `crate::output::write_atomic` (the fuzz target `tuner_config` compiles it with shims for
+//! those two): the provenance is passed in as plain data.
 
 use std::path::Path;
 
@@ -39,6 +49,17 @@ fn nominal_alpha(axis: hal::Axis) -> f64 {
     match axis {
         hal::Axis::Az => 1.36,
         hal::Axis::El => 3.75,
+    }
+}
+
+/// The nominal model of an axis, α/s·e^(−sL) with the nominal α and delay (β = 0, the
+/// integrator limit): what `gains compare` judges controllers on when no identified model is
+/// at hand.
+pub fn nominal_model(axis: hal::Axis) -> tuner::model::FirstOrderDelay {
+    tuner::model::FirstOrderDelay {
+        alpha: nominal_alpha(axis),
+        beta: 0.0,
+        delay_s: NOMINAL_DELAY_S,
     }
 }
 
@@ -107,7 +128,72 @@ impl AxisGains {
     }
 }
 
-/// The whole file: `[az]` and/or `[el]`.
+/// The model one axis' gains were designed on and the design's loop properties on it
+/// (`[provenance.az]`, `[provenance.el]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DesignRecord {
+    /// The design rule (`margin_pi`, `amigo_pi`, `zn_pi`, ...).
+    pub design: String,
+    /// The identified model α/(s+β)·e^(−sL): α (rad/s² per V), β (1/s), L (s).
+    pub alpha: f64,
+    pub beta: f64,
+    pub delay_s: f64,
+    /// The relay's K180 (rad/s per V) and f180 (Hz).
+    pub k180: f64,
+    pub f180_hz: f64,
+    /// Gain margin on the model, dB (absent: infinite).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gm_db: Option<f64>,
+    /// Phase margin, degrees; gain crossover, Hz; peak sensitivity.
+    pub pm_deg: f64,
+    pub fc_hz: f64,
+    pub ms: f64,
+}
+
+/// `[provenance]`: where the file came from. Every field is optional so that files of other
+/// builds still read; unknown keys are allowed for the same reason.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct GainsProvenance {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub schema_version: Option<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eodtune_version: Option<String>,
+    /// The command that wrote the file (`tune`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<String>,
+    /// UTC, RFC 3339 (`2026-12-17T10:04:05Z`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub created_utc: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub iface: Option<String>,
+    /// The emulator's seed (only with `--iface sim`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub az: Option<DesignRecord>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub el: Option<DesignRecord>,
+}
+
+impl GainsProvenance {
+    pub fn axis(&self, axis: hal::Axis) -> Option<&DesignRecord> {
+        match axis {
+            hal::Axis::Az => self.az.as_ref(),
+            hal::Axis::El => self.el.as_ref(),
+        }
+    }
+}
+
+/// `[provenance]` as far as it can be read: a table of another shape is ignored, never an
+/// error (it does not change the controller).
+fn lenient_provenance<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<Option<GainsProvenance>, D::Error> {
+    let v = toml::Value::deserialize(d)?;
+    Ok(v.try_into().ok())
+}
+
+/// The whole file: `[az]` and/or `[el]`, and `[provenance]` in files from this build on.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GainsFile {
@@ -115,6 +201,12 @@ pub struct GainsFile {
     pub az: Option<AxisGains>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub el: Option<AxisGains>,
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "lenient_provenance"
+    )]
+    pub provenance: Option<GainsProvenance>,
 }
 
 impl GainsFile {
@@ -146,12 +238,98 @@ impl GainsFile {
         Ok(g)
     }
 
-    pub fn save(&self, path: &Path) -> Result<()> {
+    /// The file's text: a comment header, `[az]`, `[el]`, then `[provenance]`.
+    pub fn to_toml(&self) -> Result<String> {
         let body = toml::to_string_pretty(self)?;
-        let text = format!(
+        Ok(format!(
             "# eodtune controller file (written by `eodtune tune --gains-out`)\n\
-             # K in V per rad/s, Ti and Td in s, us_volts = PWM saturation level for anti-windup\n{body}"
+             # K in V per rad/s, Ti and Td in s, us_volts = PWM saturation level for anti-windup\n\
+             # [provenance]: the build, time and interface that made it, and per axis the model\n\
+             # the gains were designed on (alpha, beta, delay_s, k180, f180_hz) and their margins\n{body}"
+        ))
+    }
+
+    pub fn save(&self, path: &Path) -> Result<()> {
+        crate::output::write_atomic(path, self.to_toml()?.as_bytes())
+    }
+
+    /// When the controller file at `path` was made, as its `[provenance]` says (None: no
+    /// such file, not TOML, or no provenance). Reads without validating the gains.
+    pub fn created_utc_of(path: &Path) -> Option<String> {
+        #[derive(Deserialize)]
+        struct Only {
+            #[serde(default, deserialize_with = "lenient_provenance")]
+            provenance: Option<GainsProvenance>,
+        }
+        let text = std::fs::read_to_string(path).ok()?;
+        let only: Only = toml::from_str(&text).ok()?;
+        only.provenance?.created_utc
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const OLD: &str = "[az]\nk = 60.0\nti_s = 0.04\n";
+
+    fn load_text(text: &str) -> Result<GainsFile> {
+        let dir = tempfile::tempdir()?;
+        let p = dir.path().join("g.toml");
+        std::fs::write(&p, text)?;
+        GainsFile::load(&p)
+    }
+
+    #[test]
+    fn files_without_provenance_still_load() {
+        let g = load_text(OLD).expect("an old file loads");
+        assert_eq!(g.provenance, None);
+        assert_eq!(g.az.map(|a| a.k), Some(60.0));
+    }
+
+    #[test]
+    fn the_provenance_round_trips_and_never_blocks_a_load() {
+        let record = DesignRecord {
+            design: "margin_pi".into(),
+            alpha: 1.36,
+            beta: 0.0,
+            delay_s: 0.0059,
+            k180: 5.1e-3,
+            f180_hz: 42.2,
+            gm_db: None,
+            pm_deg: 45.0,
+            fc_hz: 14.5,
+            ms: 1.76,
+        };
+        let g = GainsFile {
+            az: load_text(OLD).expect("load").az,
+            el: None,
+            provenance: Some(GainsProvenance {
+                schema_version: Some(2),
+                eodtune_version: Some("0.1.0 (git 1234567)".into()),
+                command: Some("tune".into()),
+                created_utc: Some("2026-12-17T10:04:05Z".into()),
+                iface: Some("can:can0".into()),
+                seed: None,
+                az: Some(record),
+                el: None,
+            }),
+        };
+        let text = g.to_toml().expect("toml");
+        assert!(text.contains("[provenance.az]"), "{text}");
+        assert!(!text.contains("seed"), "no seed off the emulator: {text}");
+        assert_eq!(load_text(&text).expect("loads back"), g);
+        // A provenance of another shape (a future build's keys, a hand edit) is ignored.
+        let odd = format!("{OLD}[provenance]\nseed = \"x\"\nfuture_key = 1\n");
+        let loaded = load_text(&odd).expect("still loads");
+        assert_eq!(loaded.provenance, None);
+        let newer = format!("{OLD}[provenance]\ncommand = \"tune\"\nfuture_key = 1\n");
+        let loaded = load_text(&newer).expect("loads");
+        assert_eq!(
+            loaded.provenance.and_then(|p| p.command).as_deref(),
+            Some("tune")
         );
-        crate::output::write_atomic(path, text.as_bytes())
+        // Unknown top-level tables are still refused (a typo in [az] must not pass).
+        assert!(load_text(&format!("{OLD}[azz]\nk = 1.0\n")).is_err());
     }
 }

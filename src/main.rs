@@ -115,6 +115,7 @@ fn main() -> ExitCode {
         Command::Record(a) => commands::frames::record(a),
         Command::Monitor(a) => commands::frames::monitor(a),
         Command::Montecarlo(a) => commands::montecarlo::run(a),
+        Command::Gains(a) => commands::gains::run(a),
         Command::Meta(a) => commands::meta::run(a),
     };
     match result {

@@ -112,6 +112,64 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     result.with_context(|| format!("writing {}", path.display()))
 }
 
+/// Keep the file at `path`, if there is one, as a backup next to it before it is replaced:
+/// `gains.toml` → `gains.<stamp>.toml` (`stamp` e.g. `2026-12-17T10-04-05Z`), and
+/// `gains.<stamp>-2.toml`, `-3`, … when that name is taken. An existing file is never
+/// replaced (the copy is created with `create_new`). Returns the backup's path, or None when
+/// there was nothing to keep.
+pub fn keep_backup(path: &Path, stamp: &str) -> Result<Option<PathBuf>> {
+    let bytes = match fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => {
+            return Err(e).with_context(|| format!("reading {} to keep a backup", path.display()));
+        }
+    };
+    let dir = parent_of(path);
+    let stem = path
+        .file_stem()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    for n in 1..10_000u32 {
+        let suffix = if n == 1 { String::new() } else { format!("-{n}") };
+        let backup = path.with_file_name(format!("{stem}.{stamp}{suffix}{ext}"));
+        let made = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&backup);
+        let mut f = match made {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => {
+                return Err(e).with_context(|| format!("creating the backup {}", backup.display()));
+            }
+        };
+        let written = f.write_all(&bytes).and_then(|()| f.sync_all());
+        if let Err(e) = written {
+            let _ = fs::remove_file(&backup);
+            return Err(e).with_context(|| format!("writing the backup {}", backup.display()));
+        }
+        return Ok(Some(backup));
+    }
+    anyhow::bail!(
+        "{}: no free backup name for stamp {stamp} in {}",
+        path.display(),
+        dir.display()
+    )
+}
+
+/// A UTC RFC 3339 time as a file-name stamp: `2026-12-17T10:04:05Z` → `2026-12-17T10-04-05Z`
+/// (no colons, which some file systems and tools refuse).
+pub fn file_stamp(utc: &str) -> String {
+    utc.chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '-' })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -137,6 +195,35 @@ mod tests {
         assert!(check_dir(&sub, "--report").is_ok() && sub.is_dir());
         assert!(check_dir(&dir.path().join("a/b"), "--report").is_ok());
         assert!(check_dir(Path::new("/proc/eodtune-report"), "--report").is_err());
+    }
+
+    #[test]
+    fn backups_never_replace_a_file() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let p = dir.path().join("gains.toml");
+        assert_eq!(keep_backup(&p, "x").expect("nothing to keep"), None);
+        let stamp = file_stamp("2026-12-17T10:04:05Z");
+        assert_eq!(stamp, "2026-12-17T10-04-05Z");
+        let mut kept = Vec::new();
+        for text in ["one", "two", "three"] {
+            fs::write(&p, text).expect("write");
+            kept.push(keep_backup(&p, &stamp).expect("backup").expect("kept"));
+        }
+        let names: Vec<String> = kept
+            .iter()
+            .map(|b| b.file_name().expect("name").to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "gains.2026-12-17T10-04-05Z.toml",
+                "gains.2026-12-17T10-04-05Z-2.toml",
+                "gains.2026-12-17T10-04-05Z-3.toml"
+            ]
+        );
+        for (b, text) in kept.iter().zip(["one", "two", "three"]) {
+            assert_eq!(fs::read_to_string(b).expect("read"), text);
+        }
     }
 
     #[test]

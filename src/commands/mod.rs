@@ -2,6 +2,7 @@
 
 pub mod experiments;
 pub mod frames;
+pub mod gains;
 pub mod meta;
 pub mod montecarlo;
 pub mod sim;

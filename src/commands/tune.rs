@@ -17,7 +17,7 @@ use tuner::validate::{Bound::Closed, Bound::Open, RangeError, check_range};
 use crate::BadInput;
 use crate::cli::{AxesArg, RuleArg, TuneArgs};
 use crate::connect;
-use crate::gains::{AxisGains, GainsFile};
+use crate::gains::{AxisGains, DesignRecord, GainsFile, GainsProvenance};
 use crate::output;
 use crate::report;
 use crate::signals::stop_flag;
@@ -543,7 +543,10 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         }
     }
     if let Some(path) = &args.gains_out {
-        let mut g = GainsFile::default();
+        let mut g = GainsFile {
+            provenance: Some(gains_provenance(&prov)),
+            ..GainsFile::default()
+        };
         for (axis, o) in &results {
             if !o.verification.passed || errors.contains_key(axis.name()) {
                 continue; // never save gains that failed verification
@@ -555,15 +558,28 @@ pub fn run(args: &TuneArgs) -> Result<()> {
                 n: o.gains.n,
                 us_volts: o.gains.us_volts,
             };
+            let record = design_record(o, &a);
+            let p = g.provenance.get_or_insert_with(Default::default);
             match axis {
-                Axis::Az => g.az = Some(a),
-                Axis::El => g.el = Some(a),
+                Axis::Az => (g.az, p.az) = (Some(a), record),
+                Axis::El => (g.el, p.el) = (Some(a), record),
             }
         }
         if g.az.is_some() || g.el.is_some() {
-            match g.save(path) {
-                Ok(()) if !quiet => eprintln!("gains: {}", path.display()),
-                Ok(()) => {}
+            match save_with_backup(&g, path) {
+                Ok(backup) => {
+                    // Said even with --json (stderr): a file was moved aside.
+                    if let Some(b) = backup {
+                        eprintln!(
+                            "gains: {} existed: the previous file is kept as {}",
+                            path.display(),
+                            b.display()
+                        );
+                    }
+                    if !quiet {
+                        eprintln!("gains: {}", path.display());
+                    }
+                }
                 Err(e) => write_errors.push(format!("gains: {}", crate::chain_text(&e))),
             }
         }
@@ -606,6 +622,62 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         bail!("tune finished, but {zero_note}");
     }
     Ok(())
+}
+
+/// `[provenance]` of a gains file made now by the command `prov` describes.
+pub fn gains_provenance(prov: &crate::provenance::Provenance) -> GainsProvenance {
+    GainsProvenance {
+        schema_version: Some(prov.schema_version),
+        eodtune_version: Some(prov.eodtune_version.clone()),
+        command: Some(prov.command.clone()),
+        created_utc: Some(prov.created_utc.clone()),
+        iface: prov.iface.clone(),
+        seed: prov.seed,
+        az: None,
+        el: None,
+    }
+}
+
+/// The identified model an axis' gains were designed on, and the saved gains' margins on it
+/// (the procedure's own analysis: equal to the chosen design's row unless the pre-flight
+/// check detuned it). None if the model is not a valid one.
+fn design_record(o: &AxisOutcome, g: &AxisGains) -> Option<DesignRecord> {
+    let id = &o.identified;
+    let model = tuner::model::FirstOrderDelay::new(id.alpha, id.beta, id.delay_s).ok()?;
+    let props = tuner::design::margins_on_model(&model, &g.pid()).ok()?;
+    Some(DesignRecord {
+        design: o.chosen.clone(),
+        alpha: id.alpha,
+        beta: id.beta,
+        delay_s: id.delay_s,
+        k180: id.k180,
+        f180_hz: id.f180_hz,
+        gm_db: props.gm_db.is_finite().then_some(props.gm_db),
+        pm_deg: props.pm_deg,
+        fc_hz: props.fc_hz,
+        ms: props.ms,
+    })
+}
+
+/// Write `g` to `path`; a file already there is first kept as a dated backup next to it
+/// (named by the time its own provenance records, else by its modification time). Returns
+/// the backup's path. Nothing is replaced if the backup cannot be made.
+pub fn save_with_backup(g: &GainsFile, path: &Path) -> Result<Option<std::path::PathBuf>> {
+    let backup = if path.exists() {
+        let utc = GainsFile::created_utc_of(path).unwrap_or_else(|| {
+            let secs = std::fs::metadata(path)
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                .map_or(0, |d| d.as_secs() as i64);
+            crate::provenance::rfc3339_utc(secs)
+        });
+        output::keep_backup(path, &output::file_stamp(&utc))?
+    } else {
+        None
+    };
+    g.save(path)?;
+    Ok(backup)
 }
 
 /// The Markdown report for the axes that have an outcome, plus a section naming every axis

@@ -87,6 +87,22 @@ impl Identified {
     }
 }
 
+/// Loop properties (gain and phase margins, crossovers, Ms) of `gains` on the identified
+/// `model`, exactly as the procedure reports them for every design: the controller in its
+/// discrete form at the 512 Hz sample time, on the default analysis grid. Use it to judge any
+/// saved controller on a model (`eodtune gains compare`).
+pub fn margins_on_model(
+    model: &FirstOrderDelay,
+    gains: &PidGains,
+) -> Result<LoopProps, AnalysisError> {
+    crate::analysis::loop_props_with(
+        model,
+        gains,
+        crate::analysis::ControllerForm::Discrete { ts_s: hal::TS_S },
+        &crate::analysis::AnalysisGrid::default(),
+    )
+}
+
 /// Options of the margin-targeted PI.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MarginOptions {

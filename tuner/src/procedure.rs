@@ -880,7 +880,7 @@ impl AxisTuning {
                     continue;
                 }
             };
-            let props = analysis::loop_props_with(&model, &gains, form, &Default::default())
+            let props = design::margins_on_model(&model, &gains)
                 .map_err(|e| TuneError::Design(format!("{} loop analysis: {e}", rule.name())))?;
             self.designs
                 .insert(rule.name().to_string(), design_outcome(&gains, &props));
