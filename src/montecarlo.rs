@@ -825,7 +825,12 @@ fn json_diff(a: &serde_json::Value, b: &serde_json::Value, at: &str, out: &mut V
                 } else {
                     format!("{at}.{k}")
                 };
-                json_diff(ma.get(k).unwrap_or(&Null), mb.get(k).unwrap_or(&Null), &path, out);
+                json_diff(
+                    ma.get(k).unwrap_or(&Null),
+                    mb.get(k).unwrap_or(&Null),
+                    &path,
+                    out,
+                );
             }
         }
         _ if a != b => out.push(format!("{at}: {b} vs {a}")),

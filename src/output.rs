@@ -135,7 +135,11 @@ pub fn keep_backup(path: &Path, stamp: &str) -> Result<Option<PathBuf>> {
         .map(|e| format!(".{}", e.to_string_lossy()))
         .unwrap_or_default();
     for n in 1..10_000u32 {
-        let suffix = if n == 1 { String::new() } else { format!("-{n}") };
+        let suffix = if n == 1 {
+            String::new()
+        } else {
+            format!("-{n}")
+        };
         let backup = path.with_file_name(format!("{stem}.{stamp}{suffix}{ext}"));
         let made = OpenOptions::new()
             .write(true)
@@ -166,7 +170,13 @@ pub fn keep_backup(path: &Path, stamp: &str) -> Result<Option<PathBuf>> {
 /// (no colons, which some file systems and tools refuse).
 pub fn file_stamp(utc: &str) -> String {
     utc.chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '-' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '-'
+            }
+        })
         .collect()
 }
 

@@ -117,7 +117,11 @@ pub fn provenance_block(p: &Provenance) -> String {
         let _ = writeln!(md, "| {k} | {v} |");
     }
     for (name, what, value) in [
-        ("tuner_config", "effective tuner configuration", &p.tuner_config),
+        (
+            "tuner_config",
+            "effective tuner configuration",
+            &p.tuner_config,
+        ),
         ("plant", "effective plant file of the emulator", &p.plant),
     ] {
         let Some(v) = value else {
@@ -1508,13 +1512,16 @@ mod tests {
             .with_iface("sim", 7)
             .with_tuner_config(&serde_json::json!({"relay": {"d_factor": 2.0}}));
         p.created_utc = "2026-12-17T10:04:05Z".into();
-        let path = write_stamped_report(dir.path(), "t", "sim", &[(Axis::Az, outcome(true))], &p)
-            .unwrap();
+        let path =
+            write_stamped_report(dir.path(), "t", "sim", &[(Axis::Az, outcome(true))], &p).unwrap();
         let md = std::fs::read_to_string(path).unwrap();
         assert!(md.starts_with("# t\n\n| Provenance | |\n"), "{md}");
         for needle in [
             "| command | `eodtune tune` |",
-            &format!("| eodtune_version | `{}` |", crate::provenance::EODTUNE_VERSION),
+            &format!(
+                "| eodtune_version | `{}` |",
+                crate::provenance::EODTUNE_VERSION
+            ),
             "| created_utc | `2026-12-17T10:04:05Z` |",
             "| iface | `sim` |",
             "| seed | `7` |",

@@ -90,7 +90,8 @@ impl Loaded {
     /// `tune, 0.1.0 (git …), 2026-12-17T10:04:05Z, sim seed 1` or `no provenance`.
     fn origin(&self) -> String {
         let Some(p) = &self.file.provenance else {
-            return "no readable [provenance]: written before eodtune recorded it, or edited".into();
+            return "no readable [provenance]: written before eodtune recorded it, or edited"
+                .into();
         };
         let mut parts = Vec::new();
         if let Some(c) = &p.command {
@@ -121,9 +122,8 @@ struct ModelFile {
 impl ModelFile {
     fn read(path: Option<&Path>) -> Result<Option<Self>> {
         let Some(path) = path else { return Ok(None) };
-        let text = std::fs::read_to_string(path).map_err(|e| {
-            BadInput::msg(format!("reading --model {}: {e}", path.display()))
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| BadInput::msg(format!("reading --model {}: {e}", path.display())))?;
         let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
             BadInput::msg(format!(
                 "--model {}: not a JSON result of `tune --json` or `identify --json`: {e}",
@@ -153,24 +153,26 @@ impl ModelFile {
 
     /// The model of `axis`, if the file has one; an error if it is there but not a model.
     fn axis(&self, axis: Axis) -> Option<Result<FirstOrderDelay>> {
-        let id = self.value.get("axes")?.get(axis.name())?.get("identified")?;
+        let id = self
+            .value
+            .get("axes")?
+            .get(axis.name())?
+            .get("identified")?;
         let num = |k: &str| id.get(k).and_then(serde_json::Value::as_f64);
-        Some(
-            match (num("alpha"), num("beta"), num("delay_s")) {
-                (Some(a), Some(b), Some(l)) => FirstOrderDelay::new(a, b, l).map_err(|e| {
-                    BadInput::msg(format!(
-                        "--model {}: axes.{}.identified: {e}",
-                        self.path.display(),
-                        axis.name()
-                    ))
-                }),
-                _ => Err(BadInput::msg(format!(
-                    "--model {}: axes.{}.identified lacks alpha, beta or delay_s",
+        Some(match (num("alpha"), num("beta"), num("delay_s")) {
+            (Some(a), Some(b), Some(l)) => FirstOrderDelay::new(a, b, l).map_err(|e| {
+                BadInput::msg(format!(
+                    "--model {}: axes.{}.identified: {e}",
                     self.path.display(),
                     axis.name()
-                ))),
-            },
-        )
+                ))
+            }),
+            _ => Err(BadInput::msg(format!(
+                "--model {}: axes.{}.identified lacks alpha, beta or delay_s",
+                self.path.display(),
+                axis.name()
+            ))),
+        })
     }
 }
 
@@ -324,9 +326,8 @@ fn emit(what: &str, files: &[Loaded], models: Option<&ModelFile>, json: bool) ->
                 })
             })
             .collect();
-        let v = crate::provenance::Provenance::new(&format!("gains {what}")).stamp(
-            serde_json::json!({ "files": files_json, "axes": axes }),
-        );
+        let v = crate::provenance::Provenance::new(&format!("gains {what}"))
+            .stamp(serde_json::json!({ "files": files_json, "axes": axes }));
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         print!("{text}");
@@ -370,9 +371,7 @@ fn table(t: &mut String, axis: Axis, labels: &[&str], m: &ModelUsed, cols: &[Opt
         }),
         ("Ms", |c| format!("{:.2}", c.ms)),
         ("designed as", |c| {
-            c.recorded
-                .as_ref()
-                .map_or("—".into(), |r| r.design.clone())
+            c.recorded.as_ref().map_or("—".into(), |r| r.design.clone())
         }),
     ];
     for (name, f) in rows {

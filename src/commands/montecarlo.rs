@@ -9,8 +9,8 @@ use anyhow::{Context, Result};
 
 use crate::cli::{MontecarloArgs, MontecarloCommand, MontecarloOutput};
 use crate::commands::tune::{TunerFile, rule_of};
-use crate::provenance::Provenance;
 use crate::montecarlo::{self as mc, Distribution, Results, Summary};
+use crate::provenance::Provenance;
 
 pub fn run(args: &MontecarloArgs) -> Result<()> {
     if let Some(MontecarloCommand::Merge { files, output }) = &args.command {
