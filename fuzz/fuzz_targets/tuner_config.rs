@@ -6,7 +6,7 @@
 //!   `tuner::procedure::VerifyCriteria`; `[relay]`, `[excitation]`, `[pid]`, `[pid_config]`
 //!   feed the constructors `RelayExperiment::new`, `Excitation::new`, `Pid::new` and
 //!   `AxisTuning::new`);
-//! * odd: a controller file through the binary's own loader `GainsFile::load`
+//! * odd: a controller file (with or without its `[provenance]` table) through the binary's own loader `GainsFile::load`
 //!   (`src/gains.rs`, compiled into this target unchanged).
 //!
 //! Invariants:
