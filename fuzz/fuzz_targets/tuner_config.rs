@@ -6,8 +6,8 @@
 //!   `tuner::procedure::VerifyCriteria`; `[relay]`, `[excitation]`, `[pid]`, `[pid_config]`
 //!   feed the constructors `RelayExperiment::new`, `Excitation::new`, `Pid::new` and
 //!   `AxisTuning::new`);
-//! * odd: a controller file (with or without its `[provenance]` table) through the binary's own loader `GainsFile::load`
-//!   (`src/gains.rs`, compiled into this target unchanged).
+//! * odd: a controller file (with or without its `[provenance]` table) through the binary's
+//!   own loader `GainsFile::load` (`src/gains.rs`, compiled into this target unchanged).
 //!
 //! Invariants:
 //! * never panics;
