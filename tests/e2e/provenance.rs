@@ -263,7 +263,8 @@ fn tune_identify_and_montecarlo_json_carry_the_provenance() {
     assert_provenance(&v, "montecarlo", "sim", Some(5));
 }
 
-/// Off the emulator there is no seed and no plant file.
+/// Off the emulator there is no seed (the default `--seed 1` is not recorded) and no plant
+/// file.
 #[test]
 fn no_seed_and_no_plant_on_hardware() {
     let dir = util::tempdir();
@@ -278,8 +279,6 @@ fn no_seed_and_no_plant_on_hardware() {
         "--axis",
         "az",
         "--json",
-        "--seed",
-        "9",
         "--config",
         cfg.to_str().expect("utf-8"),
     ]);
