@@ -142,6 +142,8 @@ pub enum Command {
     Monitor(MonitorArgs),
     /// Tune a population of emulated directors and judge each controller on its true plant.
     Montecarlo(MontecarloArgs),
+    /// Controller files: compare two side by side with their margins, or show one.
+    Gains(crate::commands::gains::GainsArgs),
     #[command(flatten)]
     Meta(crate::commands::meta::MetaCommand),
 }
@@ -169,6 +171,10 @@ pub struct TuneArgs {
     /// Tuner configuration file (TOML): soft limits, experiment levels, ...
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Print the effective tuner configuration (defaults, or --config merged with them) as
+    /// TOML and exit; nothing is opened.
+    #[arg(long)]
+    pub print_config: bool,
 }
 
 #[derive(Debug, Args)]
@@ -265,6 +271,12 @@ pub struct IdentifyArgs {
     pub axis: AxesArg,
     #[arg(long)]
     pub json: bool,
+    /// Tuner configuration file (TOML), as for `tune --config`.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Print the effective tuner configuration as TOML and exit; nothing is opened.
+    #[arg(long)]
+    pub print_config: bool,
 }
 
 #[derive(Debug, Args)]

@@ -17,25 +17,44 @@ use tuner::validate::{Bound::Closed, Bound::Open, RangeError, check_range};
 use crate::BadInput;
 use crate::cli::{AxesArg, RuleArg, TuneArgs};
 use crate::connect;
-use crate::gains::{AxisGains, GainsFile};
+use crate::gains::{AxisGains, DesignRecord, GainsFile, GainsProvenance};
 use crate::output;
 use crate::report;
 use crate::signals::stop_flag;
 
-/// Optional tuner configuration file (`--config`).
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+/// Optional tuner configuration file (`--config`). `tune --print-config` prints the
+/// effective one (this struct with the defaults filled in) as TOML; that text loads back
+/// through `--config` unchanged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TunerFile {
+    /// Sensor-loss bound on hardware interfaces, ms (10 ms by default, docs/ARCHITECTURE.md
+    /// T4; the in-process emulator runs in virtual time and does not use it).
+    pub sensor_timeout_ms: f64,
     pub soft_limits: SoftLimits,
-    pub verify: VerifyCriteria,
     pub relay: RelayFile,
     pub excitation: ExcitationFile,
     pub commutation: CommutationFile,
-    /// Sensor-loss bound on hardware interfaces, ms (10 ms by default, docs/ARCHITECTURE.md T4).
-    pub sensor_timeout_ms: Option<f64>,
+    pub verify: VerifyCriteria,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+/// The hardware sensor-loss bound when the configuration names none, ms.
+pub const DEFAULT_SENSOR_TIMEOUT_MS: f64 = 10.0;
+
+impl Default for TunerFile {
+    fn default() -> Self {
+        TunerFile {
+            sensor_timeout_ms: DEFAULT_SENSOR_TIMEOUT_MS,
+            soft_limits: SoftLimits::default(),
+            relay: RelayFile::default(),
+            excitation: ExcitationFile::default(),
+            commutation: CommutationFile::default(),
+            verify: VerifyCriteria::default(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RelayFile {
     pub d_start_volts: f64,
@@ -54,7 +73,7 @@ impl Default for RelayFile {
     }
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ExcitationFile {
     /// RMS of the band-pass reference during RLS, rad/s.
@@ -72,7 +91,7 @@ impl Default for ExcitationFile {
     }
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CommutationFile {
     pub pole_pairs: u32,
@@ -151,18 +170,60 @@ impl TunerFile {
             (tau, Closed),
             "rad",
         )?;
-        if let Some(ms) = self.sensor_timeout_ms {
-            // Below one tick (1.95 ms) every read would time out.
-            check_range(
-                "sensor_timeout_ms",
-                ms,
-                (2.0, Closed),
-                (MAX_SENSOR_TIMEOUT_MS, Closed),
-                "ms",
-            )?;
-        }
+        // Below one tick (1.95 ms) every read would time out.
+        check_range(
+            "sensor_timeout_ms",
+            self.sensor_timeout_ms,
+            (2.0, Closed),
+            (MAX_SENSOR_TIMEOUT_MS, Closed),
+            "ms",
+        )?;
         Ok(())
     }
+
+    /// The configuration as the TOML file `--config` reads (every key, defaults filled in).
+    pub fn to_toml(&self) -> Result<String> {
+        let body = toml::to_string_pretty(self).context("serialising the tuner configuration")?;
+        Ok(format!(
+            "# eodtune tuner configuration (`eodtune tune --print-config`): every key with its \
+             effective value.\n# Keep only what you change; pass the file with --config FILE \
+             (docs/GUIDE.md §9).\n{body}"
+        ))
+    }
+}
+
+/// `--print-config`: the effective configuration (the `--config` file merged with the
+/// defaults) on stdout. Nothing is opened.
+pub fn print_config(file: &TunerFile) -> Result<()> {
+    print!("{}", file.to_toml()?);
+    Ok(())
+}
+
+/// Copy the file's experiment levels into the procedure's configuration.
+pub fn apply_file(t: &mut TuneConfig, file: &TunerFile) {
+    t.verify = file.verify;
+    t.relay.d_start_volts = file.relay.d_start_volts;
+    t.relay.d_factor = file.relay.d_factor;
+    t.relay.d_max_volts = file.relay.d_max_volts;
+    t.excitation.rms_rad_s = file.excitation.rms_rad_s;
+    t.excitation.seed = file.excitation.seed;
+}
+
+/// The provenance header of a result made on `iface` with the effective configuration
+/// `file` (and, on the emulator, the effective plant file).
+pub fn provenance_for(
+    command: &str,
+    iface: &crate::cli::IfaceArgs,
+    file: &TunerFile,
+    is_sim: bool,
+) -> Result<crate::provenance::Provenance> {
+    let mut prov = crate::provenance::Provenance::new(command)
+        .with_iface(&iface.iface, iface.seed)
+        .with_tuner_config(file);
+    if is_sim {
+        prov = prov.with_plant(&connect::load_plant(iface.plant.as_deref())?);
+    }
+    Ok(prov)
 }
 
 pub fn rule_of(r: RuleArg) -> Rule {
@@ -199,7 +260,7 @@ pub fn driver_config(is_sim: bool, file: &TunerFile) -> Result<DriverConfig> {
         // dead emulator thread. Tick gaps are still checked in plant time.
         Duration::from_secs(2)
     } else {
-        Duration::from_secs_f64(file.sensor_timeout_ms.unwrap_or(10.0) / 1000.0)
+        Duration::from_secs_f64(file.sensor_timeout_ms / 1000.0)
     };
     Ok(cfg)
 }
@@ -216,12 +277,7 @@ pub fn tune_config(args: &TuneArgs, file: &TunerFile) -> Result<TuneConfig> {
         );
     }
     t.margin.pm_deg = args.pm;
-    t.verify = file.verify;
-    t.relay.d_start_volts = file.relay.d_start_volts;
-    t.relay.d_factor = file.relay.d_factor;
-    t.relay.d_max_volts = file.relay.d_max_volts;
-    t.excitation.rms_rad_s = file.excitation.rms_rad_s;
-    t.excitation.seed = file.excitation.seed;
+    apply_file(&mut t, file);
     Ok(t)
 }
 
@@ -390,12 +446,17 @@ struct AxisResult {
 
 pub fn run(args: &TuneArgs) -> Result<()> {
     let file = TunerFile::load(args.config.as_deref())?;
+    if args.print_config {
+        return print_config(&file);
+    }
     let tune = tune_config(args, &file)?;
     check_outputs(args)?;
     connect::require_arm_for(&args.iface, "tune")?;
     let mut conn = connect::open(&args.iface)?;
     let drv = driver_config(conn.is_sim(), &file)?;
-    let conn_is_sim = conn.is_sim();
+    // Built before anything moves (a plant file that cannot be read again fails here), stamped
+    // again when the results are written.
+    let mut prov = provenance_for("tune", &args.iface, &file, conn.is_sim())?;
     let quiet = args.json;
     if !quiet && conn.is_sim() {
         eprintln!(
@@ -448,6 +509,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     let iface_name = conn.iface.to_string();
     let (stats, zeroed) = { (conn.hal.stats(), conn.hal.zero_sent()) };
     conn.close();
+    prov.created_utc = crate::provenance::utc_now();
 
     // Every output is attempted, whatever happened to the others: a failed report must not
     // lose the gains or the JSON.
@@ -472,14 +534,17 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         }
     }
     if let Some(dir) = &args.report {
-        match write_full_report(dir, &iface_name, &results, &axes) {
+        match write_full_report(dir, &iface_name, &results, &axes, &prov) {
             Ok(path) if !quiet => eprintln!("report: {}", path.display()),
             Ok(_) => {}
             Err(e) => write_errors.push(format!("report: {}", crate::chain_text(&e))),
         }
     }
     if let Some(path) = &args.gains_out {
-        let mut g = GainsFile::default();
+        let mut g = GainsFile {
+            provenance: Some(gains_provenance(&prov)),
+            ..GainsFile::default()
+        };
         for (axis, o) in &results {
             if !o.verification.passed || errors.contains_key(axis.name()) {
                 continue; // never save gains that failed verification
@@ -491,15 +556,28 @@ pub fn run(args: &TuneArgs) -> Result<()> {
                 n: o.gains.n,
                 us_volts: o.gains.us_volts,
             };
+            let record = design_record(o, &a);
+            let p = g.provenance.get_or_insert_with(Default::default);
             match axis {
-                Axis::Az => g.az = Some(a),
-                Axis::El => g.el = Some(a),
+                Axis::Az => (g.az, p.az) = (Some(a), record),
+                Axis::El => (g.el, p.el) = (Some(a), record),
             }
         }
         if g.az.is_some() || g.el.is_some() {
-            match g.save(path) {
-                Ok(()) if !quiet => eprintln!("gains: {}", path.display()),
-                Ok(()) => {}
+            match save_with_backup(&g, path) {
+                Ok(backup) => {
+                    // Said even with --json (stderr): a file was moved aside.
+                    if let Some(b) = backup {
+                        eprintln!(
+                            "gains: {} existed: the previous file is kept as {}",
+                            path.display(),
+                            b.display()
+                        );
+                    }
+                    if !quiet {
+                        eprintln!("gains: {}", path.display());
+                    }
+                }
                 Err(e) => write_errors.push(format!("gains: {}", crate::chain_text(&e))),
             }
         }
@@ -508,12 +586,6 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         let mut out_axes = serde_json::Map::new();
         for (axis, o) in &results {
             out_axes.insert(axis.name().into(), serde_json::to_value(o)?);
-        }
-        let mut prov = crate::provenance::Provenance::new("tune")
-            .with_iface(&args.iface.iface, args.iface.seed)
-            .with_tuner_config(&file);
-        if conn_is_sim {
-            prov = prov.with_plant(&connect::load_plant(args.iface.plant.as_deref())?);
         }
         let v = prov.stamp(serde_json::json!({
             "iface": iface_name,
@@ -550,6 +622,62 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     Ok(())
 }
 
+/// `[provenance]` of a gains file made now by the command `prov` describes.
+pub fn gains_provenance(prov: &crate::provenance::Provenance) -> GainsProvenance {
+    GainsProvenance {
+        schema_version: Some(prov.schema_version),
+        eodtune_version: Some(prov.eodtune_version.clone()),
+        command: Some(prov.command.clone()),
+        created_utc: Some(prov.created_utc.clone()),
+        iface: prov.iface.clone(),
+        seed: prov.seed,
+        az: None,
+        el: None,
+    }
+}
+
+/// The identified model an axis' gains were designed on, and the saved gains' margins on it
+/// (the procedure's own analysis: equal to the chosen design's row unless the pre-flight
+/// check detuned it). None if the model is not a valid one.
+fn design_record(o: &AxisOutcome, g: &AxisGains) -> Option<DesignRecord> {
+    let id = &o.identified;
+    let model = tuner::model::FirstOrderDelay::new(id.alpha, id.beta, id.delay_s).ok()?;
+    let props = tuner::design::margins_on_model(&model, &g.pid()).ok()?;
+    Some(DesignRecord {
+        design: o.chosen.clone(),
+        alpha: id.alpha,
+        beta: id.beta,
+        delay_s: id.delay_s,
+        k180: id.k180,
+        f180_hz: id.f180_hz,
+        gm_db: props.gm_db.is_finite().then_some(props.gm_db),
+        pm_deg: props.pm_deg,
+        fc_hz: props.fc_hz,
+        ms: props.ms,
+    })
+}
+
+/// Write `g` to `path`; a file already there is first kept as a dated backup next to it
+/// (named by the time its own provenance records, else by its modification time). Returns
+/// the backup's path. Nothing is replaced if the backup cannot be made.
+pub fn save_with_backup(g: &GainsFile, path: &Path) -> Result<Option<std::path::PathBuf>> {
+    let backup = if path.exists() {
+        let utc = GainsFile::created_utc_of(path).unwrap_or_else(|| {
+            let secs = std::fs::metadata(path)
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                .map_or(0, |d| d.as_secs() as i64);
+            crate::provenance::rfc3339_utc(secs)
+        });
+        output::keep_backup(path, &output::file_stamp(&utc))?
+    } else {
+        None
+    };
+    g.save(path)?;
+    Ok(backup)
+}
+
 /// The Markdown report for the axes that have an outcome, plus a section naming every axis
 /// that failed, why, and what had been measured by then.
 fn write_full_report(
@@ -557,8 +685,9 @@ fn write_full_report(
     iface: &str,
     results: &[(Axis, AxisOutcome)],
     axes: &[AxisResult],
+    prov: &crate::provenance::Provenance,
 ) -> Result<std::path::PathBuf> {
-    let path = report::write_report(dir, "eodtune tune report", iface, results)?;
+    let path = report::write_stamped_report(dir, "eodtune tune report", iface, results, prov)?;
     let failed: Vec<&AxisResult> = axes.iter().filter(|a| a.error.is_some()).collect();
     if failed.is_empty() {
         return Ok(path);
