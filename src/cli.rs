@@ -142,6 +142,8 @@ pub enum Command {
     Monitor(MonitorArgs),
     /// Tune a population of emulated directors and judge each controller on its true plant.
     Montecarlo(MontecarloArgs),
+    /// Analyse a candump log offline: tick continuity, node status, and re-identification.
+    Analyze(AnalyzeArgs),
     #[command(flatten)]
     Meta(crate::commands::meta::MetaCommand),
 }
@@ -169,6 +171,33 @@ pub struct TuneArgs {
     /// Tuner configuration file (TOML): soft limits, experiment levels, ...
     #[arg(long)]
     pub config: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct AnalyzeArgs {
+    /// The candump log (`eodtune record --out`, `--log-frames`, or can-utils `candump -l`).
+    #[arg(value_name = "LOG")]
+    pub log_file: PathBuf,
+    #[arg(long, value_enum, default_value_t = AxesArg::Both)]
+    pub axis: AxesArg,
+    /// Print one JSON object with the results.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the decoded samples of both axes as CSV to this file.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Write a Markdown report into this directory.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// The tuner configuration file the logged tune ran with (default: none).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The design rule the logged tune ran with (default: margin).
+    #[arg(long, value_enum)]
+    pub rule: Option<RuleArg>,
+    /// The phase margin the logged tune asked for, degrees.
+    #[arg(long, default_value_t = 45.0, value_parser = phase_margin_deg)]
+    pub pm: f64,
 }
 
 #[derive(Debug, Args)]

@@ -5,6 +5,7 @@
 //! string, configuration, plant or controller file refused before anything moved; clap's own
 //! usage errors also exit 2).
 
+mod analyze;
 mod cli;
 mod commands;
 mod connect;
@@ -115,6 +116,7 @@ fn main() -> ExitCode {
         Command::Record(a) => commands::frames::record(a),
         Command::Monitor(a) => commands::frames::monitor(a),
         Command::Montecarlo(a) => commands::montecarlo::run(a),
+        Command::Analyze(a) => commands::analyze::run(a),
         Command::Meta(a) => commands::meta::run(a),
     };
     match result {

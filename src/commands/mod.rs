@@ -1,5 +1,6 @@
 //! One module per subcommand group; each returns `anyhow::Result`.
 
+pub mod analyze;
 pub mod experiments;
 pub mod frames;
 pub mod meta;

@@ -1,0 +1,592 @@
+//! What each axis' data allows to identify, one tick sequence ("run") at a time.
+//!
+//! 1. A log of a live `tune`: the logged frames are replayed into the same `AxisTuning`
+//!    through the same driver ([`super::replay`]); when its commands reproduce the logged ones
+//!    the identified values are the live tune's own.
+//! 2. Otherwise the run is recognised by the commanded u (after the experiments' rest at
+//!    u = 0): a relay (u = ±d), a step (u constant), a triangle (u ramping at a constant rate),
+//!    or anything else (a closed loop with unknown gains). A relay is replayed into the same
+//!    `RelayOnly` experiment `eodtune relay` runs (its `RelayExperiment` estimators);
+//!    steps and triangles are replayed into `OpenLoop` to check the log, and measured:
+//!    the step's slope (docs/MODEL.md §6: `dω/dt = α·(u − u_f)` while sliding), the
+//!    triangle's break-away level (§2.5, thesis §3.1).
+
+use hal::{Axis, TS_S};
+use serde::Serialize;
+use serde_json::{Map, Value, json};
+use tuner::driver::DriverConfig;
+use tuner::experiments::{OpenLoop, RelayOnly, Waveform};
+use tuner::procedure::TuneConfig;
+
+use super::log::Event;
+use super::replay::{self, Comparison};
+use super::series::{self, Row};
+
+/// What could not be identified, and why.
+#[derive(Debug, Clone, Serialize)]
+pub struct Unidentified {
+    pub key: String,
+    pub reason: String,
+}
+
+fn un(key: &str, reason: &str) -> Unidentified {
+    Unidentified {
+        key: key.into(),
+        reason: reason.into(),
+    }
+}
+
+/// One axis in one run.
+#[derive(Debug, Clone, Serialize)]
+pub struct AxisRun {
+    /// Index of the tick sequence in the log (0 unless the node restarted).
+    pub sequence: usize,
+    pub first_line: usize,
+    pub last_line: usize,
+    /// `tune`, `relay`, `step`, `triangle`, `closed_loop`, `none`.
+    pub experiment: String,
+    pub method: String,
+    /// Whether replaying the live code on the logged samples gave the logged commands.
+    pub reproduced: bool,
+    pub comparison: Option<Comparison>,
+    /// Same keys and meaning as `tune --json`'s `identified` (`tuner::outcome::Identified`).
+    pub identified: Map<String, Value>,
+    pub unidentified: Vec<Unidentified>,
+    /// Experiment-specific measurements (relay levels, step slopes, break-aways, designs).
+    pub details: Map<String, Value>,
+    /// The replayed run's own error, if it ended with one (the end of the log is one).
+    pub replay_error: Option<String>,
+}
+
+impl AxisRun {
+    fn new(sequence: usize, rows: &[Row], experiment: &str, method: &str) -> Self {
+        AxisRun {
+            sequence,
+            first_line: rows.first().map_or(0, |r| r.line),
+            last_line: rows.last().map_or(0, |r| r.line),
+            experiment: experiment.into(),
+            method: method.into(),
+            reproduced: false,
+            comparison: None,
+            identified: Map::new(),
+            unidentified: Vec::new(),
+            details: Map::new(),
+            replay_error: None,
+        }
+    }
+}
+
+/// Every key of `tune --json`'s `identified`.
+pub const IDENTIFIED_KEYS: &[&str] = &[
+    "alpha",
+    "beta",
+    "delay_s",
+    "k180",
+    "f180_hz",
+    "alpha_relay",
+    "uf_volts",
+    "us_volts",
+];
+
+/// The configuration the live commands used.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    pub tune: TuneConfig,
+    pub tune_driver: DriverConfig,
+    pub experiment_driver: DriverConfig,
+}
+
+/// The u of the rows after the leading rest (u = 0 or no command), with their rows.
+fn after_rest(rows: &[Row]) -> &[Row] {
+    let start = rows
+        .iter()
+        .position(|r| r.u.is_some_and(|u| u.abs() > 1e-3))
+        .unwrap_or(rows.len());
+    let end = rows
+        .iter()
+        .rposition(|r| r.u.is_some_and(|u| u.abs() > 1e-3))
+        .map_or(start, |i| i + 1);
+    &rows[start..end.max(start)]
+}
+
+fn sign_changes(u: &[f64]) -> usize {
+    u.windows(2).filter(|w| w[0] * w[1] < 0.0).count()
+}
+
+/// Recognise the single experiment from its commanded u.
+fn classify(active: &[Row]) -> &'static str {
+    let u: Vec<f64> = active.iter().filter_map(|r| r.u).collect();
+    if u.len() < 8 {
+        return "closed_loop";
+    }
+    let max = u.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let at_max = u.iter().filter(|x| (x.abs() - max).abs() <= 0.01 * max).count();
+    let changes = sign_changes(&u);
+    if at_max as f64 >= 0.95 * u.len() as f64 && changes >= 4 {
+        return "relay";
+    }
+    if changes == 0 && u.iter().all(|x| (x - u[0]).abs() <= 2e-3 + 1e-3 * max) {
+        return "step";
+    }
+    let du: Vec<f64> = u.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
+    let mut sorted = du.clone();
+    sorted.sort_by(f64::total_cmp);
+    let med = sorted[sorted.len() / 2];
+    let steady = du.iter().filter(|d| (**d - med).abs() <= 2e-3).count();
+    if med > 1e-5 && steady as f64 >= 0.9 * du.len() as f64 {
+        return "triangle";
+    }
+    "closed_loop"
+}
+
+/// Round a volt level recovered from the D/A counts to the millivolt it was typed with.
+fn mv(x: f64) -> f64 {
+    (x * 1000.0).round() / 1000.0
+}
+
+fn num(x: f64) -> Value {
+    if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+/// Analyse one tick sequence: `events` and its rows.
+pub fn analyse_run(
+    sequence: usize,
+    events: &[Event],
+    rows: &[Vec<Row>; 2],
+    setup: &Setup,
+) -> Vec<(Axis, AxisRun)> {
+    let active = series::active_axes(rows);
+    let mut out = Vec::new();
+    for axis in Axis::ALL {
+        if !active.contains(&axis) {
+            let r = &rows[axis.index()];
+            let mut run = AxisRun::new(sequence, r, "none", "no enabled command on this axis");
+            let why = if r.iter().any(|x| x.cmd.is_some()) {
+                "the axis was held at zero (drive disabled) in this run: nothing excited it"
+            } else {
+                "no command frames for this axis in the log (a listen-only capture, or an idle \
+                 axis): nothing excited it"
+            };
+            run.unidentified = IDENTIFIED_KEYS.iter().map(|k| un(k, why)).collect();
+            out.push((axis, run));
+        }
+    }
+    if active.is_empty() {
+        return out;
+    }
+    // 1. A live tune?
+    let (tuned, _) =
+        replay::replay_tune(events, &active, &setup.tune, setup.tune_driver.clone());
+    let mut divergence_note = None;
+    for t in &tuned {
+        let rows_a = &rows[t.axis.index()];
+        let ok = t.cmp.divergence.is_none() && t.cmp.commands_compared > 0;
+        let Some(o) = t.outcome.as_ref().filter(|_| ok) else {
+            if divergence_note.is_none()
+                && let Some(d) = &t.cmp.divergence
+            {
+                divergence_note = Some(format!(
+                    "replaying the live tune (AxisTuning) diverged at line {}: {}",
+                    d.line, d.what
+                ));
+            }
+            continue;
+        };
+        let mut run = AxisRun::new(
+            sequence,
+            rows_a,
+            "tune",
+            "replay: the logged frames through the gateway and the driver into AxisTuning, \
+             the live tune's state machine; its commands reproduce the logged ones",
+        );
+        run.reproduced = true;
+        run.comparison = Some(t.cmp.clone());
+        if let Ok(Value::Object(m)) = serde_json::to_value(o.identified) {
+            run.identified = m;
+        }
+        for k in ["designs", "chosen", "gains", "verification", "warnings"] {
+            if let Ok(Value::Object(full)) = serde_json::to_value(o)
+                && let Some(v) = full.get(k)
+            {
+                run.details.insert(k.into(), v.clone());
+            }
+        }
+        run.details
+            .insert("plant_time_s".into(), json!(o.plant_time_s));
+        run.replay_error = t.error.clone();
+        out.push((t.axis, run));
+    }
+    // 2. The other active axes: a single experiment?
+    for &axis in &active {
+        if out.iter().any(|(a, r)| *a == axis && r.experiment == "tune") {
+            continue;
+        }
+        let rows_a = &rows[axis.index()];
+        let mut run = single_experiment(sequence, events, axis, rows_a, setup);
+        if run.experiment == "closed_loop"
+            && let Some(note) = &divergence_note
+        {
+            run.method = format!("{}; {note}", run.method);
+        }
+        out.push((axis, run));
+    }
+    out
+}
+
+fn single_experiment(
+    sequence: usize,
+    events: &[Event],
+    axis: Axis,
+    rows: &[Row],
+    setup: &Setup,
+) -> AxisRun {
+    let active = after_rest(rows);
+    match classify(active) {
+        "relay" => relay(sequence, events, axis, rows, active, setup),
+        "step" => step(sequence, events, axis, rows, active, setup),
+        "triangle" => triangle(sequence, events, axis, rows, active, setup),
+        _ => {
+            let mut run = AxisRun::new(
+                sequence,
+                rows,
+                "closed_loop",
+                "not a tune, relay, step or triangle: the commanded u follows a controller \
+                 analyze does not know (e.g. `eodtune run` with saved gains)",
+            );
+            let why = "a closed loop with an unknown controller gives no relay oscillation, \
+                       no open-loop slope and no RLS excitation to identify from";
+            run.unidentified = IDENTIFIED_KEYS.iter().map(|k| un(k, why)).collect();
+            run
+        }
+    }
+}
+
+fn relay(
+    sequence: usize,
+    events: &[Event],
+    axis: Axis,
+    rows: &[Row],
+    active: &[Row],
+    setup: &Setup,
+) -> AxisRun {
+    let d = mv(active
+        .iter()
+        .filter_map(|r| r.u)
+        .fold(0.0f64, |m, x| m.max(x.abs())));
+    let mut run = AxisRun::new(
+        sequence,
+        rows,
+        "relay",
+        "replay: the logged frames through the gateway and the driver into RelayOnly \
+         (`eodtune relay`'s RelayExperiment, (4.10), (4.15)–(4.18)) at the logged amplitude",
+    );
+    run.details.insert("d_volts".into(), json!(d));
+    let Ok(mut exp) = RelayOnly::new(d, crate::cli::MAX_EXPERIMENT_S) else {
+        run.unidentified = IDENTIFIED_KEYS
+            .iter()
+            .map(|k| un(k, "the relay amplitude is outside (0, 10] V"))
+            .collect();
+        return run;
+    };
+    let (cmp, err) =
+        replay::replay_experiment(events, axis, &mut exp, setup.experiment_driver.clone());
+    run.reproduced = cmp.reproduced();
+    run.comparison = Some(cmp);
+    run.replay_error = err;
+    let level = exp.levels.last().cloned();
+    let result = exp.result().cloned();
+    if !run.reproduced {
+        run.unidentified = IDENTIFIED_KEYS
+            .iter()
+            .map(|k| {
+                un(
+                    k,
+                    "the replayed relay's commands do not reproduce the logged ones (see \
+                     comparison): its estimates would not be those of the logged run",
+                )
+            })
+            .collect();
+        return run;
+    }
+    run.details
+        .insert("levels".into(), serde_json::to_value(&exp.levels).unwrap_or_default());
+    match (&level, &result) {
+        (Some(l), r) => {
+            run.identified.insert("k180".into(), num(r.as_ref().map_or(l.k180_osc, |r| r.k180)));
+            run.identified.insert("alpha_relay".into(), num(l.alpha_hat));
+            run.details.insert("k180_osc".into(), num(l.k180_osc));
+            run.details.insert("f_osc_hz".into(), num(l.f_osc_hz));
+            run.details.insert("amplitude_rad_s".into(), num(l.amplitude_rad_s));
+            if let Some(r) = r {
+                run.identified.insert("f180_hz".into(), num(r.f180_hz));
+                run.identified.insert("delay_s".into(), num(r.delay_s));
+            } else {
+                let why = "the relay did not converge in the log, so the −180° frequency and \
+                           the delay were not corrected (f_osc_hz in details is uncorrected)";
+                run.unidentified.push(un("f180_hz", why));
+                run.unidentified.push(un("delay_s", why));
+            }
+        }
+        (None, _) => {
+            for k in ["k180", "alpha_relay", "f180_hz", "delay_s"] {
+                run.unidentified.push(un(
+                    k,
+                    "no relay level completed in the log (too short, or no oscillation)",
+                ));
+            }
+        }
+    }
+    run.unidentified.push(un(
+        "alpha",
+        "α of α/(s+β) needs the RLS fit of a tune or open-loop steps; a relay gives only \
+         α̂ = K180·ω180 (alpha_relay, (3.13))",
+    ));
+    run.unidentified.push(un(
+        "beta",
+        "β needs the RLS fit of a tune (4.31); a relay oscillation far above β cannot see it",
+    ));
+    run.unidentified.push(un(
+        "uf_volts",
+        "Coulomb friction needs sliding motion (a triangle or RLS); under a small relay the \
+         friction acts as a pre-sliding spring (docs/MODEL.md §2.5)",
+    ));
+    run.unidentified.push(un(
+        "us_volts",
+        "the PWM saturation level needs a relay ramp over several amplitudes (a tune); one \
+         level cannot show the gain falling (docs/MODEL.md §7.1)",
+    ));
+    run
+}
+
+/// Replay an open-loop run at the waveform found, over `n` ticks of it.
+fn replay_open_loop(
+    run: &mut AxisRun,
+    events: &[Event],
+    axis: Axis,
+    wave: Waveform,
+    n: usize,
+    setup: &Setup,
+) {
+    if let Ok(mut exp) = OpenLoop::new(wave, n as f64 * TS_S) {
+        let (cmp, err) =
+            replay::replay_experiment(events, axis, &mut exp, setup.experiment_driver.clone());
+        run.reproduced = cmp.reproduced();
+        run.comparison = Some(cmp);
+        run.replay_error = err;
+    }
+}
+
+/// The fit window of a step: sliding (above the pre-sliding and noise), below the speed
+/// where back-EMF saturates the PWM (docs/MODEL.md §4) and the fine channel's range.
+pub const STEP_FIT_MIN_RAD_S: f64 = 0.05;
+pub const STEP_FIT_MAX_RAD_S: f64 = 0.6;
+
+/// Least-squares slope of the fused rate against time over the fit window, rad/s², and the
+/// samples used.
+pub fn step_slope(active: &[Row], u: f64) -> Option<(f64, usize)> {
+    let s = u.signum();
+    let pts: Vec<(f64, f64)> = active
+        .iter()
+        .map(|r| (r.plant_time_s(), r.rate * s))
+        .skip_while(|(_, w)| *w < STEP_FIT_MIN_RAD_S)
+        .take_while(|(_, w)| *w <= STEP_FIT_MAX_RAD_S)
+        .collect();
+    if pts.len() < 8 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let (mt, mw) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / n,
+        pts.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mt).powi(2)).sum();
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mt) * (p.1 - mw)).sum();
+    (sxx > 0.0).then(|| (s * sxy / sxx, pts.len()))
+}
+
+fn step(
+    sequence: usize,
+    events: &[Event],
+    axis: Axis,
+    rows: &[Row],
+    active: &[Row],
+    setup: &Setup,
+) -> AxisRun {
+    let u = mv(active.iter().filter_map(|r| r.u).sum::<f64>() / active.len().max(1) as f64);
+    let mut run = AxisRun::new(
+        sequence,
+        rows,
+        "step",
+        "replay into OpenLoop (`eodtune step`) to check the log; the slope of the fused rate \
+         while sliding, dω/dt = α·(u − u_f) (docs/MODEL.md §6)",
+    );
+    replay_open_loop(
+        &mut run,
+        events,
+        axis,
+        Waveform::Step { amplitude_volts: u },
+        active.len(),
+        setup,
+    );
+    run.details.insert("u_volts".into(), json!(u));
+    match step_slope(active, u) {
+        Some((slope, n)) => {
+            run.details.insert("slope_rad_s2".into(), num(slope));
+            run.details.insert("fit_samples".into(), json!(n));
+            run.details.insert("alpha_no_friction".into(), num(slope / u));
+            run.unidentified.push(un(
+                "alpha",
+                "one step level gives only α·(u − u_f) (slope_rad_s2): Coulomb friction cannot \
+                 be told from α at a single u; α = slope/u (alpha_no_friction) is low by u_f/u. \
+                 Two step levels in one log (e.g. two runs, docs/MODEL.md §6) give α and u_f",
+            ));
+        }
+        None => run.unidentified.push(un(
+            "alpha",
+            "the rate never rose through the fit window (0.05 to 0.6 rad/s): the step did not \
+             break the axis away, or the log is too short",
+        )),
+    }
+    for k in ["beta", "delay_s", "k180", "f180_hz", "alpha_relay", "us_volts"] {
+        run.unidentified.push(un(
+            k,
+            "an open-loop step's slope says nothing of the loop delay, the −180° point, β or \
+             the PWM limit: they need the relay and RLS of a tune",
+        ));
+    }
+    run.unidentified.push(un(
+        "uf_volts",
+        "one step level cannot separate u_f from α (two levels or a triangle can)",
+    ));
+    run
+}
+
+/// Break-away: the rate exceeds this (and 6σ of the rest noise) for this many ticks.
+const BREAKAWAY_RAD_S: f64 = 0.01;
+const BREAKAWAY_TICKS: usize = 5;
+/// The loop delay in ticks (docs/MODEL.md §3): the u that broke the axis away was sent this
+/// many ticks before the rate shows it.
+const DELAY_TICKS: usize = 3;
+
+fn triangle(
+    sequence: usize,
+    events: &[Event],
+    axis: Axis,
+    rows: &[Row],
+    active: &[Row],
+    setup: &Setup,
+) -> AxisRun {
+    let u: Vec<f64> = active.iter().map(|r| r.u.unwrap_or(0.0)).collect();
+    let amp = mv(u.iter().fold(0.0f64, |m, x| m.max(x.abs())));
+    // 0 → +A at T/4: the first peak.
+    let peak = u
+        .iter()
+        .position(|x| (x.abs() - amp).abs() < 2e-3)
+        .unwrap_or(0);
+    let period = 4.0 * (peak + 1) as f64 * TS_S;
+    let mut run = AxisRun::new(
+        sequence,
+        rows,
+        "triangle",
+        "replay into OpenLoop (`eodtune triangle`) to check the log; the break-away level of \
+         each ramp away from zero (docs/MODEL.md §2.5, thesis §3.1)",
+    );
+    replay_open_loop(
+        &mut run,
+        events,
+        axis,
+        Waveform::Triangle {
+            amplitude_volts: amp,
+            period_s: period,
+        },
+        active.len(),
+        setup,
+    );
+    run.details.insert("amplitude_volts".into(), json!(amp));
+    run.details.insert("period_s".into(), json!(period));
+    let noise = {
+        let rest: Vec<f64> = rows.iter().take(100).map(|r| r.rate).collect();
+        let m = rest.iter().sum::<f64>() / rest.len().max(1) as f64;
+        (rest.iter().map(|x| (x - m).powi(2)).sum::<f64>() / rest.len().max(1) as f64).sqrt()
+    };
+    let thr = BREAKAWAY_RAD_S.max(6.0 * noise);
+    let mut levels = Vec::new();
+    let mut i = 1;
+    while i < active.len() {
+        // A ramp away from zero: |u| rising, the axis at rest.
+        let rising = u[i].abs() > u[i - 1].abs();
+        let moving = |k: usize| {
+            (k..(k + BREAKAWAY_TICKS).min(active.len()))
+                .all(|j| active[j].rate * u[i].signum() > thr)
+        };
+        if rising && active[i - 1].rate.abs() < thr && moving(i) {
+            let at = i.saturating_sub(DELAY_TICKS);
+            levels.push(u[at].abs());
+            // Skip to the next return through zero.
+            while i < active.len() && u[i] * u[at] > 0.0 {
+                i += 1;
+            }
+        }
+        i += 1;
+    }
+    run.details.insert("breakaway_volts".into(), json!(levels));
+    if levels.is_empty() {
+        run.unidentified.push(un(
+            "uf_volts",
+            "the axis never broke away (the triangle's amplitude is below the friction level)",
+        ));
+    } else {
+        let mut s = levels.clone();
+        s.sort_by(f64::total_cmp);
+        run.identified.insert("uf_volts".into(), num(s[s.len() / 2]));
+    }
+    run.unidentified.push(un(
+        "alpha",
+        "a slow triangle is dominated by friction and back-EMF once the axis slides; α needs \
+         steps at two levels, a relay or a tune",
+    ));
+    for k in ["beta", "delay_s", "k180", "f180_hz", "alpha_relay", "us_volts"] {
+        run.unidentified.push(un(
+            k,
+            "a slow open-loop triangle says nothing of the loop delay, the −180° point, β or \
+             the PWM limit: they need the relay and RLS of a tune",
+        ));
+    }
+    run
+}
+
+/// α and u_f from the step slopes of several runs of one axis: slope = α·u − α·u_f·sgn(u).
+pub fn combine_steps(steps: &[(f64, f64)]) -> Option<(f64, f64)> {
+    // Least squares on [u, −sgn u].
+    let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for &(u, s) in steps {
+        let x2 = -u.signum();
+        a11 += u * u;
+        a12 += u * x2;
+        a22 += x2 * x2;
+        b1 += u * s;
+        b2 += x2 * s;
+    }
+    let det = a11 * a22 - a12 * a12;
+    if steps.len() < 2 || det.abs() < 1e-9 * a11.max(1.0) {
+        return None;
+    }
+    let alpha = (a22 * b1 - a12 * b2) / det;
+    let c = (a11 * b2 - a12 * b1) / det;
+    (alpha.is_finite() && alpha > 0.0).then_some((alpha, c / alpha))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn two_step_levels_give_alpha_and_friction() {
+        // docs/MODEL.md §6: azimuth slopes α·(u − u_f) = 3.31 and 6.70 at 7.5 and 10 V,
+        // α = 1.356, u_f = 5.06 V.
+        let (a, uf) = combine_steps(&[(7.5, 1.356 * (7.5 - 5.06)), (10.0, 1.356 * (10.0 - 5.06))])
+            .expect("two levels");
+        assert!((a - 1.356).abs() < 1e-9 && (uf - 5.06).abs() < 1e-9, "{a} {uf}");
+        assert!(combine_steps(&[(7.5, 3.31)]).is_none());
+    }
+}

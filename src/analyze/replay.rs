@@ -1,0 +1,256 @@
+//! Replaying a log into the live code: the logged received frames go into the project's own
+//! [`Gateway`] (tick assembly, sensor check) through [`ReplayIo`], the very same sans-IO
+//! experiment runs on them through the very same driver (`tuner::driver`: guards, start-up
+//! probe, soft limits), and every command it sends is compared with the command the log has
+//! at that place.
+//!
+//! A candump log written by `--log-frames` is the exact sequence of the live run's
+//! `FrameIo` calls (the recorder logs each frame as `recv` returns it or `send` is called, on
+//! the loop's own thread), so the replayed gateway sees the same frames in the same order and
+//! the tuner — which reads no clock and draws no unseeded random number — computes the same
+//! commands. Where it does (within one D/A LSB), the identified values are the live ones.
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use hal::gateway::{Gateway, GatewayConfig};
+use hal::protocol::{CommandFrame, Message};
+use hal::{Axis, CanFrame, ErrorType, FrameIo, Hal as _, HalError, RxFrame};
+use serde::Serialize;
+use tuner::driver::{self, DriverConfig, TickInfo};
+use tuner::experiment::Experiment;
+use tuner::outcome::AxisOutcome;
+use tuner::procedure::TuneConfig;
+
+use super::log::Event;
+
+/// Two commands differing by at most this many D/A counts on each reference are the same.
+pub const LSB_TOLERANCE: i32 = 1;
+
+/// Where the replayed commands first left the logged ones.
+#[derive(Debug, Clone, Serialize)]
+pub struct Divergence {
+    pub line: usize,
+    pub what: String,
+}
+
+/// How the replayed commands compared with the logged ones.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Comparison {
+    /// Logged commands compared with a replayed one.
+    pub commands_compared: u64,
+    /// Largest difference of a phase reference, D/A counts.
+    pub max_diff_lsb: i32,
+    /// The first command outside [`LSB_TOLERANCE`], or the first frame out of step.
+    pub divergence: Option<Divergence>,
+    /// Log lines consumed by the replay.
+    pub last_line: usize,
+}
+
+impl Comparison {
+    pub fn reproduced(&self) -> bool {
+        self.divergence.is_none() && self.commands_compared > 0
+    }
+}
+
+fn is_command(e: &Event) -> bool {
+    matches!(e.msg, Some(Message::Command(_)))
+}
+
+fn describe(c: &CommandFrame) -> String {
+    format!(
+        "CMD_{} tick {} i_r_ref {} i_s_ref {} enable {}",
+        c.axis.name().to_uppercase(),
+        c.tick,
+        c.i_r_ref_raw,
+        c.i_s_ref_raw,
+        u8::from(c.enable)
+    )
+}
+
+/// A [`FrameIo`] that serves the logged received frames and checks the sent ones against
+/// the logged commands (see the module docs). The end of the log, or a frame out of step,
+/// is `Disconnected`: the driver stops there as it would on a lost link.
+#[derive(Debug)]
+pub struct ReplayIo<'a> {
+    events: &'a [Event],
+    pos: usize,
+    pub cmp: Comparison,
+}
+
+impl<'a> ReplayIo<'a> {
+    pub fn new(events: &'a [Event]) -> Self {
+        ReplayIo {
+            events,
+            pos: 0,
+            cmp: Comparison::default(),
+        }
+    }
+
+    fn diverge(&mut self, line: usize, what: String) {
+        if self.cmp.divergence.is_none() {
+            self.cmp.divergence = Some(Divergence { line, what });
+        }
+    }
+}
+
+impl ErrorType for ReplayIo<'_> {
+    type Error = HalError;
+}
+
+impl FrameIo for ReplayIo<'_> {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {
+        let Ok(Message::Command(got)) = hal::protocol::decode(frame) else {
+            return Ok(());
+        };
+        let Some(e) = self.events.get(self.pos) else {
+            // Past the end of the log (the zero references on exit): nothing to compare.
+            return Ok(());
+        };
+        let line = e.line;
+        match e.msg {
+            Some(Message::Command(want)) => {
+                self.pos += 1;
+                self.cmp.last_line = line;
+                self.cmp.commands_compared += 1;
+                let d = (i32::from(want.i_r_ref_raw) - i32::from(got.i_r_ref_raw))
+                    .abs()
+                    .max((i32::from(want.i_s_ref_raw) - i32::from(got.i_s_ref_raw)).abs());
+                self.cmp.max_diff_lsb = self.cmp.max_diff_lsb.max(d);
+                if want.axis != got.axis
+                    || want.tick != got.tick
+                    || want.enable != got.enable
+                    || d > LSB_TOLERANCE
+                {
+                    self.diverge(
+                        line,
+                        format!(
+                            "the log has {}, the replayed tuner sent {}",
+                            describe(&want),
+                            describe(&got)
+                        ),
+                    );
+                }
+            }
+            _ => self.diverge(
+                line,
+                format!(
+                    "the replayed tuner sent {} where the log has a received frame",
+                    describe(&got)
+                ),
+            ),
+        }
+        Ok(())
+    }
+
+    fn recv(&mut self, _timeout: Duration) -> Result<Option<RxFrame>, HalError> {
+        let Some(e) = self.events.get(self.pos) else {
+            return Err(HalError::Disconnected("end of the log".into()));
+        };
+        if is_command(e) {
+            let what = match e.msg {
+                Some(Message::Command(c)) => describe(&c),
+                _ => String::new(),
+            };
+            let line = e.line;
+            self.diverge(
+                line,
+                format!("the replayed tuner waited for a sensor frame where the log has {what}"),
+            );
+            return Err(HalError::Disconnected(format!(
+                "replay out of step at line {line}"
+            )));
+        }
+        self.pos += 1;
+        self.cmp.last_line = e.line;
+        Ok(Some(RxFrame {
+            frame: e.frame,
+            timestamp: None,
+        }))
+    }
+}
+
+/// The gateway as the live commands opened it (sensor check on, armed).
+fn gateway(events: &[Event]) -> Gateway<ReplayIo<'_>> {
+    let mut gw = Gateway::new(ReplayIo::new(events), GatewayConfig { require_arm: false });
+    gw.set_sensor_check(true);
+    let _ = gw.arm();
+    gw
+}
+
+/// A driver configuration for a replay: the live one, without the Ctrl-C flag.
+fn replay_driver(mut drv: DriverConfig) -> DriverConfig {
+    drv.stop = Arc::new(AtomicBool::new(false));
+    drv
+}
+
+/// Skip what a hardware link's resync discarded: start at the first sensor frame of the tick
+/// the first logged command answers (the sim's first tick is the log's first: nothing skipped).
+pub fn start_index(events: &[Event]) -> usize {
+    let first_cmd_tick = events.iter().find_map(|e| match e.msg {
+        Some(Message::Command(c)) => Some(c.tick),
+        _ => None,
+    });
+    let Some(t) = first_cmd_tick else { return 0 };
+    events
+        .iter()
+        .position(|e| matches!(e.msg, Some(Message::Sensor(s)) if s.tick == t))
+        .unwrap_or(0)
+}
+
+/// One axis of a replayed tune.
+#[derive(Debug)]
+pub struct TuneReplay {
+    pub axis: Axis,
+    pub outcome: Option<AxisOutcome>,
+    pub error: Option<String>,
+    /// The comparison as it stood when this axis' replay ended.
+    pub cmp: Comparison,
+}
+
+/// Replay a `tune` on `axes` (in the live order) over `events`.
+pub fn replay_tune(
+    events: &[Event],
+    axes: &[Axis],
+    tune: &TuneConfig,
+    drv: DriverConfig,
+) -> (Vec<TuneReplay>, Comparison) {
+    let drv = replay_driver(drv);
+    let mut gw = gateway(&events[start_index(events)..]);
+    let mut out = Vec::new();
+    for &axis in axes {
+        gw.restart_sequence();
+        let run = driver::tune_axis(&mut gw, axis, tune, &drv, &mut |_: &TickInfo<'_>| {});
+        let error = run.result.err().map(|e| e.to_string());
+        let cmp = gw.io_mut().cmp.clone();
+        let stop = error.is_some() && cmp.divergence.is_some();
+        out.push(TuneReplay {
+            axis,
+            outcome: run.outcome,
+            error,
+            cmp,
+        });
+        if stop {
+            break;
+        }
+    }
+    let cmp = std::mem::take(&mut gw.io_mut().cmp);
+    (out, cmp)
+}
+
+/// Replay one single experiment (`eodtune relay`, `step`, …) on `axis` over `events`; the
+/// run's error (the end of the log is one) is returned beside the comparison.
+pub fn replay_experiment<E: Experiment>(
+    events: &[Event],
+    axis: Axis,
+    exp: &mut E,
+    drv: DriverConfig,
+) -> (Comparison, Option<String>) {
+    let mut drv = replay_driver(drv);
+    drv.max_plant_time_s = f64::MAX;
+    let mut gw = gateway(&events[start_index(events)..]);
+    let r = driver::run_experiment(&mut gw, axis, exp, &drv, &mut |_: &TickInfo<'_>| {});
+    let cmp = std::mem::take(&mut gw.io_mut().cmp);
+    (cmp, r.err().map(|e| e.to_string()))
+}
