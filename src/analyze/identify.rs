@@ -109,6 +109,22 @@ fn after_rest(rows: &[Row]) -> &[Row] {
     &rows[start..end.max(start)]
 }
 
+/// The rows of an `OpenLoop` / `RelayOnly` run after its rest (`tuner::experiments::REST_S`
+/// at u = 0, drive enabled), up to its last enabled command.
+fn wave_rows(rows: &[Row]) -> &[Row] {
+    let rest = (tuner::experiments::REST_S / TS_S) as usize;
+    let enabled: Vec<usize> = rows
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| r.cmd.is_some_and(|c| c.2))
+        .map(|(i, _)| i)
+        .collect();
+    match (enabled.get(rest), enabled.last()) {
+        (Some(&a), Some(&b)) if b >= a => &rows[a..=b],
+        _ => &[],
+    }
+}
+
 fn sign_changes(u: &[f64]) -> usize {
     u.windows(2).filter(|w| w[0] * w[1] < 0.0).count()
 }
@@ -378,8 +394,8 @@ fn replay_open_loop(
 
 /// The fit window of a step: sliding (above the pre-sliding and noise), below the speed
 /// where back-EMF saturates the PWM (docs/MODEL.md §4) and the fine channel's range.
-pub const STEP_FIT_MIN_RAD_S: f64 = 0.05;
-pub const STEP_FIT_MAX_RAD_S: f64 = 0.6;
+pub const STEP_FIT_MIN_RAD_S: f64 = 0.4;
+pub const STEP_FIT_MAX_RAD_S: f64 = 1.0;
 
 /// Least-squares slope of the fused rate against time over the fit window, rad/s², and the
 /// samples used.
@@ -425,7 +441,7 @@ fn step(
         events,
         axis,
         Waveform::Step { amplitude_volts: u },
-        active.len(),
+        wave_rows(rows).len(),
         setup,
     );
     run.details.insert("u_volts".into(), json!(u));
@@ -443,7 +459,7 @@ fn step(
         }
         None => run.unidentified.push(un(
             "alpha",
-            "the rate never rose through the fit window (0.05 to 0.6 rad/s): the step did not \
+            "the rate never rose through the fit window (0.4 to 1.0 rad/s): the step did not \
              break the axis away, or the log is too short",
         )),
     }
@@ -461,9 +477,9 @@ fn step(
     run
 }
 
-/// Break-away: the rate exceeds this (and 6σ of the rest noise) for this many ticks.
-const BREAKAWAY_RAD_S: f64 = 0.01;
-const BREAKAWAY_TICKS: usize = 5;
+/// Sliding is fitted between these rates above the pre-sliding creep, rad/s.
+const SLIDE_FIT_LO_RAD_S: f64 = 0.02;
+const SLIDE_FIT_HI_RAD_S: f64 = 0.3;
 /// The loop delay in ticks (docs/MODEL.md §3): the u that broke the axis away was sent this
 /// many ticks before the rate shows it.
 const DELAY_TICKS: usize = 3;
@@ -473,23 +489,25 @@ fn triangle(
     events: &[Event],
     axis: Axis,
     rows: &[Row],
-    active: &[Row],
+    _active: &[Row],
     setup: &Setup,
 ) -> AxisRun {
-    let u: Vec<f64> = active.iter().map(|r| r.u.unwrap_or(0.0)).collect();
+    let wave = wave_rows(rows);
+    let u: Vec<f64> = wave.iter().map(|r| r.u.unwrap_or(0.0)).collect();
     let amp = mv(u.iter().fold(0.0f64, |m, x| m.max(x.abs())));
-    // 0 → +A at T/4: the first peak.
+    // 0 → +A at T/4 (`Waveform::Triangle`): the first peak.
     let peak = u
         .iter()
         .position(|x| (x.abs() - amp).abs() < 2e-3)
         .unwrap_or(0);
-    let period = 4.0 * (peak + 1) as f64 * TS_S;
+    let period = 4.0 * peak as f64 * TS_S;
     let mut run = AxisRun::new(
         sequence,
         rows,
         "triangle",
-        "replay into OpenLoop (`eodtune triangle`) to check the log; the break-away level of \
-         each ramp away from zero (docs/MODEL.md §2.5, thesis §3.1)",
+        "replay into OpenLoop (`eodtune triangle`) to check the log; the break-away of each \
+         ramp away from zero (docs/MODEL.md §2.5, thesis §3.1): once sliding, the rate grows \
+         as (t − t_b)², so √(rate − creep) is fitted by a line and extrapolated to t_b",
     );
     replay_open_loop(
         &mut run,
@@ -499,36 +517,12 @@ fn triangle(
             amplitude_volts: amp,
             period_s: period,
         },
-        active.len(),
+        wave.len(),
         setup,
     );
     run.details.insert("amplitude_volts".into(), json!(amp));
     run.details.insert("period_s".into(), json!(period));
-    let noise = {
-        let rest: Vec<f64> = rows.iter().take(100).map(|r| r.rate).collect();
-        let m = rest.iter().sum::<f64>() / rest.len().max(1) as f64;
-        (rest.iter().map(|x| (x - m).powi(2)).sum::<f64>() / rest.len().max(1) as f64).sqrt()
-    };
-    let thr = BREAKAWAY_RAD_S.max(6.0 * noise);
-    let mut levels = Vec::new();
-    let mut i = 1;
-    while i < active.len() {
-        // A ramp away from zero: |u| rising, the axis at rest.
-        let rising = u[i].abs() > u[i - 1].abs();
-        let moving = |k: usize| {
-            (k..(k + BREAKAWAY_TICKS).min(active.len()))
-                .all(|j| active[j].rate * u[i].signum() > thr)
-        };
-        if rising && active[i - 1].rate.abs() < thr && moving(i) {
-            let at = i.saturating_sub(DELAY_TICKS);
-            levels.push(u[at].abs());
-            // Skip to the next return through zero.
-            while i < active.len() && u[i] * u[at] > 0.0 {
-                i += 1;
-            }
-        }
-        i += 1;
-    }
+    let levels = breakaways(wave, &u);
     run.details.insert("breakaway_volts".into(), json!(levels));
     if levels.is_empty() {
         run.unidentified.push(un(
@@ -553,6 +547,69 @@ fn triangle(
         ));
     }
     run
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.retain(|x| x.is_finite());
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied()
+}
+
+/// The break-away level of each ramp of a triangle away from zero, V (see [`triangle`]).
+fn breakaways(wave: &[Row], u: &[f64]) -> Vec<f64> {
+    let mut levels = Vec::new();
+    let mut i = 0;
+    while i + 1 < u.len() {
+        // A ramp away from zero: from a zero crossing (or the start) to the next peak.
+        let start = i;
+        let s = u[(i + 1).min(u.len() - 1)].signum();
+        let mut end = start + 1;
+        while end + 1 < u.len() && u[end + 1].abs() > u[end].abs() && u[end + 1] * s > 0.0 {
+            end += 1;
+        }
+        let ramp = &wave[start..=end];
+        let ru = &u[start..=end];
+        i = end + 1;
+        // Skip the way back to zero.
+        while i + 1 < u.len() && u[i + 1] * s > 0.0 {
+            i += 1;
+        }
+        if ramp.len() < 16 {
+            continue;
+        }
+        // Pre-sliding creep: the median rate over the first quarter of the ramp.
+        let q = ramp.len() / 4;
+        let Some(creep) = median(ramp[..q].iter().map(|r| r.rate * s).collect()) else {
+            continue;
+        };
+        let pts: Vec<(f64, f64)> = ramp
+            .iter()
+            .enumerate()
+            .map(|(k, r)| (k as f64, r.rate * s - creep))
+            .skip_while(|(_, w)| *w < SLIDE_FIT_LO_RAD_S)
+            .take_while(|(_, w)| *w <= SLIDE_FIT_HI_RAD_S)
+            .map(|(k, w)| (k, w.sqrt()))
+            .collect();
+        if pts.len() < 6 {
+            continue;
+        }
+        let n = pts.len() as f64;
+        let (mx, my) = (
+            pts.iter().map(|p| p.0).sum::<f64>() / n,
+            pts.iter().map(|p| p.1).sum::<f64>() / n,
+        );
+        let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+        let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+        if sxx <= 0.0 || sxy <= 0.0 {
+            continue;
+        }
+        let k_b = mx - my * sxx / sxy;
+        let at = (k_b.round().max(0.0) as usize).saturating_sub(DELAY_TICKS);
+        if let Some(x) = ru.get(at) {
+            levels.push(x.abs());
+        }
+    }
+    levels
 }
 
 /// α and u_f from the step slopes of several runs of one axis: slope = α·u − α·u_f·sgn(u).
