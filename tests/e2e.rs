@@ -8,6 +8,8 @@
 #[path = "e2e/util.rs"]
 mod util;
 
+#[path = "e2e/analyze.rs"]
+mod analyze;
 #[path = "e2e/cli.rs"]
 mod cli;
 #[path = "e2e/link.rs"]

@@ -170,7 +170,7 @@ fn axis_text(a: &Analysis, md: bool) -> String {
                     Some(d) => format!("NOT reproduced: line {}: {}", d.line, d.what),
                     None => "not reproduced (no command compared)".into(),
                 },
-                None => "no replay".into(),
+                None => r.method.clone(),
             };
             let _ = writeln!(
                 s,
@@ -192,16 +192,23 @@ fn axis_text(a: &Analysis, md: bool) -> String {
                 let _ = writeln!(s, "  {k:<18} {}", fmt_value(v));
             }
         }
-        if !x.unidentified.is_empty() {
-            if md {
-                s.push_str("\nNot identified:\n\n");
+        // One line per reason, naming every key it applies to.
+        let mut groups: Vec<(&str, Vec<&str>)> = Vec::new();
+        for u in &x.unidentified {
+            match groups.iter_mut().find(|g| g.0 == u.reason) {
+                Some(g) => g.1.push(&u.key),
+                None => groups.push((&u.reason, vec![&u.key])),
             }
-            for u in &x.unidentified {
-                if md {
-                    let _ = writeln!(s, "- `{}`: {}", u.key, u.reason);
-                } else {
-                    let _ = writeln!(s, "  not identified: {}: {}", u.key, u.reason);
-                }
+        }
+        if md && !groups.is_empty() {
+            s.push_str("\nNot identified:\n\n");
+        }
+        for (reason, keys) in groups {
+            let keys = keys.join(", ");
+            if md {
+                let _ = writeln!(s, "- {keys}: {reason}");
+            } else {
+                let _ = writeln!(s, "  not identified ({keys}): {reason}");
             }
         }
     }
