@@ -191,13 +191,20 @@ pub fn analyse_run(
         return out;
     }
     // 1. A live tune?
-    let (tuned, _) =
-        replay::replay_tune(events, &active, &setup.tune, setup.tune_driver.clone());
+    let tuned = replay::replay_tune(events, &active, &setup.tune, setup.tune_driver.clone());
     let mut divergence_note = None;
     for t in &tuned {
+        tracing::debug!(
+            axis = %t.axis,
+            error = ?t.error,
+            outcome = t.outcome.is_some(),
+            verify_line = ?t.verify_line,
+            divergence = ?t.cmp.divergence.as_ref().map(|d| d.line),
+            "tune replay"
+        );
         let rows_a = &rows[t.axis.index()];
-        let ok = t.cmp.divergence.is_none() && t.cmp.commands_compared > 0;
-        let Some(o) = t.outcome.as_ref().filter(|_| ok) else {
+        let full = t.cmp.divergence.is_none() && t.cmp.commands_compared > 0;
+        let Some(id) = t.identified.filter(|_| t.identification_reproduced()) else {
             if divergence_note.is_none()
                 && let Some(d) = &t.cmp.divergence
             {
@@ -208,27 +215,38 @@ pub fn analyse_run(
             }
             continue;
         };
-        let mut run = AxisRun::new(
-            sequence,
-            rows_a,
-            "tune",
+        let method = if full {
             "replay: the logged frames through the gateway and the driver into AxisTuning, \
-             the live tune's state machine; its commands reproduce the logged ones",
-        );
-        run.reproduced = true;
+             the live tune's state machine; its commands reproduce the logged ones"
+                .to_string()
+        } else {
+            format!(
+                "replay into AxisTuning: the commands reproduce the logged ones through the \
+                 identification and diverge only in the verification (from line {}; a \
+                 different design rule, phase margin or configuration?): the identified \
+                 values are the live ones, the designs here are this configuration's",
+                t.cmp.divergence.as_ref().map_or(0, |d| d.line)
+            )
+        };
+        let mut run = AxisRun::new(sequence, rows_a, "tune", &method);
+        run.reproduced = full;
+        run.details
+            .insert("identification_reproduced".into(), json!(true));
         run.comparison = Some(t.cmp.clone());
-        if let Ok(Value::Object(m)) = serde_json::to_value(o.identified) {
+        if let Ok(Value::Object(m)) = serde_json::to_value(id) {
             run.identified = m;
         }
-        for k in ["designs", "chosen", "gains", "verification", "warnings"] {
-            if let Ok(Value::Object(full)) = serde_json::to_value(o)
-                && let Some(v) = full.get(k)
-            {
-                run.details.insert(k.into(), v.clone());
+        if let Some(o) = &t.outcome {
+            for k in ["designs", "chosen", "gains", "verification", "warnings"] {
+                if let Ok(Value::Object(full)) = serde_json::to_value(o)
+                    && let Some(v) = full.get(k)
+                {
+                    run.details.insert(k.into(), v.clone());
+                }
             }
+            run.details
+                .insert("plant_time_s".into(), json!(o.plant_time_s));
         }
-        run.details
-            .insert("plant_time_s".into(), json!(o.plant_time_s));
         run.replay_error = t.error.clone();
         out.push((t.axis, run));
     }
@@ -238,7 +256,8 @@ pub fn analyse_run(
             continue;
         }
         let rows_a = &rows[axis.index()];
-        let mut run = single_experiment(sequence, events, axis, rows_a, setup);
+        let mut run =
+            single_experiment(sequence, events, axis, rows_a, setup, divergence_note.as_deref());
         if run.experiment == "closed_loop"
             && let Some(note) = &divergence_note
         {
@@ -255,6 +274,7 @@ fn single_experiment(
     axis: Axis,
     rows: &[Row],
     setup: &Setup,
+    note: Option<&str>,
 ) -> AxisRun {
     let active = after_rest(rows);
     match classify(active) {
@@ -262,6 +282,10 @@ fn single_experiment(
         "step" => step(sequence, events, axis, rows, active, setup),
         "triangle" => triangle(sequence, events, axis, rows, active, setup),
         _ => {
+            let levels = relay_segments(rows);
+            if !levels.is_empty() {
+                return segmented(sequence, rows, &levels, note);
+            }
             let mut run = AxisRun::new(
                 sequence,
                 rows,
@@ -275,6 +299,105 @@ fn single_experiment(
             run
         }
     }
+}
+
+/// One relay level found in the commanded u: rows `[start, end)` at u = ±d.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct RelaySegment {
+    pub first_line: usize,
+    pub d_volts: f64,
+    pub ticks: usize,
+    pub periods: f64,
+    pub amplitude_rad_s: f64,
+    /// From the relay's switching, Hz.
+    pub f_osc_hz: f64,
+    /// From the correlations (4.16), Hz.
+    pub f_corr_hz: Option<f64>,
+    /// π·A/(4d) (3.9).
+    pub k180_osc: f64,
+    /// K180·ω_osc (3.13).
+    pub alpha_hat: f64,
+}
+
+/// Relay levels in `rows`: runs of ≥ 64 ticks at u = ±d with ≥ 12 switches; each is fed,
+/// after 2 settling periods, into the relay's own estimator (`tuner::relay::RelayEstimator`,
+/// (4.15)–(4.18)).
+pub fn relay_segments(rows: &[Row]) -> Vec<RelaySegment> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < rows.len() {
+        let Some(d) = rows[i].u.map(f64::abs).filter(|d| *d > 0.05) else {
+            i += 1;
+            continue;
+        };
+        let tol = (0.005 * d).max(1e-3);
+        let mut j = i;
+        while j < rows.len() && rows[j].u.is_some_and(|u| (u.abs() - d).abs() <= tol) {
+            j += 1;
+        }
+        let seg = &rows[i..j];
+        let switches: Vec<usize> = seg
+            .windows(2)
+            .enumerate()
+            .filter(|(_, w)| w[0].u.unwrap_or(0.0) * w[1].u.unwrap_or(0.0) < 0.0)
+            .map(|(k, _)| k + 1)
+            .collect();
+        if seg.len() >= 64 && switches.len() >= 12 {
+            // Two periods (four switches) to settle; whole periods after.
+            let (a, b) = (switches[4], switches[switches.len() - 1]);
+            let periods = (switches.len() - 5) as f64 / 2.0;
+            let mut est = tuner::relay::RelayEstimator::new();
+            for r in &seg[a..b] {
+                est.handle_sample(r.rate);
+            }
+            let amp = est.amplitude();
+            let f_osc = periods / ((b - a) as f64 * TS_S);
+            let k180 = std::f64::consts::PI * amp / (4.0 * d);
+            out.push(RelaySegment {
+                first_line: seg[0].line,
+                d_volts: mv(d),
+                ticks: seg.len(),
+                periods,
+                amplitude_rad_s: amp,
+                f_osc_hz: f_osc,
+                f_corr_hz: est.frequency_hz(),
+                k180_osc: k180,
+                alpha_hat: k180 * 2.0 * std::f64::consts::PI * f_osc,
+            });
+        }
+        i = j.max(i + 1);
+    }
+    out
+}
+
+/// A run no replay reproduced, segmented by its commanded u: its relay levels.
+fn segmented(
+    sequence: usize,
+    rows: &[Row],
+    levels: &[RelaySegment],
+    note: Option<&str>,
+) -> AxisRun {
+    let mut method = "segmented by the commanded u: each relay level (u = ±d) through the \
+                      relay's own estimator (RelayEstimator, (4.15)–(4.18), (3.9), (3.13))"
+        .to_string();
+    if let Some(n) = note {
+        method = format!("{method}; {n}");
+    }
+    let mut run = AxisRun::new(sequence, rows, "segments", &method);
+    run.details
+        .insert("relay_levels".into(), serde_json::to_value(levels).unwrap_or_default());
+    // α̂ is highest in the linear range: the PWM saturation only lowers it (§7.1).
+    if let Some(best) = levels.iter().max_by(|a, b| a.alpha_hat.total_cmp(&b.alpha_hat)) {
+        run.identified.insert("alpha_relay".into(), num(best.alpha_hat));
+    }
+    let why = "no replay reproduced this run's commands, so the values that need the live \
+               estimators' state (the delay probe's phase for f180 and L, the RLS fit for α, \
+               β, u_f, the relay ramp's drop for us) are not claimed; relay_levels in details \
+               has the uncorrected oscillation of each level";
+    for k in IDENTIFIED_KEYS.iter().filter(|k| **k != "alpha_relay") {
+        run.unidentified.push(un(k, why));
+    }
+    run
 }
 
 fn relay(

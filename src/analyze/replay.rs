@@ -10,6 +10,8 @@
 //! the tuner — which reads no clock and draws no unseeded random number — computes the same
 //! commands. Where it does (within one D/A LSB), the identified values are the live ones.
 
+use std::cell::Cell;
+use std::rc::Rc;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
@@ -77,6 +79,8 @@ pub struct ReplayIo<'a> {
     events: &'a [Event],
     pos: usize,
     pub cmp: Comparison,
+    /// The log line of the last frame served (shared with the driver's tick callback).
+    line: Rc<Cell<usize>>,
 }
 
 impl<'a> ReplayIo<'a> {
@@ -85,6 +89,7 @@ impl<'a> ReplayIo<'a> {
             events,
             pos: 0,
             cmp: Comparison::default(),
+            line: Rc::new(Cell::new(0)),
         }
     }
 
@@ -164,6 +169,7 @@ impl FrameIo for ReplayIo<'_> {
         }
         self.pos += 1;
         self.cmp.last_line = e.line;
+        self.line.set(e.line);
         Ok(Some(RxFrame {
             frame: e.frame,
             timestamp: None,
@@ -204,39 +210,75 @@ pub fn start_index(events: &[Event]) -> usize {
 pub struct TuneReplay {
     pub axis: Axis,
     pub outcome: Option<AxisOutcome>,
+    /// What the replayed procedure had identified when it ended.
+    pub identified: Option<tuner::outcome::Identified>,
     pub error: Option<String>,
     /// The comparison as it stood when this axis' replay ended.
     pub cmp: Comparison,
+    /// The log line of the first tick of the verification: the identification (and the
+    /// design) were over by then.
+    pub verify_line: Option<usize>,
 }
 
-/// Replay a `tune` on `axes` (in the live order) over `events`.
+impl TuneReplay {
+    /// Whether the identification was reproduced: no divergence before the verification.
+    pub fn identification_reproduced(&self) -> bool {
+        self.cmp.commands_compared > 0
+            && match (&self.cmp.divergence, self.verify_line) {
+                (None, _) => true,
+                (Some(d), Some(v)) => d.line > v,
+                (Some(_), None) => false,
+            }
+    }
+}
+
+/// Where `axis`' part of a tune starts: the sensor frames of the tick its first enabled
+/// command answers (the probe's rest sends u = 0 with the drive enabled; the other axis is
+/// held with enable cleared).
+pub fn axis_start(events: &[Event], axis: Axis) -> Option<usize> {
+    let tick = events.iter().find_map(|e| match e.msg {
+        Some(Message::Command(c)) if c.axis == axis && c.enable => Some(c.tick),
+        _ => None,
+    })?;
+    events
+        .iter()
+        .position(|e| matches!(e.msg, Some(Message::Sensor(s)) if s.tick == tick))
+}
+
+/// Replay a `tune` on `axes` over `events`: each axis from its own start ([`axis_start`]),
+/// in a fresh gateway (the live `tune` restarts the gateway's sequence before each axis), so
+/// one axis out of step does not take the other with it.
 pub fn replay_tune(
     events: &[Event],
     axes: &[Axis],
     tune: &TuneConfig,
     drv: DriverConfig,
-) -> (Vec<TuneReplay>, Comparison) {
+) -> Vec<TuneReplay> {
     let drv = replay_driver(drv);
-    let mut gw = gateway(&events[start_index(events)..]);
     let mut out = Vec::new();
     for &axis in axes {
-        gw.restart_sequence();
-        let run = driver::tune_axis(&mut gw, axis, tune, &drv, &mut |_: &TickInfo<'_>| {});
-        let error = run.result.err().map(|e| e.to_string());
-        let cmp = gw.io_mut().cmp.clone();
-        let stop = error.is_some() && cmp.divergence.is_some();
+        let Some(start) = axis_start(events, axis) else {
+            continue;
+        };
+        let mut gw = gateway(&events[start..]);
+        let line = Rc::clone(&gw.io_mut().line);
+        let mut verify_line = None;
+        let run = driver::tune_axis(&mut gw, axis, tune, &drv, &mut |t: &TickInfo<'_>| {
+            if t.phase == "verify" && verify_line.is_none() {
+                verify_line = Some(line.get());
+            }
+        });
+        let cmp = std::mem::take(&mut gw.io_mut().cmp);
         out.push(TuneReplay {
             axis,
             outcome: run.outcome,
-            error,
+            identified: run.identified,
+            error: run.result.err().map(|e| e.to_string()),
             cmp,
+            verify_line,
         });
-        if stop {
-            break;
-        }
     }
-    let cmp = std::mem::take(&mut gw.io_mut().cmp);
-    (out, cmp)
+    out
 }
 
 /// Replay one single experiment (`eodtune relay`, `step`, …) on `axis` over `events`; the

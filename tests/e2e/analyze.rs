@@ -97,6 +97,43 @@ fn analyze_reproduces_the_live_tune_from_its_frame_log() {
     // Every frame is counted by ID, and nothing was malformed.
     assert_eq!(v["malformed_lines"], 0);
     assert!(v["frames"]["0x020"].as_u64().expect("SENS_AZ") > 4000, "{}", v["frames"]);
+
+    // Told another phase margin than the live tune used, the replay diverges only in the
+    // verification: the identification is still the live one, and analyze says where.
+    let other = eod(&["analyze", log.to_str().expect("path"), "--json", "--pm", "60"]);
+    let other = util::json(&other.stdout);
+    for axis in ["az", "el"] {
+        let run = &other["axes"][axis]["runs"][0];
+        assert_eq!(run["reproduced"], false, "{axis}: {run}");
+        assert_eq!(run["details"]["identification_reproduced"], true, "{axis}");
+        assert!(run["comparison"]["divergence"]["line"].as_u64().is_some(), "{run}");
+        let got = other["axes"][axis]["identified"]["alpha"].as_f64().expect("alpha");
+        let want = live["axes"][axis]["identified"]["alpha"].as_f64().expect("alpha");
+        assert!(util::rel(got, want) <= 0.01, "{axis}: {got} vs {want}");
+    }
+
+    // A log with lines lost (every 500th): no replay reproduces it, so analyze falls back to
+    // the relay levels it can segment, claims only α̂ and says why the rest is not claimed.
+    let text = std::fs::read_to_string(&log).expect("log");
+    let holed: String = text
+        .lines()
+        .enumerate()
+        .filter(|(i, _)| (i + 1) % 500 != 0)
+        .map(|(_, l)| format!("{l}\n"))
+        .collect();
+    let v = analyze_json(&util::write(dir.path(), "holes.log", &holed));
+    for axis in ["az", "el"] {
+        let a = &v["axes"][axis];
+        assert_eq!(a["runs"][0]["experiment"], "segments", "{axis}: {}", a["runs"][0]);
+        assert!(a["runs"][0]["method"].as_str().expect("method").contains("diverged at line"));
+        let got = a["identified"]["alpha_relay"].as_f64().expect("alpha_relay");
+        let want = live["axes"][axis]["identified"]["alpha_relay"]
+            .as_f64()
+            .expect("alpha_relay");
+        // The uncorrected level estimate (no crossing interpolation): within 5 %.
+        assert!(util::rel(got, want) <= 0.05, "{axis}: α̂ {got} vs live {want}");
+        assert!(has_unidentified(a, "alpha") && has_unidentified(a, "f180_hz"));
+    }
 }
 
 #[test]

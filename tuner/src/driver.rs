@@ -566,6 +566,9 @@ fn run_inner<H: Hal<Error = HalError>, E: Experiment>(
 pub struct AxisRun {
     pub result: Result<RunStats, TuneError>,
     pub outcome: Option<AxisOutcome>,
+    /// What the procedure had identified when it ended (complete once it reached the
+    /// verification), also when it ended without an outcome; `None` if it never started.
+    pub identified: Option<crate::outcome::Identified>,
 }
 
 /// Tune one axis through `hal`.
@@ -588,6 +591,7 @@ pub fn tune_axis<H: Hal<Error = HalError>>(
             return AxisRun {
                 result: Err(e),
                 outcome: None,
+                identified: None,
             };
         }
     };
@@ -610,6 +614,7 @@ pub fn tune_axis<H: Hal<Error = HalError>>(
                 return AxisRun {
                     result: Err(e),
                     outcome: None,
+                    identified: None,
                 };
             }
         }
@@ -624,7 +629,11 @@ pub fn tune_axis<H: Hal<Error = HalError>>(
     if let Some(o) = outcome.as_mut() {
         o.wall_time_s = started.elapsed().as_secs_f64();
     }
-    AxisRun { result, outcome }
+    AxisRun {
+        result,
+        outcome,
+        identified: Some(*proc.identified()),
+    }
 }
 
 #[cfg(test)]

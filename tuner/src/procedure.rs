@@ -396,6 +396,13 @@ impl AxisTuning {
         self.outcome.take()
     }
 
+    /// What has been identified so far: complete once the verification has started (the
+    /// design runs on it), also when the run ends before an outcome exists (`eodtune analyze`
+    /// replaying a log whose verification was run with other gains).
+    pub fn identified(&self) -> &Identified {
+        &self.identified
+    }
+
     fn t_s(&self) -> f64 {
         self.ticks as f64 * TS_S
     }
