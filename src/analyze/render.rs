@@ -110,9 +110,16 @@ pub fn json(a: &Analysis, log_path: &str) -> Value {
 
 fn fmt_value(v: &Value) -> String {
     match v {
-        Value::Number(n) => n
-            .as_f64()
-            .map_or_else(|| n.to_string(), |x| format!("{x:.6}")),
+        Value::Number(n) => n.as_f64().map_or_else(
+            || n.to_string(),
+            |x| {
+                if x != 0.0 && x.abs() < 1e-3 {
+                    format!("{x:.4e}")
+                } else {
+                    format!("{x:.6}")
+                }
+            },
+        ),
         Value::Null => "—".into(),
         other => other.to_string(),
     }
@@ -122,32 +129,49 @@ fn fmt_value(v: &Value) -> String {
 fn tables(a: &Analysis, md: bool) -> String {
     let log = &a.log;
     let mut s = String::new();
-    let sep = if md { "|" } else { "" };
-    let _ = writeln!(
-        s,
-        "{sep} axis {sep} frames {sep} missing {sep} duplicate {sep} out of order {sep} restarts {sep} jumps {sep}"
-    );
     if md {
+        s.push_str("| axis | frames | missing | duplicate | out of order | restarts | jumps |\n");
         s.push_str("|---|---|---|---|---|---|---|\n");
+    } else {
+        s.push_str("axis    frames  missing  duplicate  out-of-order  restarts  jumps\n");
     }
     for axis in Axis::ALL {
         let c = &log.continuity[axis.index()];
-        let _ = writeln!(
-            s,
-            "{sep} {axis} {sep} {} {sep} {} {sep} {} {sep} {} {sep} {} {sep} {} {sep}",
-            c.frames, c.missing, c.duplicate, c.out_of_order, c.restarts, c.jumps
-        );
+        if md {
+            let _ = writeln!(
+                s,
+                "| {axis} | {} | {} | {} | {} | {} | {} |",
+                c.frames, c.missing, c.duplicate, c.out_of_order, c.restarts, c.jumps
+            );
+        } else {
+            let _ = writeln!(
+                s,
+                "{:<4} {:>9} {:>8} {:>10} {:>13} {:>9} {:>6}",
+                axis.name(),
+                c.frames,
+                c.missing,
+                c.duplicate,
+                c.out_of_order,
+                c.restarts,
+                c.jumps
+            );
+        }
     }
     s.push('\n');
-    let _ = writeln!(s, "{sep} ID {sep} name {sep} frames {sep} rate (Hz, log time) {sep}");
     if md {
-        s.push_str("|---|---|---|---|\n");
+        s.push_str("| ID | name | frames | rate (Hz, log time) |\n|---|---|---|---|\n");
+    } else {
+        s.push_str("ID     name            frames  rate (Hz, log time)\n");
     }
     for (k, n) in &log.frames {
         let rate = log
             .rate_hz(k)
             .map_or("—".to_string(), |r| format!("{r:.1}"));
-        let _ = writeln!(s, "{sep} {k} {sep} {} {sep} {n} {sep} {rate} {sep}", id_name(k));
+        if md {
+            let _ = writeln!(s, "| {k} | {} | {n} | {rate} |", id_name(k));
+        } else {
+            let _ = writeln!(s, "{k:<6} {:<12} {n:>9}  {rate}", id_name(k));
+        }
     }
     s
 }
