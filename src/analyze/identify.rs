@@ -136,7 +136,10 @@ fn classify(active: &[Row]) -> &'static str {
         return "closed_loop";
     }
     let max = u.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-    let at_max = u.iter().filter(|x| (x.abs() - max).abs() <= 0.01 * max).count();
+    let at_max = u
+        .iter()
+        .filter(|x| (x.abs() - max).abs() <= 0.01 * max)
+        .count();
     let changes = sign_changes(&u);
     if at_max as f64 >= 0.95 * u.len() as f64 && changes >= 4 {
         return "relay";
@@ -252,12 +255,21 @@ pub fn analyse_run(
     }
     // 2. The other active axes: a single experiment?
     for &axis in &active {
-        if out.iter().any(|(a, r)| *a == axis && r.experiment == "tune") {
+        if out
+            .iter()
+            .any(|(a, r)| *a == axis && r.experiment == "tune")
+        {
             continue;
         }
         let rows_a = &rows[axis.index()];
-        let mut run =
-            single_experiment(sequence, events, axis, rows_a, setup, divergence_note.as_deref());
+        let mut run = single_experiment(
+            sequence,
+            events,
+            axis,
+            rows_a,
+            setup,
+            divergence_note.as_deref(),
+        );
         if run.experiment == "closed_loop"
             && let Some(note) = &divergence_note
         {
@@ -384,11 +396,17 @@ fn segmented(
         method = format!("{method}; {n}");
     }
     let mut run = AxisRun::new(sequence, rows, "segments", &method);
-    run.details
-        .insert("relay_levels".into(), serde_json::to_value(levels).unwrap_or_default());
+    run.details.insert(
+        "relay_levels".into(),
+        serde_json::to_value(levels).unwrap_or_default(),
+    );
     // α̂ is highest in the linear range: the PWM saturation only lowers it (§7.1).
-    if let Some(best) = levels.iter().max_by(|a, b| a.alpha_hat.total_cmp(&b.alpha_hat)) {
-        run.identified.insert("alpha_relay".into(), num(best.alpha_hat));
+    if let Some(best) = levels
+        .iter()
+        .max_by(|a, b| a.alpha_hat.total_cmp(&b.alpha_hat))
+    {
+        run.identified
+            .insert("alpha_relay".into(), num(best.alpha_hat));
     }
     let why = "no replay reproduced this run's commands, so the values that need the live \
                estimators' state (the delay probe's phase for f180 and L, the RLS fit for α, \
@@ -447,15 +465,22 @@ fn relay(
             .collect();
         return run;
     }
-    run.details
-        .insert("levels".into(), serde_json::to_value(&exp.levels).unwrap_or_default());
+    run.details.insert(
+        "levels".into(),
+        serde_json::to_value(&exp.levels).unwrap_or_default(),
+    );
     match (&level, &result) {
         (Some(l), r) => {
-            run.identified.insert("k180".into(), num(r.as_ref().map_or(l.k180_osc, |r| r.k180)));
-            run.identified.insert("alpha_relay".into(), num(l.alpha_hat));
+            run.identified.insert(
+                "k180".into(),
+                num(r.as_ref().map_or(l.k180_osc, |r| r.k180)),
+            );
+            run.identified
+                .insert("alpha_relay".into(), num(l.alpha_hat));
             run.details.insert("k180_osc".into(), num(l.k180_osc));
             run.details.insert("f_osc_hz".into(), num(l.f_osc_hz));
-            run.details.insert("amplitude_rad_s".into(), num(l.amplitude_rad_s));
+            run.details
+                .insert("amplitude_rad_s".into(), num(l.amplitude_rad_s));
             if let Some(r) = r {
                 run.identified.insert("f180_hz".into(), num(r.f180_hz));
                 run.identified.insert("delay_s".into(), num(r.delay_s));
@@ -572,7 +597,8 @@ fn step(
         Some((slope, n)) => {
             run.details.insert("slope_rad_s2".into(), num(slope));
             run.details.insert("fit_samples".into(), json!(n));
-            run.details.insert("alpha_no_friction".into(), num(slope / u));
+            run.details
+                .insert("alpha_no_friction".into(), num(slope / u));
             run.unidentified.push(un(
                 "alpha",
                 "one step level gives only α·(u − u_f) (slope_rad_s2): Coulomb friction cannot \
@@ -586,7 +612,14 @@ fn step(
              break the axis away, or the log is too short",
         )),
     }
-    for k in ["beta", "delay_s", "k180", "f180_hz", "alpha_relay", "us_volts"] {
+    for k in [
+        "beta",
+        "delay_s",
+        "k180",
+        "f180_hz",
+        "alpha_relay",
+        "us_volts",
+    ] {
         run.unidentified.push(un(
             k,
             "an open-loop step's slope says nothing of the loop delay, the −180° point, β or \
@@ -655,14 +688,22 @@ fn triangle(
     } else {
         let mut s = levels.clone();
         s.sort_by(f64::total_cmp);
-        run.identified.insert("uf_volts".into(), num(s[s.len() / 2]));
+        run.identified
+            .insert("uf_volts".into(), num(s[s.len() / 2]));
     }
     run.unidentified.push(un(
         "alpha",
         "a slow triangle is dominated by friction and back-EMF once the axis slides; α needs \
          steps at two levels, a relay or a tune",
     ));
-    for k in ["beta", "delay_s", "k180", "f180_hz", "alpha_relay", "us_volts"] {
+    for k in [
+        "beta",
+        "delay_s",
+        "k180",
+        "f180_hz",
+        "alpha_relay",
+        "us_volts",
+    ] {
         run.unidentified.push(un(
             k,
             "a slow open-loop triangle says nothing of the loop delay, the −180° point, β or \
@@ -766,7 +807,10 @@ mod tests {
         // α = 1.356, u_f = 5.06 V.
         let (a, uf) = combine_steps(&[(7.5, 1.356 * (7.5 - 5.06)), (10.0, 1.356 * (10.0 - 5.06))])
             .expect("two levels");
-        assert!((a - 1.356).abs() < 1e-9 && (uf - 5.06).abs() < 1e-9, "{a} {uf}");
+        assert!(
+            (a - 1.356).abs() < 1e-9 && (uf - 5.06).abs() < 1e-9,
+            "{a} {uf}"
+        );
         assert!(combine_steps(&[(7.5, 3.31)]).is_none());
     }
 }

@@ -242,9 +242,8 @@ pub fn read(path: &Path) -> Result<Log> {
         let entry = match item {
             Ok(e) => e,
             Err(hal::candump::CandumpError::Io { line, source }) => {
-                return Err(source).with_context(|| {
-                    format!("reading the log {} at line {line}", path.display())
-                });
+                return Err(source)
+                    .with_context(|| format!("reading the log {} at line {line}", path.display()));
             }
             Err(e) => {
                 log.malformed_lines += 1;
@@ -284,24 +283,24 @@ pub fn read(path: &Path) -> Result<Log> {
         let span = log.span.entry(name).or_insert((t_s, t_s));
         span.1 = t_s;
         let index = log.events.len();
-        match &msg {
-            Some(Message::Sensor(s)) => {
-                if trackers[s.axis.index()].push(entry.line, s.tick)
-                    && log.sequence_starts.last() != Some(&index)
-                {
-                    // Both axes restart together: one boundary (the first frame that shows it).
-                    let near = log
-                        .sequence_starts
-                        .last()
-                        .is_some_and(|&i| index.saturating_sub(i) <= 4);
-                    if !near {
-                        log.sequence_starts.push(index);
-                    }
-                }
+        if let Some(Message::Sensor(s)) = &msg {
+            let new_sequence = trackers[s.axis.index()].push(entry.line, s.tick);
+            // Both axes restart together: one boundary (the first frame that shows it).
+            let near = log
+                .sequence_starts
+                .last()
+                .is_some_and(|&i| index.saturating_sub(i) <= 4);
+            if new_sequence && !near {
+                log.sequence_starts.push(index);
             }
+        }
+        match &msg {
             Some(Message::Status(st)) => {
                 log.last_status = Some(*st);
-                let changed = log.status_changes.last().is_none_or(|c| !same_status(st, c));
+                let changed = log
+                    .status_changes
+                    .last()
+                    .is_none_or(|c| !same_status(st, c));
                 if changed {
                     if log.status_changes.len() < MAX_STATUS_CHANGES {
                         log.status_changes.push(StatusChange {

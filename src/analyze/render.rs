@@ -13,7 +13,10 @@ use super::log::Log;
 fn per_axis(a: &Analysis, f: impl Fn(&super::log::Continuity) -> u64) -> Value {
     let mut m = Map::new();
     for axis in Axis::ALL {
-        m.insert(axis.name().into(), json!(f(&a.log.continuity[axis.index()])));
+        m.insert(
+            axis.name().into(),
+            json!(f(&a.log.continuity[axis.index()])),
+        );
     }
     Value::Object(m)
 }
@@ -284,7 +287,11 @@ pub fn summary(a: &Analysis, log_path: &str) -> String {
 /// The Markdown report.
 pub fn markdown(a: &Analysis, log_path: &str, header: &str) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "# eodtune analyze report\n\n{header}\n\nLog: `{log_path}`, {} lines, {:.2} s of log time.\n", a.log.lines, a.log.duration_s);
+    let _ = writeln!(
+        s,
+        "# eodtune analyze report\n\n{header}\n\nLog: `{log_path}`, {} lines, {:.2} s of log time.\n",
+        a.log.lines, a.log.duration_s
+    );
     let _ = writeln!(
         s,
         "Malformed lines: {}; extended frames: {}; remote frames: {}; undecodable frames: {}.\n",

@@ -43,7 +43,9 @@ pub fn invert_commutation(c: &Commutation, i_r: f64, i_s: f64, resolver_rad: f64
     let th = c.electrical_angle_rad(resolver_rad);
     let i_t = -i_r - i_s;
     2.0 / 3.0
-        * (i_r * (-th).sin() + i_s * (2.0 * PI / 3.0 - th).sin() + i_t * (4.0 * PI / 3.0 - th).sin())
+        * (i_r * (-th).sin()
+            + i_s * (2.0 * PI / 3.0 - th).sin()
+            + i_t * (4.0 * PI / 3.0 - th).sin())
 }
 
 /// Rest samples used for the fusion weights: the first 0.2 s with no current commanded.

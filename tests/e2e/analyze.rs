@@ -47,10 +47,7 @@ fn truth(axis: Axis) -> (f64, f64) {
         Axis::Az => &cfg.az,
         Axis::El => &cfg.el,
     };
-    (
-        lin.alpha,
-        ax.coulomb_friction_nm / (ax.j_kg_m2 * lin.alpha),
-    )
+    (lin.alpha, ax.coulomb_friction_nm / (ax.j_kg_m2 * lin.alpha))
 }
 
 fn has_unidentified(axis: &serde_json::Value, key: &str) -> bool {
@@ -80,10 +77,21 @@ fn analyze_reproduces_the_live_tune_from_its_frame_log() {
         assert_eq!(run["reproduced"], true, "{axis}: {run}");
         assert!(run["comparison"]["max_diff_lsb"].as_i64().expect("lsb") <= 1);
         // The brief's bound: the live identified values within 1 % (the replay is exact).
-        for key in ["alpha", "k180", "f180_hz", "delay_s", "beta", "alpha_relay", "us_volts"] {
+        for key in [
+            "alpha",
+            "k180",
+            "f180_hz",
+            "delay_s",
+            "beta",
+            "alpha_relay",
+            "us_volts",
+        ] {
             let got = a["identified"][key].as_f64().expect(key);
             let want = live["axes"][axis]["identified"][key].as_f64().expect(key);
-            assert!(util::rel(got, want) <= 0.01, "{axis}.{key}: analyze {got} vs live {want}");
+            assert!(
+                util::rel(got, want) <= 0.01,
+                "{axis}.{key}: analyze {got} vs live {want}"
+            );
         }
         // The designs follow: the chosen gains are the live ones.
         let chosen = live["axes"][axis]["chosen"].as_str().expect("chosen");
@@ -96,19 +104,36 @@ fn analyze_reproduces_the_live_tune_from_its_frame_log() {
     }
     // Every frame is counted by ID, and nothing was malformed.
     assert_eq!(v["malformed_lines"], 0);
-    assert!(v["frames"]["0x020"].as_u64().expect("SENS_AZ") > 4000, "{}", v["frames"]);
+    assert!(
+        v["frames"]["0x020"].as_u64().expect("SENS_AZ") > 4000,
+        "{}",
+        v["frames"]
+    );
 
     // Told another phase margin than the live tune used, the replay diverges only in the
     // verification: the identification is still the live one, and analyze says where.
-    let other = eod(&["analyze", log.to_str().expect("path"), "--json", "--pm", "60"]);
+    let other = eod(&[
+        "analyze",
+        log.to_str().expect("path"),
+        "--json",
+        "--pm",
+        "60",
+    ]);
     let other = util::json(&other.stdout);
     for axis in ["az", "el"] {
         let run = &other["axes"][axis]["runs"][0];
         assert_eq!(run["reproduced"], false, "{axis}: {run}");
         assert_eq!(run["details"]["identification_reproduced"], true, "{axis}");
-        assert!(run["comparison"]["divergence"]["line"].as_u64().is_some(), "{run}");
-        let got = other["axes"][axis]["identified"]["alpha"].as_f64().expect("alpha");
-        let want = live["axes"][axis]["identified"]["alpha"].as_f64().expect("alpha");
+        assert!(
+            run["comparison"]["divergence"]["line"].as_u64().is_some(),
+            "{run}"
+        );
+        let got = other["axes"][axis]["identified"]["alpha"]
+            .as_f64()
+            .expect("alpha");
+        let want = live["axes"][axis]["identified"]["alpha"]
+            .as_f64()
+            .expect("alpha");
         assert!(util::rel(got, want) <= 0.01, "{axis}: {got} vs {want}");
     }
 
@@ -124,14 +149,28 @@ fn analyze_reproduces_the_live_tune_from_its_frame_log() {
     let v = analyze_json(&util::write(dir.path(), "holes.log", &holed));
     for axis in ["az", "el"] {
         let a = &v["axes"][axis];
-        assert_eq!(a["runs"][0]["experiment"], "segments", "{axis}: {}", a["runs"][0]);
-        assert!(a["runs"][0]["method"].as_str().expect("method").contains("diverged at line"));
-        let got = a["identified"]["alpha_relay"].as_f64().expect("alpha_relay");
+        assert_eq!(
+            a["runs"][0]["experiment"], "segments",
+            "{axis}: {}",
+            a["runs"][0]
+        );
+        assert!(
+            a["runs"][0]["method"]
+                .as_str()
+                .expect("method")
+                .contains("diverged at line")
+        );
+        let got = a["identified"]["alpha_relay"]
+            .as_f64()
+            .expect("alpha_relay");
         let want = live["axes"][axis]["identified"]["alpha_relay"]
             .as_f64()
             .expect("alpha_relay");
         // The uncorrected level estimate (no crossing interpolation): within 5 %.
-        assert!(util::rel(got, want) <= 0.05, "{axis}: α̂ {got} vs live {want}");
+        assert!(
+            util::rel(got, want) <= 0.05,
+            "{axis}: α̂ {got} vs live {want}"
+        );
         assert!(has_unidentified(a, "alpha") && has_unidentified(a, "f180_hz"));
     }
 }
@@ -146,7 +185,15 @@ fn analyze_identifies_alpha_and_friction_from_two_open_loop_steps() {
         let log = dir.path().join(format!("step{i}.log"));
         let csv = dir.path().join(format!("step{i}.csv"));
         logged(
-            &["step", "--axis", "az", "--amplitude", amp, "--csv", csv.to_str().expect("path")],
+            &[
+                "step",
+                "--axis",
+                "az",
+                "--amplitude",
+                amp,
+                "--csv",
+                csv.to_str().expect("path"),
+            ],
             &log,
         );
         text.push_str(&std::fs::read_to_string(&log).expect("read log"));
@@ -196,7 +243,11 @@ fn analyze_reruns_the_relay_estimators_of_a_relay_log() {
     let pairs = [
         (&a["identified"]["f180_hz"], &live["f180_hz"], "f180_hz"),
         (&a["identified"]["delay_s"], &live["delay_s"], "delay_s"),
-        (&a["identified"]["alpha_relay"], &live["alpha_hat"], "alpha_hat"),
+        (
+            &a["identified"]["alpha_relay"],
+            &live["alpha_hat"],
+            "alpha_hat",
+        ),
         (&run["details"]["k180_osc"], &live["k180"], "k180"),
     ];
     for (got, want, what) in pairs {
@@ -218,8 +269,17 @@ fn analyze_finds_the_break_away_of_a_triangle() {
     let csv = dir.path().join("tri.csv");
     logged(
         &[
-            "triangle", "--axis", "az", "--amplitude", "8", "--period", "4", "--duration", "4",
-            "--csv", csv.to_str().expect("path"),
+            "triangle",
+            "--axis",
+            "az",
+            "--amplitude",
+            "8",
+            "--period",
+            "4",
+            "--duration",
+            "4",
+            "--csv",
+            csv.to_str().expect("path"),
         ],
         &log,
     );
@@ -237,7 +297,18 @@ fn analyze_finds_the_break_away_of_a_triangle() {
 fn analyze_csv_report_and_bad_lines() {
     let dir = util::tempdir();
     let log = dir.path().join("relay.log");
-    logged(&["relay", "--axis", "el", "--amplitude", "1", "--duration", "1"], &log);
+    logged(
+        &[
+            "relay",
+            "--axis",
+            "el",
+            "--amplitude",
+            "1",
+            "--duration",
+            "1",
+        ],
+        &log,
+    );
     // Damage the log: a garbage line, an extended frame, an unknown ID, a truncated frame.
     let mut text = std::fs::read_to_string(&log).expect("read");
     let lines_before = text.lines().count();
@@ -260,7 +331,12 @@ fn analyze_csv_report_and_bad_lines() {
     assert_eq!(out.code, Some(0), "{}", out.stderr);
     let v = util::json(&out.stdout);
     assert_eq!(v["malformed_lines"], 1);
-    assert_eq!(v["malformed"][0]["line"], lines_before + 1, "{}", v["malformed"]);
+    assert_eq!(
+        v["malformed"][0]["line"],
+        lines_before + 1,
+        "{}",
+        v["malformed"]
+    );
     assert_eq!(v["extended_frames"], 1);
     assert_eq!(v["undecodable_frames"], 2);
     assert_eq!(v["frames"]["0x7ff"], 1);
@@ -268,10 +344,20 @@ fn analyze_csv_report_and_bad_lines() {
     let text = std::fs::read_to_string(&csv).expect("csv");
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().expect("header").split(',').collect();
-    for col in ["time_s", "tick", "axis", "gyro_fine_rad_s", "gyro_coarse_rad_s",
-        "fused_rate_rad_s", "resolver_rad", "i_r_ref_v", "i_s_ref_v", "u_v", "enable",
-        "node_state"]
-    {
+    for col in [
+        "time_s",
+        "tick",
+        "axis",
+        "gyro_fine_rad_s",
+        "gyro_coarse_rad_s",
+        "fused_rate_rad_s",
+        "resolver_rad",
+        "i_r_ref_v",
+        "i_s_ref_v",
+        "u_v",
+        "enable",
+        "node_state",
+    ] {
         assert!(header.contains(&col), "{col} not in {header:?}");
     }
     let ui = header.iter().position(|c| *c == "u_v").expect("u_v");
@@ -286,13 +372,21 @@ fn analyze_csv_report_and_bad_lines() {
     // One D/A count is 3.05e-4 V on each phase: u within 1 mV of ±1 V.
     assert!(us.iter().all(|u| (u.abs() - 1.0).abs() < 1e-3), "{us:?}");
     let md = std::fs::read_to_string(report.join("analyze.md")).expect("report");
-    assert!(md.contains("Tick continuity") && md.contains("| el |"), "{md}");
+    assert!(
+        md.contains("Tick continuity") && md.contains("| el |"),
+        "{md}"
+    );
     assert!(md.contains("`f180_hz`"), "{md}");
 
     // A log that does not exist is bad input; so is an unwritable CSV path.
     eod(&["analyze", "/nonexistent/x.log"]).assert_bad_input("/nonexistent/x.log");
-    eod(&["analyze", bad.to_str().expect("path"), "--csv", "/nonexistent/dir/x.csv"])
-        .assert_bad_input("--csv");
+    eod(&[
+        "analyze",
+        bad.to_str().expect("path"),
+        "--csv",
+        "/nonexistent/dir/x.csv",
+    ])
+    .assert_bad_input("--csv");
 }
 
 const PY_COUNT: &str = r#"
