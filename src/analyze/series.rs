@@ -55,7 +55,6 @@ const REST_TICKS: u64 = 102;
 pub fn build(events: &[Event], commutation: &Commutation) -> [Vec<Row>; 2] {
     let mut rows: [Vec<Row>; 2] = [Vec::new(), Vec::new()];
     let mut first: [Option<i64>; 2] = [None, None];
-    let mut newest: [i64; 2] = [0, 0];
     let mut state: Option<u8> = None;
     let mut faults = 0u8;
     for e in events {
@@ -65,15 +64,12 @@ pub fn build(events: &[Event], commutation: &Commutation) -> [Vec<Row>; 2] {
                 let n = match first[i] {
                     None => {
                         first[i] = Some(i64::from(s.tick));
-                        newest[i] = 0;
                         0
                     }
                     Some(_) => {
                         let prev = rows[i].last().map_or(s.tick, |r| r.tick);
                         let d = i64::from(s.tick.wrapping_sub(prev) as i16);
-                        let n = rows[i].last().map_or(0, |r| r.n) + d;
-                        newest[i] = newest[i].max(n);
-                        n
+                        rows[i].last().map_or(0, |r| r.n) + d
                     }
                 };
                 rows[i].push(Row {
