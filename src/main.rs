@@ -5,6 +5,7 @@
 //! string, configuration, plant or controller file refused before anything moved; clap's own
 //! usage errors also exit 2).
 
+mod analyze;
 mod cli;
 mod commands;
 mod connect;
@@ -155,6 +156,7 @@ fn main() -> ExitCode {
         Command::Monitor(a) => commands::frames::monitor(a),
         Command::Montecarlo(a) => commands::montecarlo::run(a),
         Command::Gains(a) => commands::gains::run(a),
+        Command::Analyze(a) => commands::analyze::run(a),
         Command::Meta(a) => commands::meta::run(a),
     };
     match result {

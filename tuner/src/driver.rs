@@ -563,6 +563,9 @@ fn run_inner<H: Hal, E: Experiment>(
 pub struct AxisRun {
     pub result: Result<RunStats, TuneError>,
     pub outcome: Option<AxisOutcome>,
+    /// What the procedure had identified when it ended (complete once it reached the
+    /// verification), also when it ended without an outcome; `None` if it never started.
+    pub identified: Option<crate::outcome::Identified>,
 }
 
 /// Tune one axis through `hal`.
@@ -585,6 +588,7 @@ pub fn tune_axis<H: Hal>(
             return AxisRun {
                 result: Err(e),
                 outcome: None,
+                identified: None,
             };
         }
     };
@@ -607,6 +611,7 @@ pub fn tune_axis<H: Hal>(
                 return AxisRun {
                     result: Err(e),
                     outcome: None,
+                    identified: None,
                 };
             }
         }
@@ -621,7 +626,11 @@ pub fn tune_axis<H: Hal>(
     if let Some(o) = outcome.as_mut() {
         o.wall_time_s = started.elapsed().as_secs_f64();
     }
-    AxisRun { result, outcome }
+    AxisRun {
+        result,
+        outcome,
+        identified: Some(*proc.identified()),
+    }
 }
 
 #[cfg(test)]
