@@ -330,6 +330,10 @@ pub struct RecordArgs {
     /// Write the tick-period timing (from the SENS_AZ arrivals) as JSON to this file.
     #[arg(long, value_name = "FILE")]
     pub timing_json: Option<PathBuf>,
+    /// Print the summary (frames, dropped lines, missing/duplicated/out-of-order ticks per
+    /// axis, node restarts) as one JSON object.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]

@@ -79,7 +79,7 @@ impl LogFrame {
     /// The identifier (11 or 29 bits).
     pub fn id(&self) -> u32 {
         match self {
-            LogFrame::Standard(f) => u32::from(f.id()),
+            LogFrame::Standard(f) => f.raw_id(),
             LogFrame::Extended { id, .. } | LogFrame::Remote { id, .. } => *id,
         }
     }
@@ -87,7 +87,7 @@ impl LogFrame {
     /// Whether the identifier is a 29-bit one.
     pub fn is_extended(&self) -> bool {
         match self {
-            LogFrame::Standard(_) => false,
+            LogFrame::Standard(f) => f.is_extended(),
             LogFrame::Extended { .. } => true,
             LogFrame::Remote { extended, .. } => *extended,
         }
@@ -107,6 +107,17 @@ impl LogFrame {
         match self {
             LogFrame::Standard(f) => Some(*f),
             _ => None,
+        }
+    }
+
+    /// Any data frame, standard or extended, as a [`CanFrame`] (`None` for a remote frame).
+    pub fn data_frame(&self) -> Option<CanFrame> {
+        match self {
+            LogFrame::Standard(f) => Some(*f),
+            LogFrame::Extended { id, len, data } => {
+                CanFrame::new_extended(*id, &data[..usize::from(*len).min(8)]).ok()
+            }
+            LogFrame::Remote { .. } => None,
         }
     }
 }

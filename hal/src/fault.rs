@@ -36,6 +36,8 @@ pub enum GyroFault {
     FineSaturated,
     /// Only the coarse channel reads 0.
     CoarseDead,
+    /// Only the fine channel reads 0.
+    FineDead,
 }
 
 /// One kind of damage.
@@ -220,6 +222,10 @@ impl<F: FrameIo<Error = HalError>> ErrorType for FaultIo<F> {
 }
 
 impl<F: FrameIo<Error = HalError>> FrameIo for FaultIo<F> {
+    fn plant_time(&self) -> Option<Duration> {
+        self.inner.plant_time()
+    }
+
     fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {
         if let (Some(by), Ok(Message::Command(mut c))) = (self.shift, protocol::decode(frame)) {
             c.tick = c.tick.wrapping_add(by);
@@ -280,6 +286,7 @@ impl<F: FrameIo<Error = HalError>> FrameIo for FaultIo<F> {
                         }
                         GyroFault::FineSaturated => s.gyro_fine_raw = i16::MAX,
                         GyroFault::CoarseDead => s.gyro_coarse_raw = 0,
+                        GyroFault::FineDead => s.gyro_fine_raw = 0,
                     }
                 }
                 Some(Fault::ResolverStuck { axis }) if axis == s.axis => {

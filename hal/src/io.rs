@@ -20,6 +20,14 @@ pub trait FrameIo: ErrorType {
 
     /// Wait at most `timeout` for the next frame; `Ok(None)` when none came in time.
     fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, Self::Error>;
+
+    /// The backend's own time base, where it has one that is not the wall clock: the
+    /// in-process emulator's plant time since its tick 0 (tick × 1/512 s). A recorder stamps
+    /// its log with it, so a replay of the log runs at the plant's rate. `None` (the
+    /// default): frames happen in wall time.
+    fn plant_time(&self) -> Option<Duration> {
+        None
+    }
 }
 
 impl<T: FrameIo + ?Sized> FrameIo for &mut T {
@@ -28,6 +36,9 @@ impl<T: FrameIo + ?Sized> FrameIo for &mut T {
     }
     fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, Self::Error> {
         T::recv(self, timeout)
+    }
+    fn plant_time(&self) -> Option<Duration> {
+        T::plant_time(self)
     }
 }
 
@@ -41,5 +52,8 @@ impl<T: FrameIo + ?Sized> FrameIo for Box<T> {
     }
     fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, Self::Error> {
         T::recv(self, timeout)
+    }
+    fn plant_time(&self) -> Option<Duration> {
+        T::plant_time(self)
     }
 }

@@ -532,6 +532,13 @@ fn get_bool(payload: u64, s: &SignalSpec) -> bool {
 /// Decode a frame. Never panics: unknown IDs and DLCs other than 8 are
 /// [`HalError::Malformed`] naming the ID and DLC; reserved bits are ignored.
 pub fn decode(frame: &CanFrame) -> Result<Message, HalError> {
+    if frame.is_extended() {
+        return Err(HalError::Malformed(format!(
+            "extended CAN ID {:#010x} (DLC {}): docs/protocol.dbc uses 11-bit IDs only",
+            frame.raw_id(),
+            frame.dlc()
+        )));
+    }
     let id = frame.id();
     let Some(spec) = message_spec(id) else {
         return Err(HalError::Malformed(format!(

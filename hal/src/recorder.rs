@@ -11,9 +11,21 @@
 //!
 //! One line per frame, `(sec.usec) iface ID#DATA`, e.g.
 //! `(1765630000.123456) can0 010#0102030405060708` — the format of `candump -L`, read by
-//! `canplayer`, python-can's `CanutilsLogReader` and `cantools decode`. Received frames carry
-//! the inner backend's receive timestamp when it has one (SocketCAN kernel time), else the time
-//! `recv` returned; sent frames carry the time `send` was called.
+//! `canplayer`, python-can's `CanutilsLogReader` and `cantools decode`. Extended (29-bit)
+//! frames are logged with their 8-digit ID (`(…) can0 18FF0001#0102`).
+//!
+//! **Timestamps never go backwards** ([`LogClock`]):
+//! * `Monotonic` (every real interface): a monotonic clock anchored to the wall time at the
+//!   recorder's start. A sent frame carries the time `send` was called; a received frame the
+//!   time `recv` returned, minus the age of the backend's own receive stamp when it has one
+//!   (SocketCAN kernel time, the SLCAN read time), so the kernel's precision is kept. A stamp
+//!   that would still fall before the previous line is raised to it (counted in
+//!   [`RecorderStats::clamped_stamps`]): the wall clock being stepped (NTP) cannot reorder the
+//!   log.
+//! * `Plant` (the in-process emulator, whose [`FrameIo::plant_time`] is the node's tick ×
+//!   1/512 s): every line is the wall time at the start plus the plant time, so 8.4 s of
+//!   plant time span 8.4 s in the log and a replay runs at the plant's rate, however fast the
+//!   emulation ran.
 //!
 //! The control path only does a `try_send` of a small `Copy` entry: when the channel is full
 //! (the disk stalls) the line is dropped and [`Recorder::dropped_lines`] counts it. The writer
@@ -50,6 +62,7 @@ pub const DEFAULT_CAPACITY: usize = 8192;
 struct Shared {
     dropped: AtomicU64,
     written: AtomicU64,
+    clamped: AtomicU64,
     /// Set by `abort_flush`: stop logging, write what is queued, flush, stop.
     abort: AtomicBool,
     /// Set by the writer once it has flushed for the last time.
@@ -65,6 +78,70 @@ struct Entry {
     frame: CanFrame,
 }
 
+/// Which clock a recorder stamps its lines with (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LogClock {
+    /// Wall time at the start plus a monotonic clock: real interfaces.
+    Monotonic,
+    /// Wall time at the start plus the backend's plant time: the in-process emulator.
+    Plant,
+}
+
+impl LogClock {
+    /// `"monotonic"` or `"plant"`, as reported by `eodtune record`.
+    pub fn name(self) -> &'static str {
+        match self {
+            LogClock::Monotonic => "monotonic",
+            LogClock::Plant => "plant",
+        }
+    }
+}
+
+/// The stamping clock: never goes backwards.
+#[derive(Debug)]
+struct Stamper {
+    wall0: SystemTime,
+    mono0: Instant,
+    last: SystemTime,
+    clamped: u64,
+}
+
+impl Stamper {
+    fn new() -> Stamper {
+        let wall0 = SystemTime::now();
+        Stamper {
+            wall0,
+            mono0: Instant::now(),
+            last: wall0,
+            clamped: 0,
+        }
+    }
+
+    /// The time of a frame now: plant time if the backend has one, else the monotonic clock
+    /// less the age of the backend's receive stamp.
+    fn stamp(&mut self, plant: Option<Duration>, backend: Option<SystemTime>) -> SystemTime {
+        let t = match plant {
+            Some(p) => self.wall0 + p,
+            None => {
+                let now = self.wall0 + self.mono0.elapsed();
+                // The backend stamped the frame `age` ago (on the wall clock, whose steps do
+                // not matter over this short span; a stamp from the future counts as now).
+                let age = backend
+                    .and_then(|ts| SystemTime::now().duration_since(ts).ok())
+                    .unwrap_or_default()
+                    .min(Duration::from_secs(1));
+                now.checked_sub(age).unwrap_or(now)
+            }
+        };
+        if t < self.last {
+            self.clamped += 1;
+            return self.last;
+        }
+        self.last = t;
+        t
+    }
+}
+
 /// Counters of a recorder, also returned by [`Recorder::finish`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct RecorderStats {
@@ -73,6 +150,9 @@ pub struct RecorderStats {
     pub lines_written: u64,
     /// Lines lost because the channel was full or the output failed.
     pub dropped_lines: u64,
+    /// Lines whose stamp was raised to the previous line's so the log never goes backwards
+    /// (a backend stamp older than the line before it).
+    pub clamped_stamps: u64,
 }
 
 /// A cloneable, `Send` handle on a recorder's counters and its abort path, for a Ctrl-C
@@ -98,6 +178,7 @@ impl RecorderHandle {
         RecorderStats {
             lines_written: self.lines_written(),
             dropped_lines: self.dropped_lines(),
+            clamped_stamps: self.shared.clamped.load(Ordering::Relaxed),
         }
     }
 
@@ -135,11 +216,15 @@ struct Core {
     handle: RecorderHandle,
     tx: Option<Sender<Entry>>,
     writer: Option<JoinHandle<()>>,
+    stamper: Stamper,
 }
 
 impl Core {
-    fn log(&self, time: SystemTime, frame: CanFrame) {
+    fn log(&mut self, time: SystemTime, frame: CanFrame) {
         let shared = &self.handle.shared;
+        shared
+            .clamped
+            .store(self.stamper.clamped, Ordering::Relaxed);
         if shared.abort.load(Ordering::Relaxed) {
             return;
         }
@@ -203,6 +288,7 @@ impl<F: FrameIo<Error = HalError>> Recorder<F> {
             handle: RecorderHandle { shared },
             tx: Some(tx),
             writer: Some(writer),
+            stamper: Stamper::new(),
         };
         Ok(Recorder { inner, core })
     }
@@ -237,6 +323,16 @@ impl<F: FrameIo<Error = HalError>> Recorder<F> {
         self.core.handle.abort_flush(timeout)
     }
 
+    /// The clock the lines are stamped with: [`LogClock::Plant`] when the backend has a plant
+    /// time (the in-process emulator), else [`LogClock::Monotonic`].
+    pub fn clock(&self) -> LogClock {
+        if self.inner.plant_time().is_some() {
+            LogClock::Plant
+        } else {
+            LogClock::Monotonic
+        }
+    }
+
     /// The wrapped backend.
     pub fn inner(&self) -> &F {
         &self.inner
@@ -267,7 +363,9 @@ impl<F: FrameIo<Error = HalError>> ErrorType for Recorder<F> {
 
 impl<F: FrameIo<Error = HalError>> FrameIo for Recorder<F> {
     fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {
-        let time = SystemTime::now();
+        // Stamped before the call: a command answering plant tick n is sent at tick n (the
+        // emulator may advance inside `send`).
+        let time = self.core.stamper.stamp(self.inner.plant_time(), None);
         self.inner.send(frame)?;
         self.core.log(time, *frame);
         Ok(())
@@ -276,21 +374,33 @@ impl<F: FrameIo<Error = HalError>> FrameIo for Recorder<F> {
     fn recv(&mut self, timeout: Duration) -> Result<Option<RxFrame>, HalError> {
         let rx = self.inner.recv(timeout)?;
         if let Some(rx) = &rx {
-            self.core
-                .log(rx.timestamp.unwrap_or_else(SystemTime::now), rx.frame);
+            let time = self
+                .core
+                .stamper
+                .stamp(self.inner.plant_time(), rx.timestamp);
+            self.core.log(time, rx.frame);
         }
         Ok(rx)
+    }
+
+    fn plant_time(&self) -> Option<Duration> {
+        self.inner.plant_time()
     }
 }
 
 /// Append one candump log line, without the newline, to `out`: `(sec.usec) iface ID#DATA`
-/// (ID as 3 upper-case hex digits, data as upper-case hex). Times before 1970 print as 0.
+/// (ID as 3 upper-case hex digits, 8 for an extended frame; data as upper-case hex). Times
+/// before 1970 print as 0.
 pub fn format_line(out: &mut String, time: SystemTime, iface: &str, frame: &CanFrame) {
     use std::fmt::Write as _;
     let since = time.duration_since(UNIX_EPOCH).unwrap_or_default();
     let (sec, usec) = (since.as_secs(), since.subsec_micros());
     // Writing to a String cannot fail.
-    let _ = write!(out, "({sec}.{usec:06}) {iface} {:03X}#", frame.id());
+    if frame.is_extended() {
+        let _ = write!(out, "({sec}.{usec:06}) {iface} {:08X}#", frame.raw_id());
+    } else {
+        let _ = write!(out, "({sec}.{usec:06}) {iface} {:03X}#", frame.raw_id());
+    }
     for b in frame.data() {
         let _ = write!(out, "{b:02X}");
     }
@@ -374,6 +484,145 @@ fn record_error(shared: &Shared, e: io::Error, failed: &mut bool) {
     *failed = true;
 }
 
+/// The sensor frames' tick counters of one axis, as [`TickAudit`] counted them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct AxisTicks {
+    /// Sensor frames seen.
+    pub frames: u64,
+    /// Ticks skipped between the first and the latest frame and not (yet) seen.
+    pub missing: u64,
+    /// Frames with a tick seen before (a lockstep re-send, a duplicated frame).
+    pub duplicated: u64,
+    /// Frames that arrived after a later tick (each was counted missing, then found).
+    pub out_of_order: u64,
+    /// Discontinuities: the counter went back by more than [`REORDER_WINDOW_TICKS`] (a node
+    /// restart) or jumped ahead further than the time since the last frame explains. Ticks
+    /// across one are neither missing nor duplicated.
+    pub restarts: u64,
+}
+
+/// A frame up to this many ticks behind the newest one is late (out of order or a
+/// duplicate); further back is a restart of the node's counter.
+pub const REORDER_WINDOW_TICKS: u64 = 64;
+
+#[derive(Debug, Clone, Copy, Default)]
+struct AxisAudit {
+    counts: AxisTicks,
+    /// The newest tick, its arrival, and which of the 128 ticks up to it were seen (bit i:
+    /// tick `head − i`).
+    head: Option<(u16, Duration)>,
+    seen: u128,
+    /// Ticks from the first frame (or the last restart) to `head`.
+    span: u64,
+}
+
+impl AxisAudit {
+    fn on_tick(&mut self, tick: u16, at: Duration) {
+        self.counts.frames += 1;
+        let Some((head, head_at)) = self.head else {
+            self.head = Some((tick, at));
+            self.seen = 1;
+            return;
+        };
+        let d = tick.wrapping_sub(head) as i16;
+        if d == 0 {
+            self.counts.duplicated += 1;
+        } else if d > 0 {
+            let ahead = d as u64;
+            // A gap the time since the last frame explains (with room), or a short one, is
+            // missing ticks; anything further is a jump of the node's counter.
+            let elapsed_ticks = at.saturating_sub(head_at).as_secs_f64() * crate::FS_HZ;
+            if ahead <= REORDER_WINDOW_TICKS || (ahead as f64) <= 1.25 * elapsed_ticks + 64.0 {
+                self.counts.missing += ahead - 1;
+                self.seen = if ahead >= 128 { 0 } else { self.seen << ahead };
+                self.seen |= 1;
+                self.span += ahead;
+            } else {
+                self.restart();
+            }
+            self.head = Some((tick, at));
+        } else {
+            let back = u64::from(d.unsigned_abs());
+            if back <= REORDER_WINDOW_TICKS {
+                let bit = 1u128 << back;
+                if self.seen & bit != 0 {
+                    self.counts.duplicated += 1;
+                } else {
+                    self.seen |= bit;
+                    self.counts.out_of_order += 1;
+                    if back <= self.span {
+                        self.counts.missing = self.counts.missing.saturating_sub(1);
+                    }
+                }
+            } else {
+                self.restart();
+                self.head = Some((tick, at));
+            }
+        }
+    }
+
+    fn restart(&mut self) {
+        self.counts.restarts += 1;
+        self.seen = 1;
+        self.span = 0;
+    }
+}
+
+/// Counts missing, duplicated and out-of-order ticks per axis from the `SENS_AZ`/`SENS_EL`
+/// tick signal (u16, wrapping), and restarts of the node's counter separately. It sees the
+/// frames as they arrive, so it counts what the *link* lost — distinct from
+/// [`RecorderStats::dropped_lines`], lines the recorder itself could not write.
+///
+/// A forward step of `n` ticks counts `n − 1` missing when `n ≤ 64` or when the arrival times
+/// explain it (`n ≤ 1.25 × elapsed × 512 Hz + 64`); a later frame within 64 ticks of the
+/// newest is out of order (and no longer missing) or a duplicate; anything else is a restart.
+/// Over a log without restarts, `missing` is exactly (last − first + 1) − distinct ticks.
+#[derive(Debug, Clone, Default)]
+pub struct TickAudit {
+    axes: [AxisAudit; 2],
+    extended: u64,
+    other: u64,
+}
+
+impl TickAudit {
+    pub fn new() -> TickAudit {
+        TickAudit::default()
+    }
+
+    /// Look at one frame that arrived `at` (any clock that does not go backwards: monotonic
+    /// since the start, or plant time). Non-sensor frames are only counted.
+    pub fn on_frame(&mut self, frame: &CanFrame, at: Duration) {
+        if frame.is_extended() {
+            self.extended += 1;
+            return;
+        }
+        match crate::protocol::decode(frame) {
+            Ok(crate::protocol::Message::Sensor(s)) => self.on_tick(s.axis, s.tick, at),
+            _ => self.other += 1,
+        }
+    }
+
+    /// One sensor frame of `axis` with tick field `tick`.
+    pub fn on_tick(&mut self, axis: crate::Axis, tick: u16, at: Duration) {
+        self.axes[axis.index()].on_tick(tick, at);
+    }
+
+    /// The counts of one axis.
+    pub fn axis(&self, axis: crate::Axis) -> AxisTicks {
+        self.axes[axis.index()].counts
+    }
+
+    /// Extended-ID frames seen.
+    pub fn extended_frames(&self) -> u64 {
+        self.extended
+    }
+
+    /// Standard frames that were not sensor frames (commands, status, stats, unknown).
+    pub fn other_frames(&self) -> u64 {
+        self.other
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -402,5 +651,102 @@ mod tests {
             &CanFrame::new(0x101, &[]).unwrap(),
         );
         assert_eq!(s, "(0.000000) vcan0 101#");
+        s.clear();
+        format_line(
+            &mut s,
+            UNIX_EPOCH,
+            "vcan0",
+            &CanFrame::new_extended(0x18FF_0001, &[1, 2]).unwrap(),
+        );
+        assert_eq!(s, "(0.000000) vcan0 18FF0001#0102");
+    }
+
+    fn ms(n: u64) -> Duration {
+        Duration::from_millis(n)
+    }
+
+    #[test]
+    fn tick_audit_counts_gaps_duplicates_reordering_wrap_and_restarts() {
+        use crate::Axis;
+        let mut a = TickAudit::new();
+        // 65533, 65534, (65535 missing), 0, 1, 1 (dup), 3, 2 (late): wraps through u16.
+        for (i, t) in [65533u16, 65534, 0, 1, 1, 3, 2].into_iter().enumerate() {
+            a.on_tick(Axis::Az, t, ms(2 * i as u64));
+        }
+        let az = a.axis(Axis::Az);
+        assert_eq!(
+            (az.frames, az.missing, az.duplicated, az.out_of_order, az.restarts),
+            (7, 1, 1, 1, 0),
+            "{az:?}"
+        );
+        // A late duplicate of a tick already seen is a duplicate, not out of order.
+        a.on_tick(Axis::Az, 2, ms(20));
+        assert_eq!(a.axis(Axis::Az).duplicated, 2);
+        // Back to 0 after 40000: a restart, not 25535 missing ticks.
+        let mut r = TickAudit::new();
+        r.on_tick(Axis::El, 40_000, ms(0));
+        r.on_tick(Axis::El, 40_001, ms(2));
+        r.on_tick(Axis::El, 0, ms(4));
+        r.on_tick(Axis::El, 2, ms(8));
+        let el = r.axis(Axis::El);
+        assert_eq!((el.missing, el.restarts), (1, 1), "{el:?}");
+        // A 1000-tick gap over 2 s of silence is missing ticks; the same jump 2 ms later is
+        // a jump of the counter.
+        let mut g = TickAudit::new();
+        g.on_tick(Axis::Az, 10, ms(0));
+        g.on_tick(Axis::Az, 1010, ms(2000));
+        g.on_tick(Axis::Az, 5000, ms(2002));
+        let az = g.axis(Axis::Az);
+        assert_eq!((az.missing, az.restarts), (999, 1), "{az:?}");
+    }
+
+    #[test]
+    fn tick_audit_missing_equals_span_minus_distinct_ticks() {
+        use crate::Axis;
+        // A deterministic pattern of loss, duplication and swaps over a wrap.
+        let mut ticks: Vec<u16> = Vec::new();
+        let mut x = 12345u64;
+        for n in 0..5000u32 {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let t = 63000u16.wrapping_add(n as u16);
+            match x >> 60 {
+                0 => {}                                 // lost
+                1 => ticks.extend([t, t]),              // duplicated
+                _ => ticks.push(t),
+            }
+            if x >> 58 == 8 && ticks.len() >= 2 {
+                let k = ticks.len();
+                ticks.swap(k - 1, k - 2); // reordered
+            }
+        }
+        let mut a = TickAudit::new();
+        for (i, &t) in ticks.iter().enumerate() {
+            a.on_tick(Axis::Az, t, ms(2 * i as u64));
+        }
+        let unwrapped: std::collections::BTreeSet<u64> = ticks
+            .iter()
+            .map(|&t| (u64::from(t) + 65536 - 63000) % 65536)
+            .collect();
+        let span = unwrapped.last().unwrap() - unwrapped.first().unwrap() + 1;
+        let az = a.axis(Axis::Az);
+        assert_eq!(az.missing, span - unwrapped.len() as u64, "{az:?}");
+        assert_eq!(az.frames, ticks.len() as u64);
+        assert_eq!(az.restarts, 0);
+    }
+
+    #[test]
+    fn stamps_never_go_backwards_and_plant_time_is_used_as_is() {
+        let mut st = Stamper::new();
+        let a = st.stamp(None, None);
+        // A backend stamp 10 s old (the wall clock was stepped back): clamped, not earlier.
+        let b = st.stamp(None, Some(SystemTime::now() - Duration::from_secs(10)));
+        assert!(b >= a);
+        let c = st.stamp(None, None);
+        assert!(c >= b);
+        let mut p = Stamper::new();
+        let t0 = p.stamp(Some(Duration::ZERO), None);
+        let t1 = p.stamp(Some(Duration::from_nanos(1_953_125 * 4300)), None);
+        let span = t1.duration_since(t0).unwrap().as_secs_f64();
+        assert!((span - 4300.0 / 512.0).abs() < 1e-9, "{span}");
     }
 }

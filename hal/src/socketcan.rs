@@ -6,9 +6,10 @@
 //!   match standard (11-bit) data frames with exactly the given IDs; the kernel drops all other
 //!   traffic before it reaches us. [`controller_filters`] and [`node_filters`] are the two
 //!   sides of `docs/protocol.dbc`.
-//! * **Error frames** are never requested (`CAN_RAW_ERR_FILTER` = 0). Extended-ID, RTR and
-//!   error frames that still arrive (e.g. on an unfiltered socket) are skipped and counted in
-//!   [`SkippedFrames`].
+//! * **Error frames** are never requested (`CAN_RAW_ERR_FILTER` = 0). RTR and error frames
+//!   that still arrive are skipped and counted in [`SkippedFrames`]. Extended-ID data frames
+//!   on an unfiltered socket ([`SocketCanIo::open`]) are handed out like standard ones
+//!   ([`CanFrame::is_extended`]): a recorder logs every frame, the gateway skips them.
 //! * **Timeouts** — `recv(timeout)` returns `Ok(None)` when no data frame arrived in time; the
 //!   wait uses `SO_RCVTIMEO` on the socket, recomputed against one deadline so skipped frames do
 //!   not extend it.
@@ -27,8 +28,8 @@ use std::io;
 use std::time::{Duration, Instant, SystemTime};
 
 use socketcan::{
-    CanDataFrame, CanFilter, CanFrame as SockFrame, CanSocket, EmbeddedFrame, Id, Socket,
-    SocketOptions, StandardId,
+    CanDataFrame, CanFilter, CanFrame as SockFrame, CanSocket, EmbeddedFrame, ExtendedId, Id,
+    Socket, SocketOptions, StandardId,
 };
 
 use crate::error::{ErrorType, HalError};
@@ -57,7 +58,8 @@ pub fn node_filters() -> [u16; 2] {
 /// Frames received but not handed out, by reason.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SkippedFrames {
-    /// Data frames with a 29-bit identifier (the protocol uses 11-bit IDs only).
+    /// Data frames with a 29-bit identifier. Always 0 now: extended data frames are handed
+    /// out by `recv` (and never reach a filtered socket); kept for compatibility.
     pub extended: u64,
     /// Remote-transmission-request frames.
     pub remote: u64,
@@ -86,7 +88,7 @@ pub struct SocketCanIo {
 }
 
 impl SocketCanIo {
-    /// Open `ifname` and receive every standard data frame on it.
+    /// Open `ifname` and receive every data frame on it, standard and extended.
     pub fn open(ifname: &str) -> Result<Self, HalError> {
         let io = Self::open_socket(ifname)?;
         io.socket
@@ -194,9 +196,19 @@ impl ErrorType for SocketCanIo {
 
 impl FrameIo for SocketCanIo {
     fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {
-        let id = StandardId::new(frame.id()).ok_or_else(|| {
-            HalError::InvalidInput(format!("{:#x} is not an 11-bit ID", frame.id()))
-        })?;
+        let id: Id = if frame.is_extended() {
+            ExtendedId::new(frame.raw_id())
+                .ok_or_else(|| {
+                    HalError::InvalidInput(format!("{:#x} is not a 29-bit ID", frame.raw_id()))
+                })?
+                .into()
+        } else {
+            StandardId::new(frame.id())
+                .ok_or_else(|| {
+                    HalError::InvalidInput(format!("{:#x} is not an 11-bit ID", frame.id()))
+                })?
+                .into()
+        };
         let out = CanDataFrame::new(id, frame.data()).ok_or_else(|| {
             HalError::InvalidInput(format!("{frame:?} does not fit a classic CAN frame"))
         })?;
@@ -238,7 +250,13 @@ impl FrameIo for SocketCanIo {
                         let timestamp = Some(kernel_ts.unwrap_or_else(SystemTime::now));
                         return Ok(Some(RxFrame { frame, timestamp }));
                     }
-                    Id::Extended(_) => self.skipped.extended += 1,
+                    Id::Extended(eid) => {
+                        // Other traffic on the bus: handed out (a recorder logs every frame;
+                        // the gateway skips it). Filtered sockets never see one.
+                        let frame = CanFrame::new_extended(eid.as_raw(), d.data())?;
+                        let timestamp = Some(kernel_ts.unwrap_or_else(SystemTime::now));
+                        return Ok(Some(RxFrame { frame, timestamp }));
+                    }
                 },
                 SockFrame::Remote(_) => self.skipped.remote += 1,
                 SockFrame::Error(_) => self.skipped.error += 1,

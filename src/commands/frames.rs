@@ -2,12 +2,12 @@
 
 use std::io::Write;
 use std::sync::atomic::Ordering;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime};
 
 use anyhow::{Context, Result};
 use hal::iface::Iface;
 use hal::protocol::{self, Message};
-use hal::recorder::Recorder;
+use hal::recorder::{LogClock, Recorder, RecorderStats, TickAudit};
 use hal::{CanFrame, FrameIo};
 use vcan_sim::node::{IoNode, NodeConfig};
 use vcan_sim::plant::Plant;
@@ -134,13 +134,19 @@ pub fn record(args: &RecordArgs) -> Result<()> {
     let (io, sim) = open_listen(&iface)?;
     let mut rec = Recorder::create(io, &connect::log_name(&iface), &args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
+    let clock = rec.clock();
     let stop = stop_flag();
+    let started = Instant::now();
     let mut frames = 0u64;
+    // What the link lost, counted live from the tick signal (not what the recorder dropped).
+    let mut audit = TickAudit::new();
     // Tick periods from the SENS_AZ arrivals (nothing is answered: no latency here).
     let mut timing = crate::timing::TickTiming::new();
     while !stop.load(Ordering::Relaxed) && end.is_none_or(|e| Instant::now() < e) {
         if let Some(rx) = rec.recv(Duration::from_millis(50))? {
             frames += 1;
+            let at = rec.plant_time().unwrap_or_else(|| started.elapsed());
+            audit.on_frame(&rx.frame, at);
             if let Ok(Message::Sensor(s)) = protocol::decode(&rx.frame)
                 && s.axis == hal::Axis::Az
             {
@@ -148,30 +154,106 @@ pub fn record(args: &RecordArgs) -> Result<()> {
             }
         }
     }
-    let dropped = rec.dropped_lines();
-    drop(rec); // joins the writer: everything is on disk
+    let wall_s = started.elapsed().as_secs_f64();
+    // Joins the writer: everything is on disk.
+    let (_, log) = rec.finish()?;
     if let Some(h) = sim {
         let _ = h.join();
     }
-    let secs = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    tracing::info!(frames, dropped, secs, "record finished");
-    eprintln!(
-        "recorded {frames} frames to {} ({dropped} dropped)",
-        args.out.display()
-    );
+    tracing::info!(frames, dropped = log.dropped_lines, "record finished");
+    let summary = RecordSummary {
+        out: &args.out,
+        frames,
+        wall_s,
+        clock,
+        log,
+        audit: &audit,
+    };
+    if args.json {
+        let v = crate::provenance::Provenance::new("record")
+            .with_iface(&args.iface, 1)
+            .stamp(summary.json());
+        // Not the emulator's seed: `record --iface sim` always runs seed 1.
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        print!("{}", summary.human());
+    }
     if let Some(path) = &args.timing_json {
-        let outcome = if dropped > 0 {
+        let outcome = if log.dropped_lines > 0 {
             "log lines dropped"
         } else {
             "ok"
         };
         timing.write_periods_only(path, outcome)?;
     }
-    if dropped > 0 {
-        anyhow::bail!("{dropped} log lines were dropped (disk too slow?)");
+    if log.dropped_lines > 0 {
+        anyhow::bail!(
+            "{} log lines were dropped (disk too slow?)",
+            log.dropped_lines
+        );
     }
     Ok(())
+}
+
+/// What `record` prints at the end.
+pub struct RecordSummary<'a> {
+    pub out: &'a std::path::Path,
+    pub frames: u64,
+    pub wall_s: f64,
+    pub clock: LogClock,
+    pub log: RecorderStats,
+    pub audit: &'a TickAudit,
+}
+
+impl RecordSummary<'_> {
+    /// One line for the log, one per axis for the ticks.
+    pub fn human(&self) -> String {
+        let mut s = format!(
+            "recorded {} frames to {} ({} dropped by the recorder; {} extended-ID; timestamps: {} clock)\n",
+            self.frames,
+            self.out.display(),
+            self.log.dropped_lines,
+            self.audit.extended_frames(),
+            self.clock.name()
+        );
+        for axis in hal::Axis::ALL {
+            let t = self.audit.axis(axis);
+            s.push_str(&format!(
+                "ticks {}: {} frames, {} missing, {} duplicated, {} out of order, {} restarts\n",
+                axis.name(),
+                t.frames,
+                t.missing,
+                t.duplicated,
+                t.out_of_order,
+                t.restarts
+            ));
+        }
+        s
+    }
+
+    pub fn json(&self) -> serde_json::Value {
+        let axis = |a| {
+            let t: hal::recorder::AxisTicks = self.audit.axis(a);
+            serde_json::json!({
+                "frames": t.frames,
+                "missing": t.missing,
+                "duplicated": t.duplicated,
+                "out_of_order": t.out_of_order,
+                "restarts": t.restarts,
+            })
+        };
+        serde_json::json!({
+            "out": self.out.display().to_string(),
+            "frames": self.frames,
+            "extended_frames": self.audit.extended_frames(),
+            "wall_s": self.wall_s,
+            "log": {
+                "clock": self.clock.name(),
+                "lines_written": self.log.lines_written,
+                "dropped_lines": self.log.dropped_lines,
+                "clamped_stamps": self.log.clamped_stamps,
+            },
+            "ticks": { "az": axis(hal::Axis::Az), "el": axis(hal::Axis::El) },
+        })
+    }
 }

@@ -91,4 +91,11 @@ impl FrameIo for DirectIo {
             timestamp: None,
         }))
     }
+
+    /// Plant time: the node's current tick × 1/512 s (exactly 1 953 125 ns per tick).
+    fn plant_time(&self) -> Option<Duration> {
+        Some(Duration::from_nanos(
+            self.node.tick().saturating_mul(1_953_125),
+        ))
+    }
 }

@@ -424,11 +424,16 @@ impl Iterator for Items<'_> {
     }
 }
 
-/// Append `tIIILDD..[TTTT]\r` for `frame` to `out` (upper-case hex; the 4-digit millisecond
-/// timestamp only when given).
+/// Append `tIIILDD..[TTTT]\r` for `frame` to `out` (`TIIIIIIIILDD..[TTTT]\r` for an extended
+/// frame; upper-case hex; the 4-digit millisecond timestamp only when given).
 pub fn format_frame(frame: &CanFrame, timestamp_ms: Option<u16>, out: &mut Vec<u8>) {
-    out.push(b't');
-    push_hex(out, u32::from(frame.id()), 3);
+    if frame.is_extended() {
+        out.push(b'T');
+        push_hex(out, frame.raw_id(), 8);
+    } else {
+        out.push(b't');
+        push_hex(out, frame.raw_id(), 3);
+    }
     out.push(b'0' + frame.dlc() as u8);
     for &b in frame.data() {
         out.push(HEX_UPPER[usize::from(b >> 4)]);

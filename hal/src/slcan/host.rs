@@ -41,12 +41,15 @@ pub struct SlcanCounters {
     pub nacks: u64,
     /// `\r`, `z\r`, `Z\r` replies.
     pub acks: u64,
-    /// Valid lines that are not standard data frames: extended and remote frames, replies
+    /// Valid lines that are not data frames: remote frames, replies
     /// such as `V1013`, command lines from a peer that is itself a host, stale frames read
     /// before the channel was opened.
     pub ignored_lines: u64,
-    /// Standard data frames returned by `recv`.
+    /// Data frames returned by `recv` (standard and extended).
     pub frames_rx: u64,
+    /// Of those, extended (29-bit, `T` lines): other traffic on the bus, handed out so a
+    /// recorder logs it; the gateway skips them.
+    pub extended_rx: u64,
     /// Frames written by `send`.
     pub frames_tx: u64,
     /// Times the port was reopened (and the channel set up again) after it went away.
@@ -70,8 +73,8 @@ enum Reply {
 /// [`FrameIo`] over an SLCAN serial adapter.
 ///
 /// `send` writes one `t` line and does not wait for the adapter's `z\r`; `recv` consumes and
-/// counts acknowledgements, errors, garbage and non-frame lines, and returns only standard
-/// data frames, stamped with the host's time at read.
+/// counts acknowledgements, errors, garbage and non-frame lines, and returns data frames
+/// (standard `t` and extended `T` lines), stamped with the host's time at read.
 pub struct SlcanIo {
     port: Box<dyn SerialPort>,
     cfg: SlcanConfig,
@@ -281,10 +284,12 @@ impl SlcanIo {
                         self.counters.nacks += 1;
                         return Ok(Reply::Error);
                     }
-                    SlcanItem::Frame {
-                        frame,
-                        timestamp_ms,
-                    } if keep_frames => {
+                    item @ (SlcanItem::Frame { .. } | SlcanItem::Extended { .. })
+                        if keep_frames =>
+                    {
+                        let Some((frame, timestamp_ms)) = self.data_frame(item) else {
+                            continue;
+                        };
                         self.note_timestamp(timestamp_ms);
                         self.pending = Some(RxFrame {
                             frame,
@@ -310,6 +315,35 @@ impl SlcanIo {
             }
         }
         None
+    }
+
+    /// A standard or extended data line as a frame (extended ones counted).
+    fn data_frame(&mut self, item: SlcanItem) -> Option<(CanFrame, Option<u16>)> {
+        match item {
+            SlcanItem::Frame {
+                frame,
+                timestamp_ms,
+            } => Some((frame, timestamp_ms)),
+            SlcanItem::Extended {
+                id,
+                len,
+                data,
+                timestamp_ms,
+            } => match CanFrame::new_extended(id, &data[..usize::from(len.min(8))]) {
+                Ok(frame) => {
+                    self.counters.extended_rx += 1;
+                    Some((frame, timestamp_ms))
+                }
+                Err(_) => {
+                    self.counters.ignored_lines += 1;
+                    None
+                }
+            },
+            other => {
+                self.count_skipped(&other);
+                None
+            }
+        }
     }
 
     fn count_skipped(&mut self, item: &SlcanItem) {
@@ -462,10 +496,10 @@ impl FrameIo for SlcanIo {
         loop {
             while let Some(item) = self.next_buffered_item() {
                 match item {
-                    SlcanItem::Frame {
-                        frame,
-                        timestamp_ms,
-                    } => {
+                    item @ (SlcanItem::Frame { .. } | SlcanItem::Extended { .. }) => {
+                        let Some((frame, timestamp_ms)) = self.data_frame(item) else {
+                            continue;
+                        };
                         self.note_timestamp(timestamp_ms);
                         self.counters.frames_rx += 1;
                         tracing::trace!(?frame, adapter_ms = timestamp_ms, "SLCAN rx");
