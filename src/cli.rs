@@ -140,6 +140,11 @@ pub enum Command {
     Record(RecordArgs),
     /// Print decoded frames live (candump with the DBC applied).
     Monitor(MonitorArgs),
+    /// Put a candump log's I/O-node frames back on a bus with their original timing.
+    Replay(ReplayArgs),
+    /// No-motion health check: link, frame rates, tick gaps, gyro noise and offsets,
+    /// resolvers, node status; GO / NO-GO.
+    Check(CheckArgs),
     /// Tune a population of emulated directors and judge each controller on its true plant.
     Montecarlo(MontecarloArgs),
     #[command(flatten)]
@@ -332,6 +337,48 @@ pub struct RecordArgs {
     pub timing_json: Option<PathBuf>,
     /// Print the summary (frames, dropped lines, missing/duplicated/out-of-order ticks per
     /// axis, node restarts) as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The candump log (from `record`, `--log-frames`, `candump -l`).
+    pub log: PathBuf,
+    /// Bus: can:IFNAME (SocketCAN) or slcan:PATH[@BAUD] (an SLCAN adapter).
+    #[arg(long, conflicts_with = "serial")]
+    pub iface: Option<String>,
+    /// Serve the replay as an emulated SLCAN adapter on a new pseudo-terminal (prints
+    /// `SLCAN <path>`; starts when a client opens the channel).
+    #[arg(long)]
+    pub serial: bool,
+    /// Playback speed: 1 is the original timing, 10 ten times faster (0 < X ≤ 1000).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    pub speed: f64,
+    /// Also replay the controller's command frames (CMD_AZ, CMD_EL): needs --arm.
+    #[arg(long)]
+    pub include_commands: bool,
+    /// Allow replayed command frames to enable the drive (only with --include-commands).
+    #[arg(long)]
+    pub arm: bool,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct CheckArgs {
+    #[command(flatten)]
+    pub iface: IfaceArgs,
+    /// How long to listen, s (0 < d ≤ 600).
+    #[arg(long, default_value_t = 2.0, value_parser = experiment_s)]
+    pub duration: f64,
+    /// Fault injection on the built-in emulator (only with --iface sim): loss=P,
+    /// silence_after=S (as `eodtune sim`), fine_dead=AXIS, coarse_dead=AXIS,
+    /// gyro_stuck=AXIS, resolver_stuck=AXIS (repeatable).
+    #[arg(long = "fault")]
+    pub faults: Vec<String>,
+    /// Print every measured value, its limit and its verdict as one JSON object.
     #[arg(long)]
     pub json: bool,
 }

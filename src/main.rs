@@ -114,6 +114,8 @@ fn main() -> ExitCode {
         Command::Run(a) => commands::experiments::run(a),
         Command::Record(a) => commands::frames::record(a),
         Command::Monitor(a) => commands::frames::monitor(a),
+        Command::Replay(a) => commands::replay::run(a),
+        Command::Check(a) => commands::check::run(a),
         Command::Montecarlo(a) => commands::montecarlo::run(a),
         Command::Meta(a) => commands::meta::run(a),
     };

@@ -495,6 +495,8 @@ pub struct AxisTicks {
     pub duplicated: u64,
     /// Frames that arrived after a later tick (each was counted missing, then found).
     pub out_of_order: u64,
+    /// The most ticks missing in one gap (before any late frame filled it).
+    pub longest_gap: u64,
     /// Discontinuities: the counter went back by more than [`REORDER_WINDOW_TICKS`] (a node
     /// restart) or jumped ahead further than the time since the last frame explains. Ticks
     /// across one are neither missing nor duplicated.
@@ -534,6 +536,7 @@ impl AxisAudit {
             let elapsed_ticks = at.saturating_sub(head_at).as_secs_f64() * crate::FS_HZ;
             if ahead <= REORDER_WINDOW_TICKS || (ahead as f64) <= 1.25 * elapsed_ticks + 64.0 {
                 self.counts.missing += ahead - 1;
+                self.counts.longest_gap = self.counts.longest_gap.max(ahead - 1);
                 self.seen = if ahead >= 128 { 0 } else { self.seen << ahead };
                 self.seen |= 1;
                 self.span += ahead;

@@ -1,8 +1,10 @@
 //! One module per subcommand group; each returns `anyhow::Result`.
 
+pub mod check;
 pub mod experiments;
 pub mod frames;
 pub mod meta;
 pub mod montecarlo;
+pub mod replay;
 pub mod sim;
 pub mod tune;

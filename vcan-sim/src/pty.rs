@@ -90,6 +90,11 @@ impl SlcanPty {
         Arc::clone(&self.garbage)
     }
 
+    /// Whether a client has opened the channel (`O`/`L`): bus frames reach it only then.
+    pub fn client_open(&self) -> bool {
+        self.device.is_open()
+    }
+
     /// Lines dropped because the client was not reading.
     pub fn dropped_lines(&self) -> u64 {
         self.dropped_lines
