@@ -344,7 +344,8 @@ pub struct RecordArgs {
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
     /// The candump log (from `record`, `--log-frames`, `candump -l`).
-    pub log: PathBuf,
+    #[arg(value_name = "LOG")]
+    pub file: PathBuf,
     /// Bus: can:IFNAME (SocketCAN) or slcan:PATH[@BAUD] (an SLCAN adapter).
     #[arg(long, conflicts_with = "serial")]
     pub iface: Option<String>,

@@ -142,8 +142,18 @@ pub fn record(args: &RecordArgs) -> Result<()> {
     let mut audit = TickAudit::new();
     // Tick periods from the SENS_AZ arrivals (nothing is answered: no latency here).
     let mut timing = crate::timing::TickTiming::new();
+    let mut lost = None;
     while !stop.load(Ordering::Relaxed) && end.is_none_or(|e| Instant::now() < e) {
-        if let Some(rx) = rec.recv(Duration::from_millis(50))? {
+        let rx = match rec.recv(Duration::from_millis(50)) {
+            Ok(rx) => rx,
+            // The source went away: what was recorded is still summarised (and the run fails).
+            Err(e @ hal::HalError::Disconnected(_)) => {
+                lost = Some(e);
+                break;
+            }
+            Err(e) => return Err(e.into()),
+        };
+        if let Some(rx) = rx {
             frames += 1;
             let at = rec.plant_time().unwrap_or_else(|| started.elapsed());
             audit.on_frame(&rx.frame, at);
@@ -185,6 +195,11 @@ pub fn record(args: &RecordArgs) -> Result<()> {
             "ok"
         };
         timing.write_periods_only(path, outcome)?;
+    }
+    if let Some(e) = lost {
+        return Err(anyhow::Error::new(e).context(format!(
+            "the link went away after {wall_s:.3} s (the log and the summary above hold what came before)"
+        )));
     }
     if log.dropped_lines > 0 {
         anyhow::bail!(

@@ -183,13 +183,13 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     if args.arm && !args.include_commands {
         crate::bad_input!("--arm only applies with --include-commands (nothing was sent)");
     }
-    let entries = candump::read_file(&args.log)
-        .map_err(|e| crate::BadInput::msg(format!("{}: {e}", args.log.display())))?;
+    let entries = candump::read_file(&args.file)
+        .map_err(|e| crate::BadInput::msg(format!("{}: {e}", args.file.display())))?;
     let (frames, sel) = select(&entries, args.include_commands);
     if frames.is_empty() {
         crate::bad_input!(
             "{}: no I/O-node frames to replay ({} lines; {} command frames, {} other)",
-            args.log.display(),
+            args.file.display(),
             entries.len(),
             sel.commands_skipped,
             sel.other_skipped
@@ -251,16 +251,23 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     guard.zero()?;
     drop(guard);
     let wall_s = started.elapsed().as_secs_f64();
-    // Let a pty client read the last lines before the pty goes away.
-    if let Target::Pty(_) = &target {
-        target.wait_until(Instant::now() + Duration::from_millis(200))?;
+    // Let a pty client read the last lines and close the channel before the pty goes away
+    // (at most 5 s, or Ctrl-C).
+    if let Target::Pty(p) = &mut target {
+        let until = Instant::now() + Duration::from_secs(5);
+        while p.client_open()
+            && Instant::now() < until
+            && !stop.load(std::sync::atomic::Ordering::Relaxed)
+        {
+            let _ = p.recv(Duration::from_millis(20));
+        }
     }
     let span_s = (prev - t0).as_secs_f64();
     if args.json {
         let v = crate::provenance::Provenance::new("replay")
             .with_iface(&name, 0)
             .stamp(serde_json::json!({
-                "log": args.log.display().to_string(),
+                "log": args.file.display().to_string(),
                 "target": name,
                 "speed": speed,
                 "frames_sent": sent,
