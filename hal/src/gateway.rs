@@ -237,6 +237,7 @@ impl<F: FrameIo<Error = HalError>> Gateway<F> {
                 Ok(Message::Status(st)) => self.node_status = Some(st),
                 Ok(Message::Stats(st)) => self.node_stats = Some(st),
                 Ok(Message::Command(_)) => {}
+                Err(_) if rx.frame.is_extended() => {}
                 Err(_) => self.stats.malformed_frames += 1,
             }
         }
@@ -499,6 +500,11 @@ impl<F: FrameIo<Error = HalError>> Hal for Gateway<F> {
                 Ok(Message::Stats(st)) => self.node_stats = Some(st),
                 // Another controller, or our own frames echoed back: not ours to act on.
                 Ok(Message::Command(_)) => {}
+                // Other traffic with a 29-bit ID (an SLCAN adapter or an unfiltered socket
+                // hands it out): not ours, and not malformed either.
+                Err(_) if rx.frame.is_extended() => {
+                    tracing::trace!(frame = ?rx.frame, "extended-ID frame skipped");
+                }
                 Err(e) => {
                     self.stats.malformed_frames += 1;
                     tracing::debug!(frame = ?rx.frame, error = %e, "malformed frame skipped");

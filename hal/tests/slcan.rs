@@ -300,8 +300,9 @@ fn garbage_and_peer_commands_are_counted_and_skipped() {
     let mut raw = b"garbage!\rt1232AABB\r".to_vec(); // 9 garbage bytes
     raw.extend_from_slice(&[b'X'; 40]); // over-long line: 41 garbage bytes with its \r
     raw.extend_from_slice(b"\r");
-    // A peer that is itself a host (python-can's open sequence), a version reply, an
-    // extended and a remote frame: 6 ignored lines; one empty line (ack) and one BEL.
+    // A peer that is itself a host (python-can's open sequence), a version reply and a
+    // remote frame: 5 ignored lines; one empty line (ack) and one BEL. The extended frame is
+    // other bus traffic: handed out (a recorder logs every frame), counted as extended.
     raw.extend_from_slice(b"C\rS8\r\rO\rV1013\rT123456781FF\rr1230\r\x07t7ff0\r");
     adapter.raw.send(raw).expect("adapter alive");
     assert_eq!(
@@ -310,14 +311,18 @@ fn garbage_and_peer_commands_are_counted_and_skipped() {
     );
     assert_eq!(
         recv_frame(&mut io),
+        CanFrame::new_extended(0x1234_5678, &[0xFF]).expect("valid")
+    );
+    assert_eq!(
+        recv_frame(&mut io),
         CanFrame::new(0x7FF, &[]).expect("valid")
     );
     let c = io.counters();
     assert_eq!(c.garbage_bytes, 50);
-    assert_eq!(c.ignored_lines, 6);
+    assert_eq!(c.ignored_lines, 5);
     assert_eq!(c.acks, 3 + 1);
     assert_eq!(c.nacks, 1);
-    assert_eq!(c.frames_rx, 2);
+    assert_eq!((c.frames_rx, c.extended_rx), (3, 1));
     drop(io);
     adapter.finish();
 }

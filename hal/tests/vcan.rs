@@ -134,13 +134,16 @@ fn vcan_kernel_filters_split_controller_and_node_traffic() {
     };
     assert_eq!(drain(&mut controller), vec![0x020, 0x021, 0x100, 0x101]);
     assert_eq!(drain(&mut node), vec![0x010, 0x011]);
-    assert_eq!(drain(&mut all), ids.to_vec());
+    // The unfiltered socket hands out the extended frame too (its 29-bit ID matches no
+    // protocol ID: `id()` is NO_STD_ID) and skips the RTR frame.
+    let mut want = ids.to_vec();
+    want.push(hal::frame::NO_STD_ID);
+    assert_eq!(drain(&mut all), want);
     assert_eq!(drain(&mut tx), Vec::<u16>::new());
-    // The unfiltered socket saw the extended and RTR frames and skipped them.
     let skipped = all.skipped();
     assert_eq!(
         (skipped.extended, skipped.remote, skipped.error),
-        (1, 1, 0),
+        (0, 1, 0),
         "{skipped:?}"
     );
     assert_eq!(controller.skipped().total() + node.skipped().total(), 0);

@@ -419,3 +419,89 @@ fn field_check_refuses_bad_input() {
     run(&["check", "--iface", "slcan:/dev/null", "--fault", "loss=0.1"])
         .assert_bad_input("--iface sim");
 }
+
+/// A synthetic log: 1 s of sensor frames of both axes at 512 Hz with every 50th azimuth tick
+/// and every 70th elevation tick missing, status frames every 51 ticks, a command frame and
+/// an extended frame (neither is replayed by default). Returns the log and the missing
+/// ticks (az, el).
+fn synthetic_log(dir: &Path) -> (std::path::PathBuf, u64, u64) {
+    let mut text = String::new();
+    let (mut miss_az, mut miss_el) = (0, 0);
+    for tick in 0u16..512 {
+        let t = 1_700_000_000.0 + f64::from(tick) / hal::FS_HZ;
+        let [lo, hi] = tick.to_le_bytes();
+        if tick % 50 == 25 {
+            miss_az += 1;
+        } else {
+            text.push_str(&format!("({t:.6}) can0 020#{lo:02X}{hi:02X}000000000000\n"));
+        }
+        if tick % 70 == 35 {
+            miss_el += 1;
+        } else {
+            text.push_str(&format!("({t:.6}) can0 021#{lo:02X}{hi:02X}000000000000\n"));
+        }
+        if tick % 51 == 0 {
+            text.push_str(&format!("({t:.6}) can0 100#0000000000000000\n"));
+            text.push_str(&format!("({t:.6}) can0 101#0000000000000000\n"));
+        }
+        if tick == 100 {
+            text.push_str(&format!("({t:.6}) can0 010#6400000000000100\n"));
+            text.push_str(&format!("({t:.6}) can0 18FF0001#0102\n"));
+        }
+    }
+    (util::write(dir, "synthetic.log", &text), miss_az, miss_el)
+}
+
+/// `eodtune replay --iface can:vcan0` while `eodtune record` listens on vcan0: the node's
+/// frames arrive, command and extended frames stay out, and record counts the log's missing
+/// ticks per axis.
+#[test]
+#[ignore = "needs vcan0: run ci/vcan-tests"]
+fn vcan_replay_to_socketcan_is_recorded_with_the_logs_missing_ticks() {
+    let dir = util::tempdir();
+    let (log, miss_az, miss_el) = synthetic_log(dir.path());
+    let out = dir.path().join("vcan-replay.log");
+    let mut rec = Proc::eodtune(&[
+        "record",
+        "--json",
+        "--iface",
+        "can:vcan0",
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--duration",
+        "4",
+    ]);
+    std::thread::sleep(Duration::from_millis(500));
+    let r = util::run(
+        &["replay", log.to_str().expect("utf-8"), "--iface", "can:vcan0"],
+        Duration::from_secs(60),
+    );
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let status = rec.wait(Duration::from_secs(60)).expect("record finishes");
+    assert!(status.success(), "{}", rec.stderr());
+    let v = util::json(&rec.stdout_lines().join("\n"));
+    assert_eq!(u(&v["ticks"]["az"]["missing"]), miss_az, "{v}");
+    assert_eq!(u(&v["ticks"]["el"]["missing"]), miss_el, "{v}");
+    assert_eq!(u(&v["extended_frames"]), 0, "{v}");
+    // 2 × 512 − missing sensor frames, 2 × 11 status/stats frames.
+    assert_eq!(u(&v["frames"]), 1024 - miss_az - miss_el + 22, "{v}");
+}
+
+/// The same synthetic log over the pty: the command frame and the extended frame stay out,
+/// the missing ticks are the log's.
+#[test]
+fn field_replay_sends_only_the_nodes_frames() {
+    let dir = util::tempdir();
+    let (log, miss_az, miss_el) = synthetic_log(dir.path());
+    let out = dir.path().join("synthetic-back.log");
+    let v = replay_and_record(&log, "4", "1.5", &out);
+    assert_eq!(u(&v["ticks"]["az"]["missing"]), miss_az, "{v}");
+    assert_eq!(u(&v["ticks"]["el"]["missing"]), miss_el, "{v}");
+    assert_eq!(u(&v["extended_frames"]), 0, "{v}");
+    assert_eq!(u(&v["frames"]), 1024 - miss_az - miss_el + 22, "{v}");
+    let back = read_log(&out);
+    assert!(back.iter().all(|e| !matches!(
+        e.frame.can_frame().map(|f| f.id()),
+        Some(0x010 | 0x011)
+    )));
+}

@@ -150,7 +150,11 @@ fn vcan_record_writes_a_candump_log_that_python_can_and_cantools_read() {
         Duration::from_secs(120),
     );
     assert_eq!(out.code, Some(0), "{}", out.stderr);
-    assert!(out.stderr.contains("(0 dropped)"), "{}", out.stderr);
+    assert!(
+        out.stdout.contains("(0 dropped by the recorder"),
+        "{}",
+        out.stdout
+    );
     stop(sim);
     let dbc = util::repo().join("docs/protocol.dbc");
     let script = format!("{PY_IMPORTS}{READ_LOG}");
