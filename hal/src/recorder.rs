@@ -678,7 +678,13 @@ mod tests {
         }
         let az = a.axis(Axis::Az);
         assert_eq!(
-            (az.frames, az.missing, az.duplicated, az.out_of_order, az.restarts),
+            (
+                az.frames,
+                az.missing,
+                az.duplicated,
+                az.out_of_order,
+                az.restarts
+            ),
             (7, 1, 1, 1, 0),
             "{az:?}"
         );
@@ -710,11 +716,13 @@ mod tests {
         let mut ticks: Vec<u16> = Vec::new();
         let mut x = 12345u64;
         for n in 0..5000u32 {
-            x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             let t = 63000u16.wrapping_add(n as u16);
             match x >> 60 {
-                0 => {}                                 // lost
-                1 => ticks.extend([t, t]),              // duplicated
+                0 => {}                    // lost
+                1 => ticks.extend([t, t]), // duplicated
                 _ => ticks.push(t),
             }
             if x >> 58 == 8 && ticks.len() >= 2 {

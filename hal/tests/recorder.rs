@@ -120,11 +120,22 @@ fn every_frame_in_both_directions_appears_in_order_and_python_can_reads_it() {
             (line.iface.as_str(), line.id, line.data.as_slice()),
             ("can0", f.id(), f.data())
         );
+        // The recorder's clock is monotonic, anchored to the wall clock at its start: it
+        // may differ from a wall-clock reading by the wall clock's slew since then (NTP:
+        // ≤ 0.5 ms/s), so allow 2 ms either way over this sub-second test.
+        const SLACK_US: u64 = 2000;
         match rx_ts {
-            // RX: the backend's receive timestamp, to the microsecond.
-            Some(ts) => assert_eq!(line.time_us, micros(*ts)),
+            // RX: the backend's receive timestamp.
+            Some(ts) => assert!(
+                line.time_us.abs_diff(micros(*ts)) <= SLACK_US,
+                "{} vs {}",
+                line.time_us,
+                micros(*ts)
+            ),
             // TX: the time `send` was called, within [before, after] the call.
-            None => assert!(micros(*t0) <= line.time_us && line.time_us <= micros(*t1)),
+            None => assert!(
+                micros(*t0) <= line.time_us + SLACK_US && line.time_us <= micros(*t1) + SLACK_US
+            ),
         }
         assert!(
             line.time_us >= last_us,
@@ -226,7 +237,8 @@ fn a_stalled_writer_drops_lines_and_counts_them_without_blocking_the_control_pat
         stats,
         hal::recorder::RecorderStats {
             lines_written: 5,
-            dropped_lines: 96
+            dropped_lines: 96,
+            clamped_stamps: 0,
         }
     );
     let text = String::from_utf8(out.lock().expect("lock").clone()).expect("utf-8");

@@ -213,7 +213,10 @@ fn judge(seen: &Seen) -> Vec<Item> {
         if missing.is_empty() {
             format!("{total} frames in {span:.2} s")
         } else {
-            format!("no {} frames in {span:.2} s ({total} frames in all)", missing.join(", "))
+            format!(
+                "no {} frames in {span:.2} s ({total} frames in all)",
+                missing.join(", ")
+            )
         },
     ));
     // Rates.
@@ -349,7 +352,7 @@ fn judge(seen: &Seen) -> Vec<Item> {
         if a.max_step > MAX_RESOLVER_STEP_RAD {
             why.push("jumps".into());
         }
-        if !(rate.abs() <= MAX_RESOLVER_RATE_RAD_S) {
+        if rate.is_nan() || rate.abs() > MAX_RESOLVER_RATE_RAD_S {
             why.push("moving at rest".into());
         }
         items.push(item(
@@ -537,7 +540,12 @@ pub fn run(args: &CheckArgs) -> Result<()> {
         for i in &items {
             println!("{:<5}  {:<20} {}", verdict(i.go), i.name, i.text);
         }
-        println!("{}: {} ({:.2} s on {})", "check", verdict(go), seen.span_s, ia.iface);
+        println!(
+            "check: {} ({:.2} s on {})",
+            verdict(go),
+            seen.span_s,
+            ia.iface
+        );
     }
     if !go {
         let causes: Vec<&str> = items

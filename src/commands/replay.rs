@@ -79,14 +79,14 @@ fn select(entries: &[LogEntry], commands: bool) -> (Vec<(Duration, CanFrame)>, S
 /// Where the frames go.
 enum Target {
     Io(DynIo),
-    Pty(vcan_sim::pty::SlcanPty),
+    Pty(Box<vcan_sim::pty::SlcanPty>),
 }
 
 impl Target {
     fn io(&mut self) -> &mut dyn FrameIo<Error = HalError> {
         match self {
             Target::Io(io) => io.as_mut(),
-            Target::Pty(p) => p,
+            Target::Pty(p) => p.as_mut(),
         }
     }
 
@@ -145,7 +145,7 @@ fn open_target(args: &ReplayArgs) -> Result<(Target, String)> {
     if args.serial {
         let pty = vcan_sim::pty::SlcanPty::open(0.0, 0)?;
         let name = format!("pty:{}", pty.path());
-        return Ok((Target::Pty(pty), name));
+        return Ok((Target::Pty(Box::new(pty)), name));
     }
     let Some(text) = &args.iface else {
         crate::bad_input!(
@@ -202,7 +202,10 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         use std::io::Write as _;
         writeln!(out, "SLCAN {}", pty.path())?;
         out.flush()?;
-        eprintln!("replay: waiting for a client to open the channel on {}", pty.path());
+        eprintln!(
+            "replay: waiting for a client to open the channel on {}",
+            pty.path()
+        );
     }
     // An emulated adapter passes bus frames on only once its client opened the channel.
     loop {
@@ -301,7 +304,10 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         );
     }
     if stopped {
-        eprintln!("replay: stopped (Ctrl-C) after {sent} of {} frames", frames.len());
+        eprintln!(
+            "replay: stopped (Ctrl-C) after {sent} of {} frames",
+            frames.len()
+        );
     }
     Ok(())
 }

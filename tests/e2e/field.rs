@@ -91,8 +91,16 @@ fn field_record_reports_the_missing_ticks_python_can_counts_in_its_log() {
     assert_eq!(u(&py["backwards"]), 0, "{py}");
     for axis in ["az", "el"] {
         let t = &v["ticks"][axis];
-        assert_eq!(u(&t["missing"]), u(&py[axis]["missing"]), "{axis}: {t} vs {py}");
-        assert_eq!(u(&t["frames"]), u(&py[axis]["frames"]), "{axis}: {t} vs {py}");
+        assert_eq!(
+            u(&t["missing"]),
+            u(&py[axis]["missing"]),
+            "{axis}: {t} vs {py}"
+        );
+        assert_eq!(
+            u(&t["frames"]),
+            u(&py[axis]["frames"]),
+            "{axis}: {t} vs {py}"
+        );
         assert_eq!(u(&t["restarts"]), 0, "{axis}: {t}");
         // 5 % loss: expected 0.05 × ticks; at least 1 %, at most 10 % (binomial, ≈ 700 ticks).
         let ticks = (u(&t["frames"]) + u(&t["missing"])) as f64;
@@ -111,7 +119,11 @@ fn adapter_with_client(record_args: &[&str]) -> (vcan_sim::pty::SlcanPty, Proc) 
     let rec = Proc::eodtune(&args);
     let until = Instant::now() + Duration::from_secs(20);
     while !pty.client_open() {
-        assert!(Instant::now() < until, "record did not open the channel: {}", rec.stderr());
+        assert!(
+            Instant::now() < until,
+            "record did not open the channel: {}",
+            rec.stderr()
+        );
         let _ = pty.recv(Duration::from_millis(20));
     }
     (pty, rec)
@@ -142,7 +154,11 @@ fn field_record_logs_extended_id_frames() {
     assert_eq!(entries.len(), 3);
     assert!(entries[1].frame.is_extended() && entries[1].frame.id() == 0x18FF_0001);
     let py = python_count(&log);
-    assert_eq!(py["extended"], serde_json::json!(["18FF0001#DEADBEEF"]), "{py}");
+    assert_eq!(
+        py["extended"],
+        serde_json::json!(["18FF0001#DEADBEEF"]),
+        "{py}"
+    );
 }
 
 /// `--iface sim --log-frames` of a tune is stamped in plant time: strictly non-decreasing,
@@ -153,7 +169,12 @@ fn field_sim_log_frames_of_a_tune_are_stamped_in_plant_time() {
     let dir = util::tempdir();
     let log = dir.path().join("tune.log");
     let out = util::run(
-        &["tune", "--json", "--log-frames", log.to_str().expect("utf-8")],
+        &[
+            "tune",
+            "--json",
+            "--log-frames",
+            log.to_str().expect("utf-8"),
+        ],
         Duration::from_secs(600),
     );
     assert_eq!(out.code, Some(0), "{}", out.stderr);
@@ -175,7 +196,10 @@ fn field_sim_log_frames_of_a_tune_are_stamped_in_plant_time() {
     assert!(last.1 > 2000, "a tune is seconds of plant time: {last:?}");
     let plant_s = f64::from(last.1 - first.1) / hal::FS_HZ;
     let span_s = (last.0 - first.0).as_secs_f64();
-    eprintln!("tune log: {} lines, span {span_s:.4} s, plant {plant_s:.4} s", entries.len());
+    eprintln!(
+        "tune log: {} lines, span {span_s:.4} s, plant {plant_s:.4} s",
+        entries.len()
+    );
     assert!(util::rel(span_s, plant_s) <= 0.01, "{span_s} vs {plant_s}");
 }
 
@@ -260,14 +284,20 @@ fn field_replay_puts_the_log_back_with_its_timing_and_its_missing_ticks() {
     }
     let span1 = sensor_span(&read_log(&back));
     eprintln!("span: original {orig_span:.4} s, replayed at 1x {span1:.4} s");
-    assert!(util::rel(span1, orig_span) <= 0.10, "{span1} vs {orig_span}");
+    assert!(
+        util::rel(span1, orig_span) <= 0.10,
+        "{span1} vs {orig_span}"
+    );
 
     let fast = dir.path().join("fast.log");
     let v10 = replay_and_record(&orig, "10", "1.5", &fast);
     assert_eq!(u(&v10["frames"]), orig_entries.len() as u64, "{v10}");
     let span10 = sensor_span(&read_log(&fast));
     eprintln!("replayed at 10x: {span10:.4} s");
-    assert!(util::rel(span10, orig_span / 10.0) <= 0.20, "{span10} vs {orig_span}/10");
+    assert!(
+        util::rel(span10, orig_span / 10.0) <= 0.20,
+        "{span10} vs {orig_span}/10"
+    );
 }
 
 /// Refusals before anything is sent (exit 2): bad speeds, commands without --arm, the
@@ -291,7 +321,11 @@ fn field_replay_refuses_bad_input_before_sending() {
     for speed in ["0", "-1", "nan", "inf", "1e9"] {
         let out = run(&["replay", g, "--serial", "--speed", speed]);
         out.assert_bad_input("--speed");
-        assert!(out.stdout.is_empty(), "{speed}: nothing opened: {}", out.stdout);
+        assert!(
+            out.stdout.is_empty(),
+            "{speed}: nothing opened: {}",
+            out.stdout
+        );
     }
     let out = run(&["replay", g, "--serial", "--include-commands"]);
     out.assert_bad_input("--arm");
@@ -394,7 +428,12 @@ fn field_check_is_no_go_naming_the_cause() {
     let (out, v) = check(&["--plant", plant.to_str().expect("utf-8")]);
     out.assert_clean_failure("noise az fine");
     let bad = no_go(&v);
-    for want in ["noise az fine", "noise az coarse", "noise el fine", "noise el coarse"] {
+    for want in [
+        "noise az fine",
+        "noise az coarse",
+        "noise el fine",
+        "noise el coarse",
+    ] {
         assert!(bad.iter().any(|n| n == want), "{want}: {bad:?}");
     }
     let item = v["items"]
@@ -473,7 +512,12 @@ fn vcan_replay_to_socketcan_is_recorded_with_the_logs_missing_ticks() {
     ]);
     std::thread::sleep(Duration::from_millis(500));
     let r = util::run(
-        &["replay", log.to_str().expect("utf-8"), "--iface", "can:vcan0"],
+        &[
+            "replay",
+            log.to_str().expect("utf-8"),
+            "--iface",
+            "can:vcan0",
+        ],
         Duration::from_secs(60),
     );
     assert_eq!(r.code, Some(0), "{}", r.stderr);
@@ -500,8 +544,8 @@ fn field_replay_sends_only_the_nodes_frames() {
     assert_eq!(u(&v["extended_frames"]), 0, "{v}");
     assert_eq!(u(&v["frames"]), 1024 - miss_az - miss_el + 22, "{v}");
     let back = read_log(&out);
-    assert!(back.iter().all(|e| !matches!(
-        e.frame.can_frame().map(|f| f.id()),
-        Some(0x010 | 0x011)
-    )));
+    assert!(
+        back.iter()
+            .all(|e| !matches!(e.frame.can_frame().map(|f| f.id()), Some(0x010 | 0x011)))
+    );
 }
