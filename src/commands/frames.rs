@@ -180,10 +180,10 @@ pub fn record(args: &RecordArgs) -> Result<()> {
         audit: &audit,
     };
     if args.json {
+        // `record --iface sim` always runs the emulator's demo with seed 1.
         let v = crate::provenance::Provenance::new("record")
             .with_iface(&args.iface, 1)
             .stamp(summary.json());
-        // Not the emulator's seed: `record --iface sim` always runs seed 1.
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         print!("{}", summary.human());
