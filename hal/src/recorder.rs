@@ -108,10 +108,13 @@ struct Stamper {
 
 impl Stamper {
     fn new() -> Stamper {
+        // Anchor the monotonic clock at the middle of the wall-clock reading.
+        let before = Instant::now();
         let wall0 = SystemTime::now();
+        let after = Instant::now();
         Stamper {
             wall0,
-            mono0: Instant::now(),
+            mono0: before + (after - before) / 2,
             last: wall0,
             clamped: 0,
         }

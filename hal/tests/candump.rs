@@ -80,13 +80,17 @@ fn recorder_file_reads_back_frame_for_frame() {
         assert_eq!(e.frame, LogFrame::Standard(*frame));
         assert_eq!(e.iface, "vcan0");
         if let Some((t0, t1)) = window {
-            // Sent frames carry the time `send` was called, truncated to the µs.
+            // Sent frames carry the time `send` was called, truncated to the µs, on the
+            // recorder's monotonic clock anchored to the wall clock at its start: within
+            // 2 ms of the wall-clock readings around the call (the wall clock may be slewed
+            // meanwhile; NTP slews at most 0.5 ms/s).
+            let slack = Duration::from_millis(2);
             let t = e.time().expect("time");
             let floor = |t: SystemTime| {
                 let d = t.duration_since(UNIX_EPOCH).expect("after 1970");
                 UNIX_EPOCH + Duration::new(d.as_secs(), d.subsec_micros() * 1000)
             };
-            assert!(floor(*t0) <= t && t <= *t1, "{e:?}");
+            assert!(floor(*t0) <= t + slack && t <= *t1 + slack, "{e:?}");
         }
         assert!(e.since_epoch >= last, "one host clock never goes back");
         last = e.since_epoch;
