@@ -14,6 +14,8 @@ mod analyze;
 mod cli;
 #[path = "e2e/conventions.rs"]
 mod conventions;
+#[path = "e2e/field.rs"]
+mod field;
 #[path = "e2e/link.rs"]
 mod link;
 #[path = "e2e/meta.rs"]

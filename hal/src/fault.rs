@@ -36,6 +36,8 @@ pub enum GyroFault {
     FineSaturated,
     /// Only the coarse channel reads 0.
     CoarseDead,
+    /// Only the fine channel reads 0.
+    FineDead,
 }
 
 /// One kind of damage.
@@ -216,6 +218,10 @@ fn reencode(s: &SensorFrame, rx: &RxFrame) -> RxFrame {
 }
 
 impl<F: FrameIo> FrameIo for FaultIo<F> {
+    fn plant_time(&self) -> Option<Duration> {
+        self.inner.plant_time()
+    }
+
     fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {
         if let (Some(by), Ok(Message::Command(mut c))) = (self.shift, protocol::decode(frame)) {
             c.tick = c.tick.wrapping_add(by);
@@ -276,6 +282,7 @@ impl<F: FrameIo> FrameIo for FaultIo<F> {
                         }
                         GyroFault::FineSaturated => s.gyro_fine_raw = i16::MAX,
                         GyroFault::CoarseDead => s.gyro_coarse_raw = 0,
+                        GyroFault::FineDead => s.gyro_fine_raw = 0,
                     }
                 }
                 Some(Fault::ResolverStuck { axis }) if axis == s.axis => {
