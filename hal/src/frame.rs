@@ -50,6 +50,17 @@ impl CanFrame {
         Self::build(id, true, data)
     }
 
+    /// A standard-ID frame of 8 bytes whose ID is known to be 11-bit (the protocol's own
+    /// constants): infallible, the ID masked to 11 bits.
+    pub(crate) const fn std8(id: u16, data: [u8; 8]) -> Self {
+        CanFrame {
+            id: (id & MAX_STD_ID) as u32,
+            extended: false,
+            len: 8,
+            data,
+        }
+    }
+
     fn build(id: u32, extended: bool, data: &[u8]) -> Result<Self, HalError> {
         if data.len() > 8 {
             return Err(HalError::InvalidInput(format!(

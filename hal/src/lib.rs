@@ -19,6 +19,8 @@
 //!   and enforces the limits that sit *below* the algorithm: references clamped to ±10 V
 //!   (and counted), drive enable refused until armed, zero current with enable cleared when
 //!   dropped.
+// Library code returns typed errors; only tests may unwrap or expect.
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 
 pub mod error;
 pub mod frame;

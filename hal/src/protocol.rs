@@ -633,8 +633,8 @@ pub fn encode(msg: &Message) -> CanFrame {
             SIG_COMMANDS_RECEIVED.insert(&mut p, s.commands_received.into());
         }
     }
-    CanFrame::new(msg.id(), &p.to_le_bytes())
-        .expect("protocol IDs are 11-bit constants and payloads are 8 bytes")
+    // Protocol IDs are 11-bit constants and every payload is 8 bytes.
+    CanFrame::std8(msg.id(), p.to_le_bytes())
 }
 
 #[cfg(test)]

@@ -11,6 +11,8 @@
 //!   driver: start-up probe; guards (sensor cross-checks, soft limits + brake, gaps,
 //!           restarts, NaN, Ctrl-C) ─ commutation ─▶ Hal::write_axis
 //! ```
+// Library code returns typed errors; only tests may unwrap or expect.
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 
 pub mod analysis;
 pub mod commutation;

@@ -10,6 +10,8 @@
 //!
 //! * [`config`]: the plant file, every key with its unit and thesis source.
 //! * [`plant`]: the sans-IO core — no clock, no I/O, seeded randomness; one call per 512 Hz tick.
+// Library code returns typed errors; only tests may unwrap or expect.
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 
 pub mod config;
 pub mod direct;
