@@ -467,13 +467,36 @@ impl Experiment for ClosedLoop {
 
 /// `eodtune fra`: sine injection into the control signal with the loop closed (thesis
 /// §4.1, Fig. 4.1): u = C(r − y) + injection; the analyser correlates y and the applied u.
+///
+/// With a rate bias (docs/MODEL.md §7.6) the reference is ±bias instead of 0, so the axis
+/// slides through the whole sweep and its Coulomb friction is a constant (the small-signal
+/// model of a sliding axis) instead of a pre-sliding spring at every reversal. The bias
+/// reverses only at the start of a point that would otherwise end more than the angle budget
+/// from the starting angle, and that point then settles for [`FRA_REVERSAL_SETTLE_S`] more
+/// (the pre-sliding stroke of a reversal, docs/MODEL.md §9.2). A sample with
+/// u at its limit (±10 V or the PWM level `us` of the controller file) or the coarse gyro at
+/// the end of its range marks its point saturated.
 #[derive(Debug, Clone)]
 pub struct FraRun {
     rest: Rest,
     pid: Pid,
     fra: Fra,
     u_prev: f64,
+    bias_rad_s: f64,
+    bias_sign: f64,
+    /// Angle travelled since the rest, from the fused rate, rad.
+    angle_rad: f64,
+    point: Option<usize>,
+    angle_budget_rad: f64,
+    reversals: u32,
+    u_limit_volts: f64,
+    u_saturated: bool,
 }
+
+/// The largest rate bias [`FraRun::with_rate_bias`] accepts, rad/s.
+pub const FRA_MAX_BIAS_RAD_S: f64 = 0.5;
+/// Extra settling of a point that starts with a bias reversal, s.
+pub const FRA_REVERSAL_SETTLE_S: f64 = 0.6;
 
 impl FraRun {
     pub fn new(
@@ -484,17 +507,69 @@ impl FraRun {
     ) -> Result<Self, TuneError> {
         let pid = Pid::new(gains, cfg).map_err(|e| TuneError::Config(e.to_string()))?;
         let fra = Fra::with_frequencies(fra, freqs_hz).map_err(TuneError::Fra)?;
+        let u_limit_volts = cfg.u_max_volts.min(cfg.us_volts).min(10.0);
         Ok(FraRun {
             rest: Rest::new(),
             pid,
             fra,
             u_prev: 0.0,
+            bias_rad_s: 0.0,
+            bias_sign: 1.0,
+            angle_rad: 0.0,
+            point: None,
+            angle_budget_rad: f64::INFINITY,
+            reversals: 0,
+            u_limit_volts,
+            u_saturated: false,
         })
+    }
+
+    /// Run the sweep with a rate reference of ±`bias_rad_s` (0 ≤ bias ≤
+    /// [`FRA_MAX_BIAS_RAD_S`]), reversed when a point would end more than
+    /// `angle_budget_rad` (> 0; `INFINITY`: never) from the starting angle.
+    pub fn with_rate_bias(
+        mut self,
+        bias_rad_s: f64,
+        angle_budget_rad: f64,
+    ) -> Result<Self, TuneError> {
+        if !(bias_rad_s.is_finite() && (0.0..=FRA_MAX_BIAS_RAD_S).contains(&bias_rad_s)) {
+            return Err(TuneError::Config(format!(
+                "FRA rate bias {bias_rad_s} rad/s must be within [0, {FRA_MAX_BIAS_RAD_S}]"
+            )));
+        }
+        if !(angle_budget_rad > 0.0) {
+            return Err(TuneError::Config(format!(
+                "FRA angle budget {angle_budget_rad} rad must be > 0"
+            )));
+        }
+        self.bias_rad_s = bias_rad_s;
+        self.angle_budget_rad = angle_budget_rad;
+        Ok(self)
+    }
+
+    /// How often the rate bias was reversed.
+    pub fn reversals(&self) -> u32 {
+        self.reversals
     }
 
     /// Measured points (G from the control signal to the gyro rate).
     pub fn results(&self) -> &[FraPoint] {
         self.fra.results()
+    }
+
+    /// The analyser (to re-unwrap the phase against a model, or take the points).
+    pub fn analyser_mut(&mut self) -> &mut Fra {
+        &mut self.fra
+    }
+
+    /// Test frequencies as planned, Hz.
+    pub fn frequencies_hz(&self) -> Vec<f64> {
+        self.fra.frequencies_hz().collect()
+    }
+
+    /// Plant time the sweep takes after the rest, s.
+    pub fn sweep_s(&self) -> f64 {
+        self.fra.total_ticks() as f64 * TS_S
     }
 }
 
@@ -506,8 +581,35 @@ impl Experiment for FraRun {
         if self.fra.is_done() {
             return Ok(Control::Done);
         }
-        let inj = self.fra.handle_sample(tick, y, self.u_prev);
-        let u = (self.pid.update(0.0, y) + inj).clamp(-10.0, 10.0);
+        if y.is_finite() {
+            self.angle_rad += y * TS_S;
+        }
+        let idx = self.fra.point_index();
+        if self.point != Some(idx) {
+            let first = self.point.is_none();
+            self.point = Some(idx);
+            let travel = self.bias_rad_s * self.fra.current_point_ticks() as f64 * TS_S;
+            let end = self.angle_rad + self.bias_sign * travel;
+            if !first && self.bias_rad_s > 0.0 && end.abs() > self.angle_budget_rad {
+                let back = self.angle_rad - self.bias_sign * travel;
+                if back.abs() < end.abs() {
+                    self.bias_sign = -self.bias_sign;
+                    self.reversals += 1;
+                    self.fra
+                        .extend_settle((FRA_REVERSAL_SETTLE_S / TS_S).round() as u64);
+                }
+            }
+        }
+        let gyro_saturated = s.gyro_coarse_rad_s.abs() >= GYRO_SATURATED_RAD_S;
+        let inj = self.fra.handle_sample_flagged(
+            tick,
+            y,
+            self.u_prev,
+            gyro_saturated || self.u_saturated,
+        );
+        let raw = self.pid.update(self.bias_sign * self.bias_rad_s, y) + inj;
+        let u = raw.clamp(-10.0, 10.0);
+        self.u_saturated = raw.abs() >= self.u_limit_volts;
         self.u_prev = u;
         Ok(Control::Command { u_volts: u })
     }

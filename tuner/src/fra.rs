@@ -13,7 +13,15 @@
 //!
 //! Tick protocol: at tick n call [`Fra::handle_sample`]`(tick, y(n), u(n−1))` where u(n−1) is
 //! the total control signal sent on the previous tick (controller output plus the previous
-//! injection, after any clamping); it returns the injection to add at tick n.
+//! injection, after any clamping); it returns the injection to add at tick n. A caller that
+//! knows a sample was saturated (u at its limit, the gyro at the end of its range) passes it
+//! to [`Fra::handle_sample_flagged`]: the point is then marked [`FraPoint::saturated`].
+//!
+//! Per point, besides the whole-window estimate, each half of the window is fitted on its own
+//! (sine, cosine and a constant, least squares): the two halves' responses differ by
+//! [`FraPoint::half_mismatch`], and a point whose halves differ by more than the noise allows
+//! has not settled ([`FraPoint::settled`], docs/MODEL.md §7.6). The phase is unwrapped along
+//! frequency from the point of highest coherence outwards ([`unwrap_phase`]).
 
 use nalgebra::Complex;
 use serde::{Deserialize, Serialize};
@@ -38,6 +46,23 @@ pub struct FraConfig {
     pub measure_periods: u32,
     /// … and at least this long.
     pub measure_min_s: f64,
+    /// If set, the injection at frequency f is cut to `max_step_volts / (2·sin(π·f/fs))`, so
+    /// the sine's step from one tick to the next stays below this (V): a larger D/A step
+    /// saturates the drive's current-loop reference for part of the tick and adds lag
+    /// (docs/MODEL.md §7.6). `None`: the full amplitude at every frequency.
+    #[serde(default)]
+    pub max_step_volts: Option<f64>,
+    /// If set, the amplitude rises in proportion to f above this frequency (Hz), up to
+    /// `amplitude_max_volts`: the plant's gain falls as 1/f, so the output stays above the
+    /// gyro noise (a constant-velocity profile).
+    #[serde(default)]
+    pub rise_above_hz: Option<f64>,
+    #[serde(default)]
+    pub amplitude_max_volts: Option<f64>,
+    /// The window is also at least f·this long (s per Hz): longer windows where the signal
+    /// is small (0: off).
+    #[serde(default)]
+    pub measure_s_per_hz: f64,
 }
 
 impl Default for FraConfig {
@@ -52,6 +77,10 @@ impl Default for FraConfig {
             settle_min_s: 0.05,
             measure_periods: 4,
             measure_min_s: 0.1,
+            max_step_volts: None,
+            rise_above_hz: None,
+            amplitude_max_volts: None,
+            measure_s_per_hz: 0.0,
         }
     }
 }
@@ -63,7 +92,8 @@ pub struct FraPoint {
     pub freq_hz: f64,
     /// 20·log10|Y/U|.
     pub gain_db: f64,
-    /// arg(Y/U), unwrapped along the list (the first point in (−180°, 180°]).
+    /// arg(Y/U), unwrapped along frequency from the point of highest coherence outwards, that
+    /// point in (−360°, 0°] (a lag plant) unless [`unwrap_phase`] was given a reference.
     pub phase_deg: f64,
     /// Share of the signals' variance explained by the test sinusoid (min over y and u),
     /// 1 for a clean linear response, → 0 when noise or nonlinearity dominates.
@@ -72,6 +102,35 @@ pub struct FraPoint {
     pub re: f64,
     /// Y/U, imaginary part.
     pub im: f64,
+    /// Injected amplitude at this point, V.
+    #[serde(default)]
+    pub amplitude_volts: f64,
+    /// Settling discarded before the correlation window, s, and in periods of the test
+    /// frequency.
+    #[serde(default)]
+    pub settle_s: f64,
+    #[serde(default)]
+    pub settle_periods: f64,
+    /// Correlation window, s (a whole number of periods).
+    #[serde(default)]
+    pub measure_s: f64,
+    /// |G₁ − G₂|/|G|: the responses fitted on the first and the second half of the window.
+    #[serde(default)]
+    pub half_mismatch: f64,
+    /// What the noise allows for [`half_mismatch`](Self::half_mismatch) (0.05 plus three
+    /// standard deviations of the difference, estimated from the fit residuals; at most 0.3).
+    #[serde(default)]
+    pub settle_tolerance: f64,
+    /// The halves agree within the tolerance: the point had settled.
+    #[serde(default)]
+    pub settled: bool,
+    /// Samples inside the window flagged saturated by the caller.
+    #[serde(default)]
+    pub saturated_ticks: u64,
+    /// Any sample of the window was saturated: the point is not a linear response and is
+    /// excluded from fits.
+    #[serde(default)]
+    pub saturated: bool,
 }
 
 impl FraPoint {
@@ -79,6 +138,134 @@ impl FraPoint {
     pub fn response(&self) -> Complex<f64> {
         Complex::new(self.re, self.im)
     }
+
+    /// Coherent (≥ `min_coherence`), settled and unsaturated: fit for a model comparison.
+    pub fn usable(&self, min_coherence: f64) -> bool {
+        self.coherence >= min_coherence && self.settled && !self.saturated
+    }
+}
+
+/// Re-unwrap the phases of `points` (ascending frequency) along the list, starting at the
+/// point of highest coherence among the unsaturated ones and going outwards in both
+/// directions, each point within ±180° of its neighbour towards the start. The start point's
+/// branch is the one nearest `reference_deg(f)` if given (e.g. the identified model's phase),
+/// else the one in (−360°, 0°] (the phase of a lag plant). Allocation-free.
+pub fn unwrap_phase(points: &mut [FraPoint], reference_deg: Option<&dyn Fn(f64) -> f64>) {
+    let best = points
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.coherence.is_finite())
+        .max_by(|(_, a), (_, b)| {
+            (!a.saturated, a.coherence)
+                .partial_cmp(&(!b.saturated, b.coherence))
+                .unwrap_or(std::cmp::Ordering::Equal)
+        })
+        .map(|(i, _)| i);
+    let Some(b) = best else { return };
+    let raw = |p: &FraPoint| p.im.atan2(p.re).to_degrees();
+    let start = raw(&points[b]);
+    let anchored = match reference_deg.map(|r| r(points[b].freq_hz)) {
+        Some(r) if r.is_finite() => r + wrap_deg(start - r),
+        _ => {
+            let mut v = start;
+            while v > 0.0 {
+                v -= 360.0;
+            }
+            while v <= -360.0 {
+                v += 360.0;
+            }
+            v
+        }
+    };
+    points[b].phase_deg = anchored;
+    for i in (b + 1)..points.len() {
+        let prev = points[i - 1].phase_deg;
+        points[i].phase_deg = prev + wrap_deg(raw(&points[i]) - prev);
+    }
+    for i in (0..b).rev() {
+        let next = points[i + 1].phase_deg;
+        points[i].phase_deg = next + wrap_deg(raw(&points[i]) - next);
+    }
+}
+
+/// The default sweep of `eodtune fra` and `tune --fra` on one axis (docs/MODEL.md §7.6):
+/// 5–100 Hz at 10 points per octave, the loop biased to slide at ±0.05 rad/s. Azimuth: 0.5 V
+/// rising ∝ f above 20 Hz to 2.5 V, the D/A step per tick held to 0.8 V (0.70 V at 100 Hz),
+/// windows of at least f·0.03 s (its gain is 1.36/ω, the gyro noise 0.9 mrad/s RMS);
+/// elevation: 0.4 V (its PWM saturates at ≈ 2 V; larger D/A steps slew its current loop),
+/// windows of at least f·0.01 s, the bias reversed before the angle leaves ±0.04 rad.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SweepDefaults {
+    pub config: FraConfig,
+    pub f_min_hz: f64,
+    pub f_max_hz: f64,
+    pub points_per_octave: f64,
+    pub bias_rad_s: f64,
+    pub angle_budget_rad: f64,
+}
+
+impl SweepDefaults {
+    pub fn for_axis(axis: hal::Axis) -> Self {
+        let base = FraConfig {
+            amplitude_volts: 0.5,
+            settle_periods: 4.0,
+            settle_min_s: 0.1,
+            measure_periods: 4,
+            measure_min_s: 0.25,
+            ..FraConfig::default()
+        };
+        let (config, budget) = match axis {
+            hal::Axis::Az => (
+                FraConfig {
+                    rise_above_hz: Some(20.0),
+                    amplitude_max_volts: Some(2.5),
+                    max_step_volts: Some(0.8),
+                    measure_s_per_hz: 0.03,
+                    ..base
+                },
+                f64::INFINITY,
+            ),
+            hal::Axis::El => (
+                FraConfig {
+                    amplitude_volts: 0.4,
+                    measure_s_per_hz: 0.01,
+                    ..base
+                },
+                0.04,
+            ),
+        };
+        SweepDefaults {
+            config,
+            f_min_hz: 5.0,
+            f_max_hz: 100.0,
+            points_per_octave: 10.0,
+            bias_rad_s: 0.05,
+            angle_budget_rad: budget,
+        }
+    }
+}
+
+/// Log-spaced test frequencies from `f_min_hz` to `f_max_hz` (both included) with at least
+/// `per_octave` points per octave; empty for a non-positive or non-finite input.
+pub fn log_frequencies(f_min_hz: f64, f_max_hz: f64, per_octave: f64) -> Vec<f64> {
+    if !(f_min_hz > 0.0 && f_max_hz >= f_min_hz && per_octave > 0.0 && f_max_hz.is_finite())
+        || !per_octave.is_finite()
+    {
+        return Vec::new();
+    }
+    let octaves = (f_max_hz / f_min_hz).log2();
+    let steps = (octaves * per_octave).ceil().clamp(1.0, 10_000.0) as usize;
+    if octaves == 0.0 {
+        return vec![f_min_hz];
+    }
+    (0..=steps)
+        .map(|i| f_min_hz * (f_max_hz / f_min_hz).powf(i as f64 / steps as f64))
+        .collect()
+}
+
+/// An angle in degrees mapped into (−180°, 180°].
+fn wrap_deg(x: f64) -> f64 {
+    crate::analysis::wrap_pi(x.to_radians()).to_degrees()
 }
 
 /// Errors of the configuration.
@@ -97,6 +284,44 @@ struct Plan {
     /// Samples in the window.
     n: u64,
     settle: u64,
+    amp: f64,
+}
+
+/// Least-squares fit of x ≈ a·sin + b·cos + d over part of a window.
+#[derive(Debug, Clone, Copy, Default)]
+struct HalfFit {
+    ss: f64,
+    sc: f64,
+    cc: f64,
+    s: f64,
+    c: f64,
+    n: f64,
+    xs: f64,
+    xc: f64,
+    x: f64,
+}
+
+impl HalfFit {
+    fn add(&mut self, x: f64, s: f64, c: f64) {
+        self.ss += s * s;
+        self.sc += s * c;
+        self.cc += c * c;
+        self.s += s;
+        self.c += c;
+        self.n += 1.0;
+        self.xs += x * s;
+        self.xc += x * c;
+        self.x += x;
+    }
+
+    /// The phasor a + j·b (as the whole-window estimate), or `None` if singular.
+    fn phasor(&self) -> Option<Complex<f64>> {
+        let m = nalgebra::Matrix3::new(
+            self.ss, self.sc, self.s, self.sc, self.cc, self.c, self.s, self.c, self.n,
+        );
+        let v = m.try_inverse()? * nalgebra::Vector3::new(self.xs, self.xc, self.x);
+        (v[0].is_finite() && v[1].is_finite()).then(|| Complex::new(v[0], v[1]))
+    }
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -111,6 +336,9 @@ struct Acc {
     u2: f64,
     ny: u64,
     nu: u64,
+    /// Half fits: y first half, y second half, u first half, u second half.
+    halves: [HalfFit; 4],
+    saturated: u64,
 }
 
 /// The analyser state machine.
@@ -183,6 +411,18 @@ impl Fra {
                 value: 0.0,
             });
         }
+        for (name, v) in [
+            ("max_step_volts", cfg.max_step_volts),
+            ("rise_above_hz", cfg.rise_above_hz),
+            ("amplitude_max_volts", cfg.amplitude_max_volts),
+            ("measure_s_per_hz", Some(cfg.measure_s_per_hz + 1.0)),
+        ] {
+            if let Some(v) = v
+                && !(v.is_finite() && v > 0.0)
+            {
+                return Err(FraError::InvalidConfig { name, value: v });
+            }
+        }
         let mut plan = Vec::with_capacity(freqs_hz.len());
         for &f in freqs_hz {
             if !(f.is_finite() && f > 0.0 && f < 0.45 * cfg.fs_hz) {
@@ -191,18 +431,30 @@ impl Fra {
                     value: f,
                 });
             }
-            let m = (cfg.measure_periods.max(1) as f64).max((cfg.measure_min_s * f).ceil()) as u64;
+            let min_s = cfg.measure_min_s.max(cfg.measure_s_per_hz * f);
+            let m = (cfg.measure_periods.max(1) as f64).max((min_s * f).ceil()) as u64;
             let n = ((m as f64) * cfg.fs_hz / f).round().max(3.0) as u64;
             let freq_hz = m as f64 * cfg.fs_hz / n as f64;
             let settle = (cfg.settle_periods * cfg.fs_hz / freq_hz)
                 .max(cfg.settle_min_s * cfg.fs_hz)
                 .max(1.0)
                 .ceil() as u64;
+            let mut amp = cfg.amplitude_volts;
+            if let Some(f0) = cfg.rise_above_hz {
+                amp *= (freq_hz / f0).max(1.0);
+            }
+            if let Some(a) = cfg.amplitude_max_volts {
+                amp = amp.min(a.max(cfg.amplitude_volts));
+            }
+            if let Some(step) = cfg.max_step_volts {
+                amp = amp.min(step / (2.0 * (PI * freq_hz / cfg.fs_hz).sin()));
+            }
             plan.push(Plan {
                 freq_hz,
                 m,
                 n,
                 settle,
+                amp,
             });
         }
         Ok(Fra {
@@ -237,6 +489,41 @@ impl Fra {
         &self.results
     }
 
+    /// Index of the point being measured (= the number finished).
+    pub fn point_index(&self) -> usize {
+        self.idx
+    }
+
+    /// Ticks the current point still takes (settling and window), 0 once done.
+    pub fn current_point_ticks(&self) -> u64 {
+        self.plan
+            .get(self.idx)
+            .map_or(0, |p| (p.settle + p.n).saturating_sub(self.k))
+    }
+
+    /// Add `ticks` of settling to the current point if its window has not begun (a caller
+    /// that has just disturbed the loop, e.g. reversed a rate bias). Returns whether it did.
+    pub fn extend_settle(&mut self, ticks: u64) -> bool {
+        let k = self.k;
+        match self.plan.get_mut(self.idx) {
+            Some(p) if k < p.settle => {
+                p.settle += ticks;
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// Unwrap the finished points' phases with a reference (see [`unwrap_phase`]).
+    pub fn unwrap_with(&mut self, reference_deg: &dyn Fn(f64) -> f64) {
+        unwrap_phase(&mut self.results, Some(reference_deg));
+    }
+
+    /// The finished points, taken out.
+    pub fn into_results(self) -> Vec<FraPoint> {
+        self.results
+    }
+
     /// How often a point was restarted (tick gap or non-finite sample).
     pub fn restarts(&self) -> u64 {
         self.restarts
@@ -256,6 +543,18 @@ impl Fra {
     /// One tick: `y` = y(n), `u_applied` = the total control signal applied at tick n−1.
     /// Returns the injection (volts) to add to the control signal at tick n; 0 once done.
     pub fn handle_sample(&mut self, tick: u16, y: f64, u_applied: f64) -> f64 {
+        self.handle_sample_flagged(tick, y, u_applied, false)
+    }
+
+    /// [`handle_sample`](Self::handle_sample) with `saturated`: y(n) or u(n−1) was at a
+    /// limit (counted if either falls inside the window).
+    pub fn handle_sample_flagged(
+        &mut self,
+        tick: u16,
+        y: f64,
+        u_applied: f64,
+        saturated: bool,
+    ) -> f64 {
         if self.is_done() {
             return 0.0;
         }
@@ -266,6 +565,7 @@ impl Fra {
         }
         let p = self.plan[self.idx];
         let win = p.settle..p.settle + p.n;
+        let mid = p.settle + p.n / 2;
         // u(n−1) belongs to the previous index.
         if let Some(pk) = self.prev_k {
             if win.contains(&pk) {
@@ -276,6 +576,10 @@ impl Fra {
                 a.u1 += u_applied;
                 a.u2 += u_applied * u_applied;
                 a.nu += 1;
+                a.halves[2 + usize::from(pk >= mid)].add(u_applied, s, c);
+                if saturated {
+                    a.saturated += 1;
+                }
             }
             if pk + 1 == p.settle + p.n {
                 self.finish_point(&p);
@@ -296,10 +600,14 @@ impl Fra {
             a.y1 += y;
             a.y2 += y * y;
             a.ny += 1;
+            a.halves[usize::from(k >= p.settle + p.n / 2)].add(y, s, c);
+            if saturated {
+                a.saturated += 1;
+            }
         }
         self.prev_k = Some(k);
         self.k += 1;
-        self.cfg.amplitude_volts * s
+        p.amp * s
     }
 
     fn finish_point(&mut self, p: &Plan) {
@@ -319,19 +627,45 @@ impl Fra {
             }
         };
         let coherence = coh(yph, a.y1, a.y2).min(coh(uph, a.u1, a.u2));
-        let mut phase = g.arg();
-        if let Some(prev) = self.results.last() {
-            let pr = prev.phase_deg.to_radians();
-            phase = pr + crate::analysis::wrap_pi(phase - pr);
-        }
+        // Settling: the two halves' responses, and what the residual noise allows between
+        // them (each half phasor's components have variance ≈ 2σ²/n_h, σ² the residual
+        // variance of the whole-window fit).
+        let resid = |ph: Complex<f64>, s1: f64, s2: f64| {
+            (s2 / n - (s1 / n) * (s1 / n) - ph.norm_sqr() / 2.0).max(0.0)
+        };
+        let n_h = (n / 2.0).max(1.0);
+        let rel = |ph: Complex<f64>, var: f64| 2.0 * var.sqrt() / (n_h.sqrt() * ph.norm());
+        let rel_y = rel(yph, resid(yph, a.y1, a.y2));
+        let rel_u = rel(uph, resid(uph, a.u1, a.u2));
+        let tol = (0.05 + 3.0 * std::f64::consts::SQRT_2 * rel_y.hypot(rel_u)).min(0.3);
+        let half = |y: &HalfFit, u: &HalfFit| Some(y.phasor()? / u.phasor()?);
+        let mismatch = match (
+            half(&a.halves[0], &a.halves[2]),
+            half(&a.halves[1], &a.halves[3]),
+        ) {
+            (Some(g1), Some(g2)) => (g1 - g2).norm() / g.norm(),
+            _ => f64::INFINITY,
+        };
+        let settled = mismatch.is_finite() && mismatch <= tol;
+        let fs = self.cfg.fs_hz;
         self.results.push(FraPoint {
             freq_hz: p.freq_hz,
             gain_db: 20.0 * g.norm().log10(),
-            phase_deg: phase.to_degrees(),
+            phase_deg: g.arg().to_degrees(),
             coherence,
             re: g.re,
             im: g.im,
+            amplitude_volts: p.amp,
+            settle_s: p.settle as f64 / fs,
+            settle_periods: p.settle as f64 * p.freq_hz / fs,
+            measure_s: p.n as f64 / fs,
+            half_mismatch: mismatch,
+            settle_tolerance: tol,
+            settled,
+            saturated_ticks: a.saturated,
+            saturated: a.saturated > 0,
         });
+        unwrap_phase(&mut self.results, None);
         self.idx += 1;
     }
 }

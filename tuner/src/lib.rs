@@ -27,6 +27,7 @@ pub mod outcome;
 pub mod pid;
 pub mod procedure;
 pub mod relay;
+pub mod resonance;
 pub mod rls;
 pub mod startup;
 #[doc(hidden)]
