@@ -169,6 +169,10 @@ pub struct TuneArgs {
     /// Tuner configuration file (TOML): soft limits, experiment levels, ...
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// After the tune, an FRA sweep of each passed axis with its new gains (the default
+    /// sweep of `eodtune fra`), in the JSON and the report.
+    #[arg(long)]
+    pub fra: bool,
 }
 
 #[derive(Debug, Args)]
@@ -276,17 +280,39 @@ pub struct FraArgs {
     /// Controller file (from `tune --gains-out`) closing the loop during the measurement.
     #[arg(long)]
     pub gains: Option<PathBuf>,
-    /// Injection amplitude, volts (0 < a ≤ 10).
-    #[arg(long, default_value_t = 0.5, value_parser = positive_volts)]
-    pub amplitude: f64,
+    /// Injection amplitude, volts (0 < a ≤ 10; default per axis: 0.5 V azimuth, rising with
+    /// f above 20 Hz, 0.4 V elevation; docs/MODEL.md §7.6).
+    #[arg(long, value_parser = positive_volts)]
+    pub amplitude: Option<f64>,
     /// Lowest and highest frequency, Hz (0 < f < 256, the Nyquist frequency at 512 Hz).
-    #[arg(long, default_value_t = 1.0, value_parser = frequency_hz)]
+    #[arg(long, default_value_t = 5.0, value_parser = frequency_hz)]
     pub f_min: f64,
     #[arg(long, default_value_t = 100.0, value_parser = frequency_hz)]
     pub f_max: f64,
-    /// Number of log-spaced frequencies (2..=200).
-    #[arg(long, default_value_t = 12, value_parser = clap::value_parser!(u16).range(2..=200))]
-    pub points: u16,
+    /// Log-spaced points per octave (1..=48).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u16).range(1..=48))]
+    pub points_per_octave: u16,
+    /// Number of log-spaced frequencies instead (2..=200).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(2..=200))]
+    pub points: Option<u16>,
+    /// Rate bias during the sweep, rad/s (0..=0.5; 0 = none): the axis slides, so friction
+    /// is a constant rather than a pre-sliding spring (docs/MODEL.md §7.6).
+    #[arg(long, default_value_t = 0.05, value_parser = bias_rad_s)]
+    pub bias: f64,
+    /// The identified model α/(s+β)·e^(−sL) the sweep is compared with (from `tune --json`
+    /// or `identify`): α in (rad/s²)/V; without it a model is fitted to the sweep's lowest
+    /// third.
+    #[arg(long, requires = "delay_ms")]
+    pub alpha: Option<f64>,
+    /// β of the model, 1/s (default 0).
+    #[arg(long, requires = "alpha")]
+    pub beta: Option<f64>,
+    /// L of the model, ms.
+    #[arg(long, requires = "alpha")]
+    pub delay_ms: Option<f64>,
+    /// Write a Markdown report (fra.md) with the Bode plot into this directory.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
     #[arg(long)]
     pub csv: Option<PathBuf>,
     #[arg(long)]
@@ -455,6 +481,10 @@ fn rate_rad_s(s: &str) -> Result<f64, String> {
         false,
         "rad/s (inside the gyro's ±2.6 rad/s range)",
     )
+}
+
+fn bias_rad_s(s: &str) -> Result<f64, String> {
+    number_in(s, 0.0, false, 0.5, false, "rad/s")
 }
 
 fn frequency_hz(s: &str) -> Result<f64, String> {

@@ -8,8 +8,11 @@ use hal::Axis;
 use tuner::driver::{self, TickInfo};
 use tuner::experiment::Experiment;
 use tuner::experiments::{ClosedLoop, FraRun, OpenLoop, Reference, RelayOnly, Trace, Waveform};
-use tuner::fra::FraConfig;
+use tuner::fra::SweepDefaults;
+use tuner::model::FirstOrderDelay;
+use tuner::pid::{PidConfig, PidGains};
 use tuner::procedure::TuneConfig;
+use tuner::resonance::{self, DetectConfig, ModelSource, SweepAnalysis};
 
 use crate::cli::{
     AxisArg, FraArgs, IdentifyArgs, IfaceArgs, RelayArgs, RunArgs, StepArgs, TriangleArgs,
@@ -211,6 +214,251 @@ pub fn run(args: &RunArgs) -> Result<()> {
     })
 }
 
+/// What one FRA sweep gave: the analysed points (when a model could be had) and the time.
+pub struct FraSweep {
+    pub axis: Axis,
+    pub points: Vec<tuner::fra::FraPoint>,
+    pub analysis: Option<SweepAnalysis>,
+    pub plant_time_s: f64,
+    pub reversals: u32,
+}
+
+/// The sweep of `eodtune fra` (and `tune --fra`) on `axis` with the defaults of
+/// [`SweepDefaults`] and the overrides given.
+pub fn fra_experiment(
+    axis: Axis,
+    gains: PidGains,
+    pid_cfg: PidConfig,
+    amplitude: Option<f64>,
+    freqs: Option<Vec<f64>>,
+    bias_rad_s: f64,
+) -> Result<FraRun> {
+    let d = SweepDefaults::for_axis(axis);
+    let mut cfg = d.config;
+    if let Some(a) = amplitude {
+        cfg.amplitude_volts = a;
+        cfg.rise_above_hz = None;
+        cfg.amplitude_max_volts = None;
+    }
+    let freqs = freqs.unwrap_or_else(|| {
+        tuner::fra::log_frequencies(d.f_min_hz, d.f_max_hz, d.points_per_octave)
+    });
+    Ok(FraRun::new(gains, pid_cfg, cfg, &freqs)?.with_rate_bias(bias_rad_s, d.angle_budget_rad)?)
+}
+
+/// Run `exp` on `axis` over `hal` (the connection stays open) and analyse the points.
+pub fn run_fra_sweep<H: hal::Hal<Error = hal::HalError>>(
+    hal: &mut H,
+    axis: Axis,
+    exp: &mut FraRun,
+    gains: &PidGains,
+    model: Option<FirstOrderDelay>,
+    drv: &driver::DriverConfig,
+) -> (FraSweep, Result<()>) {
+    let mut drv = drv.clone();
+    drv.max_plant_time_s = drv.max_plant_time_s.max(2.0 * exp.sweep_s() + 10.0);
+    let res = driver::run_experiment(hal, axis, exp, &drv, &mut |_: &TickInfo<'_>| {});
+    let plant_time_s = res.as_ref().map_or(f64::NAN, |s| s.plant_time_s);
+    let points = exp.results().to_vec();
+    let analysis = resonance::analyse_sweep(&points, model, gains, &DetectConfig::default());
+    (
+        FraSweep {
+            axis,
+            points,
+            analysis,
+            plant_time_s,
+            reversals: exp.reversals(),
+        },
+        res.map(|_| ()).map_err(anyhow::Error::from),
+    )
+}
+
+/// `tune --fra`: the default sweep of `axis` with the gains the tune chose, compared with the
+/// model it identified. The connection stays open.
+pub fn fra_after_tune<H: hal::Hal<Error = hal::HalError>>(
+    hal: &mut H,
+    axis: Axis,
+    o: &tuner::outcome::AxisOutcome,
+    drv: &driver::DriverConfig,
+) -> Result<(FraSweep, Result<()>)> {
+    let g = &o.gains;
+    let gains = PidGains {
+        k: g.k,
+        ti_s: g.ti_s,
+        td_s: g.td_s,
+        n: g.n,
+    };
+    let pid_cfg = PidConfig {
+        us_volts: g.us_volts,
+        ..PidConfig::default()
+    };
+    let id = &o.identified;
+    let model = FirstOrderDelay::new(id.alpha, id.beta, id.delay_s).ok();
+    let d = SweepDefaults::for_axis(axis);
+    let mut exp = fra_experiment(axis, gains, pid_cfg, None, None, d.bias_rad_s)?;
+    Ok(run_fra_sweep(hal, axis, &mut exp, &gains, model, drv))
+}
+
+/// The human-readable table and findings of a sweep (stdout).
+pub fn print_fra(sw: &FraSweep) {
+    let Some(a) = &sw.analysis else {
+        println!(
+            "{:>9} {:>9} {:>9} {:>9}",
+            "f (Hz)", "|G| (dB)", "arg G (°)", "coherence"
+        );
+        for p in &sw.points {
+            println!(
+                "{:9.3} {:9.3} {:9.2} {:9.4}",
+                p.freq_hz, p.gain_db, p.phase_deg, p.coherence
+            );
+        }
+        println!("(too few usable points for a model comparison)");
+        return;
+    };
+    println!(
+        "{}: model α = {:.4} (rad/s²)/V, β = {:.4} 1/s, L = {:.2} ms ({}); {:.1} s plant time",
+        sw.axis,
+        a.model.alpha,
+        a.model.beta,
+        a.model.delay_s * 1e3,
+        match a.model_source {
+            ModelSource::Identified => "identified",
+            ModelSource::FittedToSweep => "fitted to the sweep's lowest third",
+        },
+        sw.plant_time_s
+    );
+    println!(
+        "{:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>6} {:>6}  flags",
+        "f (Hz)", "|G| dB", "arg G °", "model dB", "model °", "|L| dB", "arg L °", "coh", "mis"
+    );
+    for p in &a.points {
+        let mut flags = Vec::new();
+        if !p.settled {
+            flags.push("unsettled");
+        }
+        if p.saturated {
+            flags.push("saturated");
+        }
+        if !p.usable && p.settled && !p.saturated {
+            flags.push("noisy");
+        }
+        println!(
+            "{:8.2} {:8.2} {:8.1} {:8.2} {:8.1} {:8.2} {:8.1} {:6.3} {:6.3}  {}",
+            p.freq_hz,
+            p.plant_db,
+            p.plant_deg,
+            p.model_db,
+            p.model_deg,
+            p.loop_db,
+            p.loop_deg,
+            p.coherence,
+            p.raw.half_mismatch,
+            flags.join(", ")
+        );
+    }
+    let m = &a.margins;
+    println!(
+        "margins: measured GM {} at {} Hz, PM {} at {} Hz; model GM {}, PM {}, fc {} Hz",
+        opt(m.measured.gm_db, " dB"),
+        opt(m.measured.f_gm_hz, ""),
+        opt(m.measured.pm_deg, "°"),
+        opt(m.measured.fc_hz, ""),
+        opt(m.model_gm_db, " dB"),
+        opt(m.model_pm_deg, "°"),
+        opt(m.model_fc_hz, "")
+    );
+    if a.notches.is_empty() {
+        println!(
+            "resonances: none ({} usable points, threshold ≥ {:.1} dB over the model)",
+            a.detection.usable_points,
+            DetectConfig::default().min_threshold_db
+        );
+    }
+    for n in &a.notches {
+        let r = &n.resonance;
+        println!(
+            "resonance at {:.2} Hz ({}; grid point {:.2} Hz): +{:.1} dB over the model (threshold {:.1} dB), ζ ≈ {:.3}{}",
+            r.freq_hz,
+            r.method,
+            r.grid_freq_hz,
+            r.peak_db,
+            r.threshold_db,
+            r.damping_ratio,
+            r.antiresonance_hz
+                .map_or(String::new(), |f| format!(", anti-resonance at {f:.2} Hz"))
+        );
+        println!(
+            "  suggested notch: {:.2} Hz, Q {:.2} (width {:.1} Hz), depth {:.1} dB; biquad at 512 Hz b = [{:.6}, {:.6}, {:.6}], a = [1, {:.6}, {:.6}]",
+            n.notch.f0_hz,
+            n.notch.q,
+            n.width_hz,
+            n.notch.depth_db,
+            n.notch.b[0],
+            n.notch.b[1],
+            n.notch.b[2],
+            n.notch.a[1],
+            n.notch.a[2]
+        );
+        println!(
+            "  with the notch: measured GM {} PM {}; model GM {} PM {}; its phase lag at the crossover: {}",
+            opt(n.with.measured.gm_db, " dB"),
+            opt(n.with.measured.pm_deg, "°"),
+            opt(n.with.model_gm_db, " dB"),
+            opt(n.with.model_pm_deg, "°"),
+            opt(n.phase_lag_at_fc_deg.map(|x| -x), "°")
+        );
+    }
+}
+
+fn opt(v: Option<f64>, unit: &str) -> String {
+    v.map_or_else(|| "—".into(), |x| format!("{x:.2}{unit}"))
+}
+
+/// CSV of the analysed points (or the raw ones without a model).
+fn fra_csv(sw: &FraSweep) -> String {
+    let mut s = String::from(
+        "freq_hz,gain_db,phase_deg,coherence,settled,saturated,half_mismatch,amplitude_v,loop_db,loop_deg,model_db,model_deg\n",
+    );
+    for p in &sw.points {
+        let row = sw.analysis.as_ref().and_then(|a| {
+            a.points
+                .iter()
+                .find(|q| (q.freq_hz - p.freq_hz).abs() < 1e-12)
+        });
+        let (ph, l_db, l_deg, m_db, m_deg) = row
+            .map_or((p.phase_deg, f64::NAN, f64::NAN, f64::NAN, f64::NAN), |q| {
+                (q.plant_deg, q.loop_db, q.loop_deg, q.model_db, q.model_deg)
+            });
+        s.push_str(&format!(
+            "{:.4},{:.4},{:.3},{:.4},{},{},{:.4},{:.4},{:.4},{:.3},{:.4},{:.3}\n",
+            p.freq_hz,
+            p.gain_db,
+            ph,
+            p.coherence,
+            p.settled,
+            p.saturated,
+            p.half_mismatch,
+            p.amplitude_volts,
+            l_db,
+            l_deg,
+            m_db,
+            m_deg
+        ));
+    }
+    s
+}
+
+/// JSON of one sweep.
+pub fn fra_json(sw: &FraSweep) -> serde_json::Value {
+    serde_json::json!({
+        "axis": sw.axis.name(),
+        "plant_time_s": sw.plant_time_s,
+        "bias_reversals": sw.reversals,
+        "analysis": sw.analysis,
+        "points": sw.points,
+    })
+}
+
 pub fn fra(args: &FraArgs) -> Result<()> {
     let axis = axis_of(args.axis);
     let (pid, pid_cfg) = match &args.gains {
@@ -229,64 +477,78 @@ pub fn fra(args: &FraArgs) -> Result<()> {
             "fra closes the loop during the measurement: pass --gains FILE (from `eodtune tune --gains-out`)"
         ),
     };
-    if !(args.f_min > 0.0
-        && args.f_max > args.f_min
-        && args.f_max < hal::FS_HZ / 2.0
-        && args.points >= 2
-        && args.points <= 200)
-    {
+    if !(args.f_min > 0.0 && args.f_max > args.f_min && args.f_max < 0.45 * hal::FS_HZ) {
         crate::bad_input!(
-            "fra: need 0 < f_min < f_max < 256 Hz and 2..=200 points (got f_min {} Hz, f_max {} Hz, {} points)",
+            "fra: need 0 < f_min < f_max < {} Hz (got f_min {} Hz, f_max {} Hz)",
+            0.45 * hal::FS_HZ,
             args.f_min,
-            args.f_max,
-            args.points
+            args.f_max
         );
     }
-    let freqs: Vec<f64> = (0..args.points)
-        .map(|i| args.f_min * (args.f_max / args.f_min).powf(i as f64 / (args.points - 1) as f64))
-        .collect();
-    let cfg = FraConfig {
-        amplitude_volts: args.amplitude,
-        ..FraConfig::default()
+    let freqs: Vec<f64> = match args.points {
+        Some(n) => (0..n)
+            .map(|i| args.f_min * (args.f_max / args.f_min).powf(f64::from(i) / f64::from(n - 1)))
+            .collect(),
+        None => {
+            tuner::fra::log_frequencies(args.f_min, args.f_max, f64::from(args.points_per_octave))
+        }
     };
-    let mut exp = FraRun::new(pid, pid_cfg, cfg, &freqs)?;
+    let model = match (args.alpha, args.beta, args.delay_ms) {
+        (Some(a), b, Some(l)) => match FirstOrderDelay::new(a, b.unwrap_or(0.0), l * 1e-3) {
+            Ok(m) => Some(m),
+            Err(e) => crate::bad_input!("fra: --alpha/--beta/--delay-ms: {e}"),
+        },
+        _ => None,
+    };
+    let mut exp = fra_experiment(axis, pid, pid_cfg, args.amplitude, Some(freqs), args.bias)
+        .map_err(|e| crate::BadInput::msg(format!("fra: {e}")))?;
     if let Some(csv) = &args.csv {
         output::check_file(csv, "--csv")?;
     }
-    let conn = open_moving(&args.iface, "fra")?;
+    if let Some(dir) = &args.report {
+        output::check_dir(dir, "--report")?;
+    }
+    let mut conn = open_moving(&args.iface, "fra")?;
+    let drv = driver_config(conn.is_sim(), &TunerFile::default())?;
+    let mut timing = TickTiming::new();
     // The points measured are written (and printed) even if the sweep stopped early.
-    let res = run_exp(conn, &args.iface, axis, &mut exp, None);
-    let pts = exp.results();
+    let (sw, res) = {
+        let mut hal = Timed {
+            inner: &mut conn.hal,
+            timing: &mut timing,
+        };
+        run_fra_sweep(&mut hal, axis, &mut exp, &pid, model, &drv)
+    };
+    let iface_name = conn.iface.to_string();
+    let is_sim = conn.is_sim();
+    conn.close();
+    if let Some(path) = &args.iface.timing_json {
+        let outcome = res.as_ref().map_or_else(|e| e.to_string(), |_| "ok".into());
+        timing.write(path, &outcome)?;
+    }
     if let Some(csv) = &args.csv {
-        let mut s = String::from("freq_hz,gain_db,phase_deg,coherence\n");
-        for p in pts {
-            s.push_str(&format!(
-                "{:.4},{:.4},{:.3},{:.4}\n",
-                p.freq_hz, p.gain_db, p.phase_deg, p.coherence
-            ));
+        output::write_atomic(csv, fra_csv(&sw).as_bytes())?;
+    }
+    if let Some(dir) = &args.report {
+        let path = crate::report::write_fra_report(dir, &iface_name, std::slice::from_ref(&sw))?;
+        if !args.json {
+            eprintln!("report: {}", path.display());
         }
-        output::write_atomic(csv, s.as_bytes())?;
     }
     if args.json {
+        let mut prov = crate::provenance::Provenance::new("fra")
+            .with_iface(&args.iface.iface, args.iface.seed);
+        if is_sim {
+            prov = prov.with_plant(&connect::load_plant(args.iface.plant.as_deref())?);
+        }
         println!(
             "{}",
-            serde_json::to_string_pretty(
-                &serde_json::json!({ "axis": axis.name(), "points": pts })
-            )?
+            serde_json::to_string_pretty(&prov.stamp(fra_json(&sw)))?
         );
     } else {
-        println!(
-            "{:>10} {:>10} {:>10} {:>9}",
-            "f (Hz)", "|G| (dB)", "arg G (°)", "coherence"
-        );
-        for p in pts {
-            println!(
-                "{:10.3} {:10.3} {:10.2} {:9.4}",
-                p.freq_hz, p.gain_db, p.phase_deg, p.coherence
-            );
-        }
+        print_fra(&sw);
     }
-    res.map(|_| ())
+    res
 }
 
 pub fn identify(args: &IdentifyArgs) -> Result<()> {

@@ -444,6 +444,37 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         }
     }
     progress.finish();
+    // `--fra`: a sweep of each passed axis with its new gains (docs/GUIDE.md §8).
+    let mut fra_sweeps = Vec::new();
+    let mut fra_errors: BTreeMap<String, String> = BTreeMap::new();
+    for a in axes.iter().filter(|_| args.fra) {
+        let Some(o) = a
+            .outcome
+            .as_ref()
+            .filter(|o| o.verification.passed && a.error.is_none())
+        else {
+            continue;
+        };
+        conn.hal.restart_sequence();
+        let mut hal = crate::timing::Timed {
+            inner: &mut conn.hal,
+            timing: &mut timing,
+        };
+        match crate::commands::experiments::fra_after_tune(&mut hal, a.axis, o, &drv) {
+            Ok((sw, res)) => {
+                if let Err(e) = res {
+                    fra_errors.insert(a.axis.name().into(), format!("fra: {e}"));
+                }
+                if !quiet {
+                    crate::commands::experiments::print_fra(&sw);
+                }
+                fra_sweeps.push(sw);
+            }
+            Err(e) => {
+                fra_errors.insert(a.axis.name().into(), format!("fra: {e}"));
+            }
+        }
+    }
     let iface_name = conn.iface.to_string();
     let (stats, zeroed) = {
         use hal::Hal as _;
@@ -454,10 +485,13 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     // Every output is attempted, whatever happened to the others: a failed report must not
     // lose the gains or the JSON.
     let mut write_errors: Vec<String> = Vec::new();
-    let errors: BTreeMap<String, String> = axes
+    let mut errors: BTreeMap<String, String> = axes
         .iter()
         .filter_map(|a| a.error.clone().map(|e| (a.axis.name().to_string(), e)))
         .collect();
+    for (k, e) in fra_errors {
+        errors.entry(k).or_insert(e);
+    }
     let results: Vec<(Axis, AxisOutcome)> = axes
         .iter()
         .filter_map(|a| a.outcome.clone().map(|o| (a.axis, o)))
@@ -478,6 +512,11 @@ pub fn run(args: &TuneArgs) -> Result<()> {
             Ok(path) if !quiet => eprintln!("report: {}", path.display()),
             Ok(_) => {}
             Err(e) => write_errors.push(format!("report: {}", crate::chain_text(&e))),
+        }
+        if !fra_sweeps.is_empty()
+            && let Err(e) = append_fra_report(dir, &fra_sweeps)
+        {
+            write_errors.push(format!("report: {}", crate::chain_text(&e)));
         }
     }
     if let Some(path) = &args.gains_out {
@@ -534,6 +573,13 @@ pub fn run(args: &TuneArgs) -> Result<()> {
             },
             "wall_time_s": started.elapsed().as_secs_f64(),
         }));
+        let mut v = v;
+        if args.fra {
+            v["fra"] = fra_sweeps
+                .iter()
+                .map(crate::commands::experiments::fra_json)
+                .collect();
+        }
         println!("{}", serde_json::to_string_pretty(&v)?);
     }
     let zero_note = if zeroed {
@@ -550,6 +596,16 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         bail!("tune finished, but {zero_note}");
     }
     Ok(())
+}
+
+/// `tune --fra --report`: the sweeps' sections and Bode plots appended to report.md.
+fn append_fra_report(dir: &Path, sweeps: &[crate::commands::experiments::FraSweep]) -> Result<()> {
+    let path = dir.join("report.md");
+    let mut md = std::fs::read_to_string(&path)
+        .with_context(|| format!("reading back {}", path.display()))?;
+    md.push('\n');
+    md.push_str(&report::write_fra_sections(dir, sweeps)?);
+    output::write_atomic(&path, md.as_bytes())
 }
 
 /// The Markdown report for the axes that have an outcome, plus a section naming every axis
