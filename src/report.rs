@@ -1431,11 +1431,7 @@ fn fra_bode_svg(sw: &crate::commands::experiments::FraSweep) -> Result<Option<St
         .chain(g_deg.iter().copied())
         .chain(l_deg.iter().copied());
     let (dg_lo, dg_hi) = finite_span(all_deg.collect::<Vec<_>>().iter()).unwrap_or((-360.0, 0.0));
-    let deg_range = padded(
-        dg_lo.max(PHASE_FLOOR_DEG).min(-200.0),
-        dg_hi.max(-60.0),
-        0.05,
-    );
+    let deg_range = padded(dg_lo.clamp(PHASE_FLOOR_DEG, -200.0), dg_hi.max(-60.0), 0.05);
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (WIDTH, 34 + 2 * 330)).into_drawing_area();

@@ -10,6 +10,8 @@ mod util;
 
 #[path = "e2e/cli.rs"]
 mod cli;
+#[path = "e2e/fra.rs"]
+mod fra;
 #[path = "e2e/link.rs"]
 mod link;
 #[path = "e2e/meta.rs"]

@@ -537,7 +537,7 @@ impl FraRun {
                 "FRA rate bias {bias_rad_s} rad/s must be within [0, {FRA_MAX_BIAS_RAD_S}]"
             )));
         }
-        if !(angle_budget_rad > 0.0) {
+        if angle_budget_rad.is_nan() || angle_budget_rad <= 0.0 {
             return Err(TuneError::Config(format!(
                 "FRA angle budget {angle_budget_rad} rad must be > 0"
             )));

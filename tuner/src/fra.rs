@@ -248,8 +248,11 @@ impl SweepDefaults {
 /// Log-spaced test frequencies from `f_min_hz` to `f_max_hz` (both included) with at least
 /// `per_octave` points per octave; empty for a non-positive or non-finite input.
 pub fn log_frequencies(f_min_hz: f64, f_max_hz: f64, per_octave: f64) -> Vec<f64> {
-    if !(f_min_hz > 0.0 && f_max_hz >= f_min_hz && per_octave > 0.0 && f_max_hz.is_finite())
-        || !per_octave.is_finite()
+    if !(f_min_hz > 0.0
+        && f_max_hz >= f_min_hz
+        && per_octave > 0.0
+        && f_max_hz.is_finite()
+        && per_octave.is_finite())
     {
         return Vec::new();
     }

@@ -71,7 +71,7 @@ impl Notch {
         if !(q.is_finite() && (0.05..=100.0).contains(&q)) {
             return bad("q", q, "must be within [0.05, 100]");
         }
-        if !(depth_db.is_finite() && depth_db < 0.0 && depth_db >= -80.0) {
+        if !(-80.0..0.0).contains(&depth_db) {
             return bad("depth_db", depth_db, "must be within [−80, 0)");
         }
         let zp = 0.5 / q;
@@ -254,7 +254,7 @@ fn parabola_max(x: [f64; 3], y: [f64; 3]) -> Option<(f64, f64)> {
     let s0 = (y[0] - y[1]) / (x[0] - x[1]);
     let s2 = (y[2] - y[1]) / (x[2] - x[1]);
     let k = (s2 - s0) / (x[2] - x[0]);
-    if !(k < 0.0) {
+    if k.is_nan() || k >= 0.0 {
         return None;
     }
     let m = s0 - k * (x[0] - x[1]);

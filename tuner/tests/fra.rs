@@ -20,7 +20,10 @@ use vcan_sim::node::{IoNode, NodeConfig};
 use vcan_sim::{Plant, PlantConfig, SampledModel};
 
 /// The sweep `eodtune fra` runs by default on `axis` (`tuner::fra::default_sweep`).
-fn default_sweep(axis: Axis) -> (FraConfig, Vec<f64>, f64, f64) {
+/// Analyser settings, frequencies, rate bias (rad/s), angle budget (rad).
+type Sweep = (FraConfig, Vec<f64>, f64, f64);
+
+fn default_sweep(axis: Axis) -> Sweep {
     let d = tuner::fra::SweepDefaults::for_axis(axis);
     (
         d.config,
@@ -34,18 +37,17 @@ fn sweep(
     plant_cfg: &PlantConfig,
     axis: Axis,
     gains: PidGains,
-    fra: FraConfig,
-    freqs: &[f64],
-    bias: f64,
-    budget: f64,
+    sweep_cfg: &Sweep,
     seed: u64,
 ) -> (Vec<FraPoint>, f64) {
+    let (fra, freqs, bias, budget) = sweep_cfg;
+    let (bias, budget) = (*bias, *budget);
     let lm = common::linear_model(plant_cfg, axis);
     let pid = PidConfig {
         us_volts: lm.us_volts,
         ..PidConfig::default()
     };
-    let mut exp = FraRun::new(gains, pid, fra, freqs)
+    let mut exp = FraRun::new(gains, pid, *fra, freqs)
         .and_then(|e| e.with_rate_bias(bias, budget))
         .expect("fra");
     let t0 = exp.sweep_s();
@@ -68,32 +70,6 @@ fn truth(plant_cfg: &PlantConfig, axis: Axis) -> SampledModel {
 /// The tuner's default design (margin PI) on the analytic model of the plant.
 fn gains(plant_cfg: &PlantConfig, axis: Axis) -> PidGains {
     common::gains(plant_cfg, axis, Rule::MarginPi)
-}
-
-/// Worst |dB| and |deg| error over the usable points in [f_lo, f_hi].
-fn errors(points: &[FraPoint], sm: &SampledModel, f_lo: f64, f_hi: f64) -> (f64, f64, usize) {
-    let (mut db, mut deg, mut n) = (0.0f64, 0.0f64, 0);
-    for p in points
-        .iter()
-        .filter(|p| p.freq_hz >= f_lo && p.freq_hz <= f_hi && !p.saturated)
-    {
-        let t = sm.response(p.freq_hz);
-        let r = p.response() / t;
-        let e_db = 20.0 * r.norm().log10();
-        // Phase against the model's unwrapped phase: the measured unwrapped phase minus the
-        // model's principal value, reduced by whole turns, must be the residual's angle.
-        let e_deg = r.arg().to_degrees();
-        let whole = (p.phase_deg - t.arg().to_degrees() - e_deg) / 360.0;
-        assert!(
-            (whole - whole.round()).abs() < 1e-6,
-            "phase bookkeeping at {} Hz",
-            p.freq_hz
-        );
-        db = db.max(e_db.abs());
-        deg = deg.max(e_deg.abs());
-        n += 1;
-    }
-    (db, deg, n)
 }
 
 /// The model's phase at `f`, unwrapped along frequency from 0.5 Hz (where a rate loop's
@@ -163,8 +139,9 @@ fn fra_matches_the_sampled_model_and_finds_no_resonance_on_the_default_plant() {
     for axis in Axis::ALL {
         let sm = truth(&cfg, axis);
         let g = gains(&cfg, axis);
-        let (fc, freqs, bias, budget) = default_sweep(axis);
-        let (pts, t) = sweep(&cfg, axis, g, fc, &freqs, bias, budget, 1);
+        let sw = default_sweep(axis);
+        let freqs = sw.1.clone();
+        let (pts, t) = sweep(&cfg, axis, g, &sw, 1);
         assert_eq!(pts.len(), freqs.len());
         let model = analytic_model(&cfg, axis);
         let a = resonance::analyse_sweep(&pts, Some(model), &g, &DetectConfig::default())
@@ -234,8 +211,7 @@ fn detects_two_mass_resonances_at_30_and_60_hz() {
         let cfg = common::plant(&format!("[az.resonance]\nenabled = true\nfreq_hz = {fr}\n"));
         let axis = Axis::Az;
         let g = stable_gains(&cfg, axis, 6.0);
-        let (fc, freqs, bias, budget) = default_sweep(axis);
-        let (pts, t) = sweep(&cfg, axis, g, fc, &freqs, bias, budget, 3);
+        let (pts, t) = sweep(&cfg, axis, g, &default_sweep(axis), 3);
         let model = analytic_model(&cfg, axis);
         let a = resonance::analyse_sweep(&pts, Some(model), &g, &DetectConfig::default())
             .expect("analysis");
