@@ -273,30 +273,55 @@ pub fn run_fra_sweep<H: hal::Hal<Error = hal::HalError>>(
     )
 }
 
-/// `tune --fra`: the default sweep of `axis` with the gains the tune chose, compared with the
-/// model it identified. The connection stays open.
-pub fn fra_after_tune<H: hal::Hal<Error = hal::HalError>>(
-    hal: &mut H,
-    axis: Axis,
-    o: &tuner::outcome::AxisOutcome,
+/// `tune --fra`: the default sweep of each `(axis, outcome)` with the gains the tune chose,
+/// compared with the model it identified (printed unless `quiet`). The connection stays
+/// open. Returns the sweeps and, per axis name, what went wrong.
+pub fn fra_after_tune<'a>(
+    hal: &mut hal::gateway::Gateway<connect::DynIo>,
+    timing: &mut TickTiming,
+    axes: impl Iterator<Item = (Axis, &'a tuner::outcome::AxisOutcome)>,
     drv: &driver::DriverConfig,
-) -> Result<(FraSweep, Result<()>)> {
-    let g = &o.gains;
-    let gains = PidGains {
-        k: g.k,
-        ti_s: g.ti_s,
-        td_s: g.td_s,
-        n: g.n,
-    };
-    let pid_cfg = PidConfig {
-        us_volts: g.us_volts,
-        ..PidConfig::default()
-    };
-    let id = &o.identified;
-    let model = FirstOrderDelay::new(id.alpha, id.beta, id.delay_s).ok();
-    let d = SweepDefaults::for_axis(axis);
-    let mut exp = fra_experiment(axis, gains, pid_cfg, None, None, d.bias_rad_s)?;
-    Ok(run_fra_sweep(hal, axis, &mut exp, &gains, model, drv))
+    quiet: bool,
+) -> (Vec<FraSweep>, std::collections::BTreeMap<String, String>) {
+    let mut sweeps = Vec::new();
+    let mut errors = std::collections::BTreeMap::new();
+    for (axis, o) in axes {
+        let g = &o.gains;
+        let gains = PidGains {
+            k: g.k,
+            ti_s: g.ti_s,
+            td_s: g.td_s,
+            n: g.n,
+        };
+        let pid_cfg = PidConfig {
+            us_volts: g.us_volts,
+            ..PidConfig::default()
+        };
+        let id = &o.identified;
+        let model = FirstOrderDelay::new(id.alpha, id.beta, id.delay_s).ok();
+        let bias = SweepDefaults::for_axis(axis).bias_rad_s;
+        let mut exp = match fra_experiment(axis, gains, pid_cfg, None, None, bias) {
+            Ok(e) => e,
+            Err(e) => {
+                errors.insert(axis.name().to_string(), format!("fra: {e}"));
+                continue;
+            }
+        };
+        hal.restart_sequence();
+        let mut timed = Timed {
+            inner: &mut *hal,
+            timing: &mut *timing,
+        };
+        let (sw, res) = run_fra_sweep(&mut timed, axis, &mut exp, &gains, model, drv);
+        if let Err(e) = res {
+            errors.insert(axis.name().to_string(), format!("fra: {e}"));
+        }
+        if !quiet {
+            print_fra(&sw);
+        }
+        sweeps.push(sw);
+    }
+    (sweeps, errors)
 }
 
 /// The human-readable table and findings of a sweep (stdout).

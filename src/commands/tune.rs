@@ -445,36 +445,20 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     }
     progress.finish();
     // `--fra`: a sweep of each passed axis with its new gains (docs/GUIDE.md §8).
-    let mut fra_sweeps = Vec::new();
-    let mut fra_errors: BTreeMap<String, String> = BTreeMap::new();
-    for a in axes.iter().filter(|_| args.fra) {
-        let Some(o) = a
-            .outcome
-            .as_ref()
-            .filter(|o| o.verification.passed && a.error.is_none())
-        else {
-            continue;
-        };
-        conn.hal.restart_sequence();
-        let mut hal = crate::timing::Timed {
-            inner: &mut conn.hal,
-            timing: &mut timing,
-        };
-        match crate::commands::experiments::fra_after_tune(&mut hal, a.axis, o, &drv) {
-            Ok((sw, res)) => {
-                if let Err(e) = res {
-                    fra_errors.insert(a.axis.name().into(), format!("fra: {e}"));
-                }
-                if !quiet {
-                    crate::commands::experiments::print_fra(&sw);
-                }
-                fra_sweeps.push(sw);
-            }
-            Err(e) => {
-                fra_errors.insert(a.axis.name().into(), format!("fra: {e}"));
-            }
-        }
-    }
+    let passed = axes
+        .iter()
+        .filter(|a| args.fra && a.error.is_none())
+        .filter_map(|a| {
+            let o = a.outcome.as_ref().filter(|o| o.verification.passed)?;
+            Some((a.axis, o))
+        });
+    let (fra_sweeps, fra_errors) = crate::commands::experiments::fra_after_tune(
+        &mut conn.hal,
+        &mut timing,
+        passed,
+        &drv,
+        quiet,
+    );
     let iface_name = conn.iface.to_string();
     let (stats, zeroed) = {
         use hal::Hal as _;

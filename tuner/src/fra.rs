@@ -750,4 +750,129 @@ mod tests {
             assert!((p.coherence - 1.0).abs() < 1e-9);
         }
     }
+
+    /// The old failure: a sweep from 1 Hz whose first point is noise (coherence 0.46) and
+    /// wrapped by a turn. Unwrapping from the most coherent point outwards keeps every point
+    /// on the lag branch; the start point's branch follows a reference when given.
+    #[test]
+    fn unwrap_starts_at_the_most_coherent_point() {
+        let delay = 3.0 / 512.0;
+        let mk = |f: f64, coh: f64| {
+            let ph = -PI / 2.0 - 2.0 * PI * f * delay;
+            let g = Complex::from_polar(1.356 / (2.0 * PI * f), ph);
+            FraPoint {
+                freq_hz: f,
+                gain_db: 20.0 * g.norm().log10(),
+                phase_deg: 0.0,
+                coherence: coh,
+                re: g.re,
+                im: g.im,
+                amplitude_volts: 0.5,
+                settle_s: 0.1,
+                settle_periods: 4.0,
+                measure_s: 0.25,
+                half_mismatch: 0.0,
+                settle_tolerance: 0.05,
+                settled: true,
+                saturated_ticks: 0,
+                saturated: false,
+            }
+        };
+        let freqs = log_frequencies(1.0, 100.0, 4.0);
+        let mut pts: Vec<FraPoint> = freqs
+            .iter()
+            .map(|&f| mk(f, if f < 1.5 { 0.46 } else { 0.95 }))
+            .collect();
+        // A noisy first point whose phase reads a little above +180° (−180° wrapped).
+        pts[0].re = -1e-3;
+        pts[0].im = -1e-4;
+        pts[10].coherence = 0.99;
+        unwrap_phase(&mut pts, None);
+        for p in &pts[1..] {
+            let want = (-PI / 2.0 - 2.0 * PI * p.freq_hz * delay).to_degrees();
+            assert!(
+                (p.phase_deg - want).abs() < 1e-6,
+                "{} Hz: {}",
+                p.freq_hz,
+                p.phase_deg
+            );
+        }
+        assert!(pts[0].phase_deg < 0.0 && pts[0].phase_deg > -360.0);
+        // With a reference the start point takes the reference's branch.
+        let r = |_f: f64| -700.0;
+        unwrap_phase(&mut pts, Some(&r));
+        assert!(pts[10].phase_deg < -540.0, "{}", pts[10].phase_deg);
+    }
+
+    /// A point whose response changes in the middle of its window has not settled; a
+    /// flagged sample marks its point saturated; a clean point settles.
+    #[test]
+    fn halves_and_saturation_flags() {
+        let cfg = FraConfig {
+            settle_periods: 1.0,
+            settle_min_s: 0.0,
+            measure_periods: 8,
+            measure_min_s: 0.0,
+            ..FraConfig::default()
+        };
+        let mut fra = Fra::with_frequencies(cfg, &[16.0, 32.0, 64.0]).unwrap();
+        let (mut u_prev, mut tick, mut k) = (0.0, 0u16, 0u64);
+        while !fra.is_done() {
+            let idx = fra.point_index();
+            // Point 0: gain 1 then 2 halfway (plan: 32 settle + 256 window ticks).
+            let gain = if idx == 0 && k >= 32 + 128 { 2.0 } else { 1.0 };
+            let sat = idx == 2 && k == 20;
+            let y = gain * u_prev;
+            u_prev = fra.handle_sample_flagged(tick, y, u_prev, sat);
+            tick = tick.wrapping_add(1);
+            k = if fra.point_index() != idx { 0 } else { k + 1 };
+        }
+        let r = fra.results();
+        assert!(!r[0].settled && r[0].half_mismatch > 0.5, "{:?}", r[0]);
+        assert!(
+            r[1].settled && r[1].half_mismatch < 1e-9 && !r[1].saturated,
+            "{:?}",
+            r[1]
+        );
+        assert!(r[2].saturated && r[2].saturated_ticks >= 1, "{:?}", r[2]);
+        assert!(!r[2].usable(0.5) && r[1].usable(0.5));
+    }
+
+    #[test]
+    fn amplitude_profile_rises_and_is_step_limited() {
+        let cfg = FraConfig {
+            amplitude_volts: 0.5,
+            rise_above_hz: Some(20.0),
+            amplitude_max_volts: Some(2.5),
+            max_step_volts: Some(0.8),
+            ..FraConfig::default()
+        };
+        let mut fra = Fra::with_frequencies(cfg, &[10.0, 40.0, 100.0]).unwrap();
+        let mut amps = Vec::new();
+        let (mut u_prev, mut tick) = (0.0, 0u16);
+        while !fra.is_done() {
+            u_prev = fra.handle_sample(tick, u_prev, u_prev);
+            tick = tick.wrapping_add(1);
+        }
+        for p in fra.results() {
+            amps.push(p.amplitude_volts);
+        }
+        assert!((amps[0] - 0.5).abs() < 1e-12);
+        assert!((amps[1] - 0.5 * fra.results()[1].freq_hz / 20.0).abs() < 1e-9);
+        let f = fra.results()[2].freq_hz;
+        assert!(
+            (amps[2] - 0.8 / (2.0 * (PI * f / 512.0).sin())).abs() < 1e-9,
+            "{amps:?}"
+        );
+        assert!(
+            Fra::with_frequencies(
+                FraConfig {
+                    max_step_volts: Some(-1.0),
+                    ..FraConfig::default()
+                },
+                &[10.0]
+            )
+            .is_err()
+        );
+    }
 }
