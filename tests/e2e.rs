@@ -16,6 +16,8 @@ mod cli;
 mod conventions;
 #[path = "e2e/field.rs"]
 mod field;
+#[path = "e2e/fra.rs"]
+mod fra;
 #[path = "e2e/link.rs"]
 mod link;
 #[path = "e2e/meta.rs"]

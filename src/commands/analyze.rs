@@ -44,6 +44,7 @@ pub fn run(args: &AnalyzeArgs) -> Result<()> {
         gains_out: None,
         config: None,
         print_config: false,
+        fra: false,
     };
     let setup = Setup {
         tune: tune_config(&tune_args, &file)?,
