@@ -413,7 +413,7 @@ pub struct ReplayArgs {
     /// The candump log (from `record`, `--log-frames`, `candump -l`).
     #[arg(value_name = "LOG")]
     pub file: PathBuf,
-    /// Bus: can:IFNAME (SocketCAN) or slcan:PATH[@BAUD] (an SLCAN adapter).
+    /// Bus: `can:IFNAME` (SocketCAN) or `slcan:PATH[@BAUD]` (an SLCAN adapter).
     #[arg(long, conflicts_with = "serial")]
     pub iface: Option<String>,
     /// Serve the replay as an emulated SLCAN adapter on a new pseudo-terminal (prints
