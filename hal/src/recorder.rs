@@ -27,8 +27,10 @@
 //!   plant time span 8.4 s in the log and a replay runs at the plant's rate, however fast the
 //!   emulation ran.
 //!
-//! The control path only does a `try_send` of a small `Copy` entry: when the channel is full
-//! (the disk stalls) the line is dropped and [`Recorder::dropped_lines`] counts it. The writer
+//! On a wall clock the control path only does a `try_send` of a small `Copy` entry: when the
+//! channel is full (the disk stalls) the line is dropped and [`Recorder::dropped_lines`]
+//! counts it. On a plant-time clock (the in-process emulator, where no deadline is real) it
+//! waits for room instead, up to [`VIRTUAL_CLOCK_WAIT`], so a loaded machine loses nothing. The writer
 //! flushes at least every [`FLUSH_INTERVAL`], when the recorder is dropped or
 //! [`finish`](Recorder::finish)ed (after writing every pending line), and on
 //! [`RecorderHandle::abort_flush`] (the Ctrl-C path).
@@ -213,6 +215,10 @@ impl RecorderHandle {
     }
 }
 
+/// How long a recorder on a virtual (plant-time) clock waits for room in its queue before it
+/// drops a line: only a writer that is stuck (a dead disk) makes it drop there.
+pub const VIRTUAL_CLOCK_WAIT: Duration = Duration::from_secs(2);
+
 /// The writer side: owns the only `Sender`; dropping it drains, flushes and joins the writer.
 #[derive(Debug)]
 struct Core {
@@ -223,7 +229,10 @@ struct Core {
 }
 
 impl Core {
-    fn log(&mut self, time: SystemTime, frame: CanFrame) {
+    /// Queue one line. `virtual_clock`: the backend runs on plant time (the in-process
+    /// emulator in lockstep), where nothing waits on the wall clock, so a full queue is waited
+    /// out (up to [`VIRTUAL_CLOCK_WAIT`]) instead of dropping the line.
+    fn log(&mut self, time: SystemTime, frame: CanFrame, virtual_clock: bool) {
         let shared = &self.handle.shared;
         shared
             .clamped
@@ -232,11 +241,17 @@ impl Core {
             return;
         }
         let Some(tx) = &self.tx else { return };
-        match tx.try_send(Entry { time, frame }) {
-            Ok(()) => {}
-            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
-                shared.dropped.fetch_add(1, Ordering::Relaxed);
+        let sent = if virtual_clock {
+            tx.send_timeout(Entry { time, frame }, VIRTUAL_CLOCK_WAIT)
+                .is_ok()
+        } else {
+            match tx.try_send(Entry { time, frame }) {
+                Ok(()) => true,
+                Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => false,
             }
+        };
+        if !sent {
+            shared.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
 
@@ -366,7 +381,8 @@ impl<F: FrameIo> FrameIo for Recorder<F> {
         // emulator may advance inside `send`).
         let time = self.core.stamper.stamp(self.inner.plant_time(), None);
         self.inner.send(frame)?;
-        self.core.log(time, *frame);
+        let virtual_clock = self.inner.plant_time().is_some();
+        self.core.log(time, *frame, virtual_clock);
         Ok(())
     }
 
@@ -377,7 +393,8 @@ impl<F: FrameIo> FrameIo for Recorder<F> {
                 .core
                 .stamper
                 .stamp(self.inner.plant_time(), rx.timestamp);
-            self.core.log(time, rx.frame);
+            let virtual_clock = self.inner.plant_time().is_some();
+            self.core.log(time, rx.frame, virtual_clock);
         }
         Ok(rx)
     }

@@ -379,3 +379,55 @@ fn bad_interface_names_and_paths_are_typed_errors() {
     assert_eq!(err.kind(), ErrorKind::Io);
     assert!(err.to_string().contains("/nonexistent-dir/x.log"), "{err}");
 }
+
+/// A loopback end on a virtual clock, as the in-process emulator is (plant time).
+struct VirtualClock<F>(F);
+
+impl<F: FrameIo> FrameIo for VirtualClock<F> {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), hal::HalError> {
+        self.0.send(frame)
+    }
+    fn recv(&mut self, timeout: Duration) -> Result<Option<hal::RxFrame>, hal::HalError> {
+        self.0.recv(timeout)
+    }
+    fn plant_time(&self) -> Option<Duration> {
+        Some(Duration::from_millis(1))
+    }
+}
+
+/// On plant time nothing waits on the wall clock: a stalled writer is waited out, and every
+/// line reaches the log (a loaded machine loses nothing from an in-process tune's log).
+#[test]
+fn on_a_virtual_clock_a_stalled_writer_is_waited_out_and_nothing_is_dropped() {
+    let (entered_tx, entered) = mpsc::channel();
+    let (release, release_rx) = mpsc::channel();
+    let out = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let writer = GateWriter {
+        entered: entered_tx,
+        release: release_rx,
+        out: out.clone(),
+        passed: false,
+    };
+    let (a, mut b) = loopback::pair(256);
+    const CAPACITY: usize = 4;
+    let mut rec = Recorder::new(VirtualClock(a), "sim0", writer, CAPACITY).expect("recorder");
+    rec.send(&frame(0x010, 0, 8)).expect("send");
+    entered
+        .recv_timeout(Duration::from_secs(2))
+        .expect("writer reached its first write");
+    // Release the writer 200 ms from now, while the sends below wait for room.
+    let releaser = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(200));
+        let _ = release.send(());
+    });
+    for i in 1..=100u8 {
+        rec.send(&frame(0x011, i, 8)).expect("send");
+        while b.recv(Duration::ZERO).expect("b recv").is_some() {}
+    }
+    releaser.join().expect("releaser");
+    let (_a, stats) = rec.finish().expect("finish");
+    assert_eq!(stats.dropped_lines, 0);
+    assert_eq!(stats.lines_written, 101);
+    let text = String::from_utf8(out.lock().expect("lock").clone()).expect("utf-8");
+    assert_eq!(text.lines().count(), 101);
+}
