@@ -389,9 +389,11 @@ pub struct RunArgs {
 
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// Interface: `can:IFNAME` or `slcan:PATH[@BAUD]`.
-    #[arg(long)]
+    /// Interface: `can:IFNAME`, `slcan:PATH[@BAUD]`, or `sim` (the built-in emulator,
+    /// free-running: a demo), the default as on every other command.
+    #[arg(long, default_value = "sim")]
     pub iface: String,
+    /// The candump log to write (a new file; checked before anything is opened).
     #[arg(long)]
     pub out: PathBuf,
     /// Stop after this many seconds (default: until Ctrl-C; at most a week).
@@ -453,8 +455,9 @@ pub struct CheckArgs {
 
 #[derive(Debug, Args)]
 pub struct MonitorArgs {
-    /// Interface: `can:IFNAME` or `slcan:PATH[@BAUD]` (or `sim` for a loopback demo).
-    #[arg(long)]
+    /// Interface: `can:IFNAME`, `slcan:PATH[@BAUD]`, or `sim` (the built-in emulator, a demo),
+    /// the default as on every other command.
+    #[arg(long, default_value = "sim")]
     pub iface: String,
     /// Stop after this many seconds (default: until Ctrl-C; at most a week).
     #[arg(long, value_parser = listen_s)]

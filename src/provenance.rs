@@ -12,8 +12,9 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use serde::{Deserialize, Serialize};
 
-/// Version of the layout of eodtune's JSON results. Raised when a key changes meaning or goes.
-pub const SCHEMA_VERSION: u32 = 2;
+/// Version of the layout of eodtune's JSON results. Raised when a key changes meaning or goes
+/// (3: design gains are `k`/`ti_s`/`td_s` everywhere, as in the gains object).
+pub const SCHEMA_VERSION: u32 = 3;
 
 /// `<crate version> (git <describe>)` when built from a checkout (see build.rs).
 pub const EODTUNE_VERSION: &str = env!("EODTUNE_VERSION");

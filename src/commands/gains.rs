@@ -189,13 +189,9 @@ struct ModelUsed {
 #[derive(Debug, Clone, Serialize)]
 struct Column {
     file: String,
-    #[serde(rename = "K")]
     k: f64,
-    #[serde(rename = "Ti")]
     ti_s: f64,
-    #[serde(rename = "Td")]
     td_s: f64,
-    #[serde(rename = "N")]
     n: f64,
     us_volts: f64,
     /// `run` closes the loop with the anti-windup observer at `us_volts` unless

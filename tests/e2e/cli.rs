@@ -140,7 +140,7 @@ fn tune_json_has_the_keys_of_issue_4() {
             assert!(a["identified"][k].is_number(), "{axis}.identified.{k}: {a}");
         }
         for d in ["zn_pi", "amigo_pi", "margin_pi", "zn_pid", "amigo_pid"] {
-            for k in ["K", "Ti", "gm_db", "pm_deg", "fc_hz", "ms"] {
+            for k in ["k", "ti_s", "gm_db", "pm_deg", "fc_hz", "ms"] {
                 let x = &a["designs"][d][k];
                 // gm_db may be null (infinite gain margin).
                 assert!(
@@ -150,7 +150,7 @@ fn tune_json_has_the_keys_of_issue_4() {
             }
         }
         for d in ["zn_pid", "amigo_pid"] {
-            assert!(a["designs"][d]["Td"].is_number(), "{axis}.{d}.Td");
+            assert!(a["designs"][d]["td_s"].is_number(), "{axis}.{d}.td_s");
         }
         assert_eq!(a["chosen"], "margin_pi");
         assert_eq!(a["verification"]["passed"], true, "{a}");

@@ -134,3 +134,17 @@ fn results_on_stdout_diagnostics_on_stderr() {
     assert_eq!(o.code, Some(0), "stderr: {}", o.stderr);
     assert!(o.stdout.contains("samples to"), "{}", o.stdout);
 }
+
+/// `--iface sim` is the default on the listening commands too, as everywhere else.
+#[test]
+fn monitor_and_record_default_to_the_built_in_emulator() {
+    let o = run(&["monitor", "--count", "3"], T);
+    assert_eq!(o.code, Some(0), "stderr: {}", o.stderr);
+    assert_eq!(o.stdout.lines().count(), 3, "{}", o.stdout);
+    let dir = crate::util::tempdir();
+    let log = dir.path().join("r.log");
+    let log = log.to_str().expect("utf-8 temp path");
+    let o = run(&["record", "--out", log, "--duration", "0.1"], T);
+    assert_eq!(o.code, Some(0), "stderr: {}", o.stderr);
+    assert!(o.stdout.contains("recorded"), "{}", o.stdout);
+}

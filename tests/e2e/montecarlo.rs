@@ -36,7 +36,7 @@ fn count(s: &serde_json::Value, key: &str) -> (u64, u64) {
 fn a_population_of_fifty_directors_is_tuned_safely() {
     let v = json(&["montecarlo", "--n", "50", "--seed", "1", "--json"]);
     // The shared provenance header (tests/e2e/provenance.rs checks its keys).
-    assert_eq!(v["schema_version"], 2);
+    assert_eq!(v["schema_version"], 3);
     assert_eq!(v["command"], "montecarlo");
     assert_eq!(v["draws"], 50);
     let s = &v["summary"];

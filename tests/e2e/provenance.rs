@@ -201,7 +201,7 @@ fn assert_provenance(v: &serde_json::Value, command: &str, iface: &str, seed: Op
     ] {
         assert!(v.get(k).is_some(), "{command}: no key {k}");
     }
-    assert_eq!(v["schema_version"], 2, "{command}");
+    assert_eq!(v["schema_version"], 3, "{command}");
     assert_eq!(v["command"], command);
     assert_eq!(v["iface"], iface, "{command}");
     assert_eq!(v["seed"].as_u64(), seed, "{command}: seed");
@@ -538,7 +538,7 @@ fn gains_compare_shows_both_with_the_tunes_margins() {
             let d = &tune["axes"][axis]["designs"]["margin_pi"];
             let f = |x: &serde_json::Value| x.as_f64().expect("number");
             assert!(
-                (f(&c["K"]) - f(&d["K"])).abs() < 1e-9,
+                (f(&c["k"]) - f(&d["k"])).abs() < 1e-9,
                 "{axis}: the tune's gains"
             );
             assert!(
@@ -554,7 +554,7 @@ fn gains_compare_shows_both_with_the_tunes_margins() {
                 "{axis}: fc"
             );
             assert!(util::rel(f(&c["ms"]), f(&d["ms"])) < 0.01, "{axis}: Ms");
-            assert!(a["controllers"][1 - col]["K"].is_number(), "both shown");
+            assert!(a["controllers"][1 - col]["k"].is_number(), "both shown");
         }
     }
     // The table names both files and every row.

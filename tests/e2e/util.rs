@@ -291,8 +291,8 @@ pub fn key_numbers(v: &serde_json::Value, axis: &str) -> [(String, f64); 4] {
     [
         ("alpha".into(), num(&a["identified"]["alpha"], "alpha")),
         ("f180_hz".into(), num(&a["identified"]["f180_hz"], "f180")),
-        ("K".into(), num(&a["designs"][chosen]["K"], "K")),
-        ("Ti".into(), num(&a["designs"][chosen]["Ti"], "Ti")),
+        ("K".into(), num(&a["designs"][chosen]["k"], "k")),
+        ("Ti".into(), num(&a["designs"][chosen]["ti_s"], "ti_s")),
     ]
 }
 

@@ -50,11 +50,14 @@ pub struct Identified {
 /// One controller design and its open-loop properties on the identified model.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DesignOutcome {
-    #[serde(rename = "K")]
+    /// Proportional gain, V per rad/s (results of older versions called it `K`).
+    #[serde(alias = "K")]
     pub k: f64,
-    #[serde(rename = "Ti")]
+    /// Integral time, s (`Ti` in older results).
+    #[serde(alias = "Ti")]
     pub ti_s: f64,
-    #[serde(rename = "Td")]
+    /// Derivative time, s (`Td` in older results).
+    #[serde(alias = "Td")]
     pub td_s: f64,
     /// Gain margin, dB (`None` when infinite).
     pub gm_db: Option<f64>,
