@@ -159,8 +159,10 @@ pub enum Command {
 pub struct TuneArgs {
     #[command(flatten)]
     pub iface: IfaceArgs,
+    /// Axes to tune: both (default), az or el.
     #[arg(long, value_enum, default_value_t = AxesArg::Both)]
     pub axis: AxesArg,
+    /// Design rule of the controller that is run and saved (margin by default).
     #[arg(long, value_enum, default_value_t = RuleArg::Margin)]
     pub rule: RuleArg,
     /// Requested phase margin for the margin rule, degrees (0 < pm < 90).
@@ -193,6 +195,7 @@ pub struct AnalyzeArgs {
     /// The candump log (`eodtune record --out`, `--log-frames`, or can-utils `candump -l`).
     #[arg(value_name = "LOG")]
     pub log_file: PathBuf,
+    /// Axes to analyse: both (default), az or el.
     #[arg(long, value_enum, default_value_t = AxesArg::Both)]
     pub axis: AxesArg,
     /// Print one JSON object with the results.
@@ -226,6 +229,7 @@ pub struct SimArgs {
     /// Serve as an SLCAN adapter on a new pseudo-terminal; prints `SLCAN <path>`.
     #[arg(long)]
     pub serial: bool,
+    /// Clock: realtime (own 512 Hz clock) or lockstep (a tick per answered tick).
     #[arg(long, value_enum, default_value_t = ModeArg::Realtime)]
     pub mode: ModeArg,
     /// Lockstep: how long to wait for the commands of a tick before applying zero, ms (1..=60000).
@@ -234,8 +238,10 @@ pub struct SimArgs {
     /// Watchdog: no valid enabled command for this long zeroes the current, ms (2..=1000).
     #[arg(long, default_value_t = 10.0, value_parser = watchdog_ms)]
     pub watchdog_ms: f64,
+    /// Plant file (TOML) to emulate; a partial file overrides only what it names.
     #[arg(long)]
     pub plant: Option<PathBuf>,
+    /// Noise seed of the emulated sensors and disturbances.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Fault injection: loss=P, silence_after=S, garbage=P (repeatable).
@@ -252,6 +258,7 @@ pub struct SimArgs {
 pub struct StepArgs {
     #[command(flatten)]
     pub iface: IfaceArgs,
+    /// Axis: az or el.
     #[arg(long, value_enum)]
     pub axis: AxisArg,
     /// Step size on u, volts (−10..=10).
@@ -260,6 +267,7 @@ pub struct StepArgs {
     /// Duration, s (0 < d ≤ 600).
     #[arg(long, default_value_t = 0.5, value_parser = experiment_s)]
     pub duration: f64,
+    /// Write the response (time, rates, angle, u) as CSV to this file.
     #[arg(long)]
     pub csv: PathBuf,
 }
@@ -268,6 +276,7 @@ pub struct StepArgs {
 pub struct TriangleArgs {
     #[command(flatten)]
     pub iface: IfaceArgs,
+    /// Axis: az or el.
     #[arg(long, value_enum)]
     pub axis: AxisArg,
     /// Peak of the triangle on u, volts (0 < a ≤ 10).
@@ -279,6 +288,7 @@ pub struct TriangleArgs {
     /// Duration, s (0 < d ≤ 600).
     #[arg(long, default_value_t = 16.0, value_parser = experiment_s)]
     pub duration: f64,
+    /// Write the response (time, rates, angle, u) as CSV to this file.
     #[arg(long)]
     pub csv: PathBuf,
 }
@@ -287,6 +297,7 @@ pub struct TriangleArgs {
 pub struct RelayArgs {
     #[command(flatten)]
     pub iface: IfaceArgs,
+    /// Axis: az or el.
     #[arg(long, value_enum)]
     pub axis: AxisArg,
     /// Relay amplitude d, volts (0 < d ≤ 10).
@@ -295,8 +306,10 @@ pub struct RelayArgs {
     /// Duration, s (0 < d ≤ 600).
     #[arg(long, default_value_t = 2.0, value_parser = experiment_s)]
     pub duration: f64,
+    /// Print one JSON object with the results.
     #[arg(long)]
     pub json: bool,
+    /// Write the trace (time, rate, u) as CSV to this file.
     #[arg(long)]
     pub csv: Option<PathBuf>,
 }
@@ -305,8 +318,10 @@ pub struct RelayArgs {
 pub struct IdentifyArgs {
     #[command(flatten)]
     pub iface: IfaceArgs,
+    /// Axes to identify: both (default), az or el.
     #[arg(long, value_enum, default_value_t = AxesArg::Both)]
     pub axis: AxesArg,
+    /// Print one JSON object with the results (no progress output).
     #[arg(long)]
     pub json: bool,
     /// Tuner configuration file (TOML), as for `tune --config`.
@@ -321,6 +336,7 @@ pub struct IdentifyArgs {
 pub struct FraArgs {
     #[command(flatten)]
     pub iface: IfaceArgs,
+    /// Axis: az or el.
     #[arg(long, value_enum)]
     pub axis: AxisArg,
     /// Controller file (from `tune --gains-out`) closing the loop during the measurement.
@@ -333,6 +349,7 @@ pub struct FraArgs {
     /// Lowest and highest frequency, Hz (0 < f < 256, the Nyquist frequency at 512 Hz).
     #[arg(long, default_value_t = 5.0, value_parser = frequency_hz)]
     pub f_min: f64,
+    /// Highest frequency, Hz (see --f-min).
     #[arg(long, default_value_t = 100.0, value_parser = frequency_hz)]
     pub f_max: f64,
     /// Log-spaced points per octave (1..=48).
@@ -359,8 +376,10 @@ pub struct FraArgs {
     /// Write a Markdown report (fra.md) with the Bode plot into this directory.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// Write one row per frequency (plant and open loop, coherence, flags) as CSV.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// Print one JSON object with the results.
     #[arg(long)]
     pub json: bool,
 }
@@ -372,6 +391,7 @@ pub struct RunArgs {
     /// Controller file written by `eodtune tune --gains-out`.
     #[arg(long)]
     pub gains: PathBuf,
+    /// Axis: az or el.
     #[arg(long, value_enum)]
     pub axis: AxisArg,
     /// Rate reference, rad/s (a step at t = 0; within ±2.5, inside the gyro's range).
@@ -380,6 +400,7 @@ pub struct RunArgs {
     /// Duration, s (0 < d ≤ 600).
     #[arg(long, default_value_t = 1.0, value_parser = experiment_s)]
     pub duration: f64,
+    /// Write the trace (time, reference, rate, u) as CSV to this file.
     #[arg(long)]
     pub csv: PathBuf,
     /// Disable anti-windup (for comparison, thesis Fig. 6.1).
@@ -620,5 +641,37 @@ mod tests {
         assert!(frequency_hz("256").is_err() && frequency_hz("255.9").is_ok());
         assert!(rate_rad_s("-2.5").is_ok() && rate_rad_s("2.6").is_err());
         assert!(phase_margin_deg("90").is_err() && watchdog_ms("1").is_err());
+    }
+}
+
+#[cfg(test)]
+mod help_tests {
+    use clap::CommandFactory as _;
+
+    /// Every flag of every command says what it does (`--help`, the man pages, completions).
+    #[test]
+    fn every_argument_has_help_text() {
+        let mut missing = Vec::new();
+        fn walk(cmd: &clap::Command, path: &str, missing: &mut Vec<String>) {
+            for a in cmd.get_arguments() {
+                let id = a.get_id().as_str();
+                if id == "help" || id == "version" {
+                    continue;
+                }
+                if a.get_help().is_none() && a.get_long_help().is_none() {
+                    missing.push(format!("{path} --{id}"));
+                }
+            }
+            for s in cmd.get_subcommands() {
+                walk(s, &format!("{path} {}", s.get_name()), missing);
+            }
+        }
+        let cmd = super::Cli::command();
+        walk(&cmd, "eodtune", &mut missing);
+        assert!(
+            missing.is_empty(),
+            "arguments without help:\n{}",
+            missing.join("\n")
+        );
     }
 }

@@ -45,9 +45,13 @@ pub enum GainsCommand {
     /// One controller file: its gains, its provenance and its margins on a model (as
     /// `compare`).
     Show {
+        /// The controller file.
         file: PathBuf,
+        /// The model to judge it on: a `tune --json` or `identify --json` result file
+        /// (default: the model recorded in the file, else the nominal model).
         #[arg(long, value_name = "RESULTS.json")]
         model: Option<PathBuf>,
+        /// Print one JSON object instead of the table.
         #[arg(long)]
         json: bool,
     },
