@@ -186,14 +186,16 @@ fn vcan_read_timeouts() {
     );
     sender.join().expect("sender");
 
-    // Skipped frames do not extend the deadline: extended frames every 5 ms during a
-    // 100 ms wait on an unfiltered socket.
+    // Skipped frames do not extend the deadline: remote frames (which the backend skips;
+    // extended data frames are handed up since the recorder logs every frame) every 5 ms
+    // during a 100 ms wait on an unfiltered socket.
     let mut all = open(None);
     let spam = std::thread::spawn(|| {
         let raw = socketcan::CanSocket::open(IFACE).expect("raw socket");
-        let ext = CanDataFrame::new(ExtendedId::new(0x1234).expect("id"), &[0]).expect("frame");
+        let rtr = CanRemoteFrame::new_remote(StandardId::new(0x123).expect("id"), 0)
+            .expect("remote frame");
         for _ in 0..40 {
-            raw.write_frame(&ext).expect("send");
+            raw.write_frame(&rtr).expect("send");
             std::thread::sleep(Duration::from_millis(5));
         }
     });
@@ -205,7 +207,7 @@ fn vcan_read_timeouts() {
     );
     let took = t0.elapsed();
     assert!(took <= Duration::from_millis(100) + slack, "{took:?}");
-    assert!(all.skipped().extended >= 5, "{:?}", all.skipped());
+    assert!(all.skipped().remote >= 5, "{:?}", all.skipped());
     spam.join().expect("spam");
 }
 
@@ -252,10 +254,14 @@ fn vcan_recorder_logs_both_directions_with_kernel_timestamps() {
         let tail = format!(" {IFACE} {:03X}#{hex}", frame.id());
         assert!(line.ends_with(&tail), "{line:?} vs {tail:?}");
         if let Some(ts) = rx_ts {
-            // RX lines carry the kernel timestamp, to the microsecond.
+            // RX lines carry the kernel timestamp, carried onto the recorder's monotonic
+            // clock (its age at the read): within 2 ms (the VM's clock reads are slow).
             let d = ts.duration_since(UNIX_EPOCH).expect("after 1970");
-            let want = format!("({}.{:06})", d.as_secs(), d.subsec_micros());
-            assert!(line.starts_with(&want), "{line:?} vs {want}");
+            let stamp: f64 = line[1..line.find(')').expect("stamp")]
+                .parse()
+                .expect("stamp seconds");
+            let off_s = (stamp - d.as_secs_f64()).abs();
+            assert!(off_s < 2e-3, "{line:?} vs kernel {d:?}: {off_s} s apart");
         }
     }
 }
