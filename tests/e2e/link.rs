@@ -323,8 +323,10 @@ fn tune_survives_an_emulator_restart_between_axes() {
         "{}",
         sim_a.stderr()
     );
-    // Inside the azimuth tune: it takes ≥ 4 s of plant time, ≈ 0.6–0.9 s of wall time here.
-    std::thread::sleep(Duration::from_millis(150));
+    // Inside the azimuth tune: it takes ≥ 4 s of plant time, which the lockstep pty runs in
+    // as little as 0.15 s of wall time on a quiet machine; 20 ms after the channel opened is
+    // well inside it (the start-up probe or the relay) however fast or loaded the machine is.
+    std::thread::sleep(Duration::from_millis(20));
     drop(sim_a);
     let (sim_b, pts_b) = util::spawn_serial_sim(&["--mode", "lockstep", "--plant", plant]);
     std::fs::remove_file(&link).expect("unlink");
@@ -364,7 +366,8 @@ fn a_tune_that_could_not_send_zero_says_so() {
         "{}",
         sim.stderr()
     );
-    std::thread::sleep(Duration::from_millis(150));
+    // Mid-tune: the azimuth tune lasts ≥ 0.15 s of wall time (see above).
+    std::thread::sleep(Duration::from_millis(20));
     drop(sim); // the emulator and its pty are gone mid-tune
     let status = tune.wait(Duration::from_secs(60)).expect("tune finished");
     let stderr = tune.stderr();
