@@ -151,6 +151,8 @@ pub enum Command {
     Gains(crate::commands::gains::GainsArgs),
     /// Analyse a candump log offline: tick continuity, node status, and re-identification.
     Analyze(AnalyzeArgs),
+    /// Redraw the report of a saved result (tune, fra, analyze, montecarlo) into a directory.
+    Report(ReportArgs),
     #[command(flatten)]
     Meta(crate::commands::meta::MetaCommand),
 }
@@ -455,6 +457,16 @@ pub struct ReplayArgs {
     /// Print the summary as one JSON object.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// The result document: the `outcome.json` a `--report DIR` wrote, the file of
+    /// `montecarlo --out`, or the JSON of `analyze --json`.
+    pub file: PathBuf,
+    /// Directory to draw the report into (created if needed; its files are replaced).
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(Debug, Args)]

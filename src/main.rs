@@ -159,6 +159,7 @@ fn main() -> ExitCode {
         Command::Montecarlo(a) => commands::montecarlo::run(a),
         Command::Gains(a) => commands::gains::run(a),
         Command::Analyze(a) => commands::analyze::run(a),
+        Command::Report(a) => commands::report::run(a),
         Command::Meta(a) => commands::meta::run(a),
     };
     match result {

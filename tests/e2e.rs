@@ -26,6 +26,8 @@ mod meta;
 mod montecarlo;
 #[path = "e2e/provenance.rs"]
 mod provenance;
+#[path = "e2e/report.rs"]
+mod report;
 #[path = "e2e/serial.rs"]
 mod serial;
 #[path = "e2e/vcan.rs"]

@@ -12,7 +12,7 @@
 //!    triangle's break-away level (§2.5, thesis §3.1).
 
 use hal::{Axis, TS_S};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
 use tuner::driver::DriverConfig;
 use tuner::experiments::{OpenLoop, RelayOnly, Waveform};
@@ -23,7 +23,7 @@ use super::replay::{self, Comparison};
 use super::series::{self, Row};
 
 /// What could not be identified, and why.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Unidentified {
     pub key: String,
     pub reason: String,
@@ -37,7 +37,7 @@ fn un(key: &str, reason: &str) -> Unidentified {
 }
 
 /// One axis in one run.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct AxisRun {
     /// Index of the tick sequence in the log (0 unless the node restarted).
     pub sequence: usize,

@@ -24,7 +24,7 @@ use anyhow::{Context, Result};
 use hal::candump::{CandumpReader, LogFrame};
 use hal::protocol::{self, Message};
 use hal::{CanFrame, NodeStatus};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// A tick up to this far ahead of the newest one continues the sequence (8 s at 512 Hz).
 pub const FORWARD_WINDOW: u16 = 4096;
@@ -49,14 +49,14 @@ pub struct Event {
 }
 
 /// A line the reader refused.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BadLine {
     pub line: usize,
     pub error: String,
 }
 
 /// A change of the node's state or fault bits (`NODE_STATUS`).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StatusChange {
     pub line: usize,
     pub t_s: f64,
@@ -71,17 +71,17 @@ pub struct StatusChange {
 }
 
 /// A discontinuity of an axis' tick counter.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Discontinuity {
     pub line: usize,
     pub from_tick: u16,
     pub to_tick: u16,
     /// `restart` or `jump`.
-    pub kind: &'static str,
+    pub kind: String,
 }
 
 /// Tick continuity of one axis.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Continuity {
     pub frames: u64,
     pub missing: u64,
@@ -175,7 +175,7 @@ impl Tracker {
                 line,
                 from_tick: prev_last.unwrap_or(newest),
                 to_tick: tick,
-                kind,
+                kind: kind.to_string(),
             });
             self.close();
             self.start(tick);

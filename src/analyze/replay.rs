@@ -19,7 +19,7 @@ use std::time::Duration;
 use hal::gateway::{Gateway, GatewayConfig};
 use hal::protocol::{CommandFrame, Message};
 use hal::{Axis, CanFrame, FrameIo, HalError, RxFrame};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use tuner::driver::{self, DriverConfig, TickInfo};
 use tuner::experiment::Experiment;
 use tuner::outcome::AxisOutcome;
@@ -31,14 +31,14 @@ use super::log::Event;
 pub const LSB_TOLERANCE: i32 = 1;
 
 /// Where the replayed commands first left the logged ones.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Divergence {
     pub line: usize,
     pub what: String,
 }
 
 /// How the replayed commands compared with the logged ones.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Comparison {
     /// Logged commands compared with a replayed one.
     pub commands_compared: u64,

@@ -66,29 +66,26 @@ pub fn run(args: &AnalyzeArgs) -> Result<()> {
     {
         write_errors.push(format!("csv: {}", crate::chain_text(&e)));
     }
+    // The report and the summary are rendered from the same document `--json` prints.
+    let mut v = prov.stamp(render::json(&a, &log_path));
+    let doc = match crate::report::Document::from_json(&v.to_string(), &log_path)? {
+        crate::report::Document::Analyze(d) => d,
+        other => anyhow::bail!("analyze made a {} document", other.command()),
+    };
     if let Some(d) = &args.report {
-        let header = format!(
-            "eodtune {} ({}), {}",
-            prov.eodtune_version, prov.command, prov.created_utc
-        );
-        let md = render::markdown(&a, &log_path, &header);
-        let r = std::fs::create_dir_all(d)
-            .map_err(anyhow::Error::from)
-            .and_then(|()| output::write_atomic(&d.join("analyze.md"), md.as_bytes()));
-        match r {
-            Ok(()) if !args.json => eprintln!("report: {}", d.join("analyze.md").display()),
-            Ok(()) => {}
+        match crate::report::write_and_render(&v, d) {
+            Ok(path) if !args.json => eprintln!("report: {}", path.display()),
+            Ok(_) => {}
             Err(e) => write_errors.push(format!("report: {}", crate::chain_text(&e))),
         }
     }
     if args.json {
-        let mut v = render::json(&a, &log_path);
         if let serde_json::Value::Object(m) = &mut v {
             m.insert("write_errors".into(), serde_json::json!(write_errors));
         }
-        println!("{}", serde_json::to_string_pretty(&prov.stamp(v))?);
+        println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        print!("{}", render::summary(&a, &log_path));
+        print!("{}", crate::report::analyze::summary(&doc));
     }
     if !write_errors.is_empty() {
         anyhow::bail!("analyze: {}", write_errors.join("; "));

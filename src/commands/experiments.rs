@@ -216,10 +216,13 @@ pub fn run(args: &RunArgs) -> Result<()> {
 }
 
 /// What one FRA sweep gave: the analysed points (when a model could be had) and the time.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct FraSweep {
+    #[serde(with = "crate::report::axis_name")]
     pub axis: Axis,
     pub points: Vec<tuner::fra::FraPoint>,
     pub analysis: Option<SweepAnalysis>,
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub plant_time_s: f64,
     pub reversals: u32,
 }
@@ -555,18 +558,23 @@ pub fn fra(args: &FraArgs) -> Result<()> {
     if let Some(csv) = &args.csv {
         output::write_atomic(csv, fra_csv(&sw).as_bytes())?;
     }
+    let mut prov =
+        crate::provenance::Provenance::new("fra").with_iface(&args.iface.iface, args.iface.seed);
+    if is_sim {
+        prov = prov.with_plant(&connect::load_plant(args.iface.plant.as_deref())?);
+    }
     if let Some(dir) = &args.report {
-        let path = crate::report::write_fra_report(dir, &iface_name, std::slice::from_ref(&sw))?;
+        let doc = crate::report::fra::FraDoc {
+            provenance: prov.clone(),
+            interface: iface_name.clone(),
+            sweeps: vec![sw.clone()],
+        };
+        let path = crate::report::write_and_render(&doc, dir)?;
         if !args.json {
             eprintln!("report: {}", path.display());
         }
     }
     if args.json {
-        let mut prov = crate::provenance::Provenance::new("fra")
-            .with_iface(&args.iface.iface, args.iface.seed);
-        if is_sim {
-            prov = prov.with_plant(&connect::load_plant(args.iface.plant.as_deref())?);
-        }
         println!(
             "{}",
             serde_json::to_string_pretty(&prov.stamp(fra_json(&sw)))?

@@ -8,5 +8,6 @@ pub mod gains;
 pub mod meta;
 pub mod montecarlo;
 pub mod replay;
+pub mod report;
 pub mod sim;
 pub mod tune;

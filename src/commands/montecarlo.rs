@@ -1,15 +1,13 @@
 //! `eodtune montecarlo`: tune a population of emulated directors and judge every chosen
 //! controller on its director's true model (see `crate::montecarlo`).
 
-use std::fmt::Write as _;
-use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 
 use crate::cli::{MontecarloArgs, MontecarloCommand, MontecarloOutput};
 use crate::commands::tune::{TunerFile, rule_of};
-use crate::montecarlo::{self as mc, Distribution, Results, Summary};
+use crate::montecarlo::{self as mc, Distribution, Results};
 use crate::provenance::Provenance;
 
 pub fn run(args: &MontecarloArgs) -> Result<()> {
@@ -75,7 +73,11 @@ fn emit(r: &Results, o: &MontecarloOutput, wall_s: Option<f64>) -> Result<()> {
         crate::output::write_atomic(path, serde_json::to_string(r)?.as_bytes())?;
     }
     if let Some(dir) = &o.report {
-        write_report(dir, r, &s, &worst)?;
+        crate::output::write_atomic(
+            &dir.join(crate::report::OUTCOME_FILE),
+            serde_json::to_string(r)?.as_bytes(),
+        )?;
+        crate::report::montecarlo::render(r, dir)?;
     }
     if o.json {
         let v = r.provenance.stamp(serde_json::json!({
@@ -90,145 +92,10 @@ fn emit(r: &Results, o: &MontecarloOutput, wall_s: Option<f64>) -> Result<()> {
         }));
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        print!("{}", summary_text(r, &s, &worst, wall_s));
-    }
-    Ok(())
-}
-
-fn summary_text(
-    r: &Results,
-    s: &Summary,
-    worst: &[(u64, String, String, f64)],
-    wall_s: Option<f64>,
-) -> String {
-    let mut t = String::new();
-    let _ = writeln!(
-        t,
-        "montecarlo: {} directors ({} loops), seed {}, rule {}{}",
-        r.draws.len(),
-        s.loops,
-        r.seed(),
-        r.rule,
-        wall_s.map_or(String::new(), |w| format!(", {w:.1} s"))
-    );
-    let rows = [
-        ("designed and run", s.designed),
-        ("unstable on the true plant", s.unstable),
-        ("true GM >= 4 dB and PM >= 30 deg", s.margins_ok),
-        ("alpha within 5 %", s.alpha_5pct),
-        ("delay within 5 %", s.delay_5pct),
-        ("K180 within 5 %", s.k180_5pct),
-        ("alpha, delay and K180 within 5 %", s.identified_5pct),
-        ("reported margins within 1 dB / 3 deg", s.reported_within),
-        ("measured margins within 1 dB / 3 deg", s.measured_within),
-        ("non-resonant loops with saved gains", s.saved_non_resonant),
-        ("resonant loops handled", s.resonant_handled),
-    ];
-    for (name, c) in rows {
-        let _ = writeln!(t, "  {name:<40} {c}");
-    }
-    let _ = writeln!(
-        t,
-        "  {:<40} {}",
-        "verification passed with bad true margins", s.passed_bad_margins
-    );
-    if !s.failures.is_empty() {
-        let _ = writeln!(t, "failures:");
-        for (why, n) in &s.failures {
-            let _ = writeln!(t, "  {n:>4} × {why}");
-        }
-    }
-    if !worst.is_empty() {
-        let _ = writeln!(t, "worst loops (draw, axis):");
-        for (i, a, why, _) in worst {
-            let _ = writeln!(t, "  #{i} {a}: {why}");
-        }
-    }
-    t
-}
-
-/// `DIR/montecarlo.md` and the plant file of every worst case (`DIR/draw-<i>.toml`, to run
-/// with `eodtune tune --plant FILE --seed <noise seed>`).
-fn write_report(
-    dir: &Path,
-    r: &Results,
-    s: &Summary,
-    worst: &[(u64, String, String, f64)],
-) -> Result<()> {
-    let mut md = String::new();
-    let _ = writeln!(md, "# eodtune montecarlo\n");
-    md.push_str(&crate::report::provenance_block(&r.provenance));
-    let _ = writeln!(md, "```text");
-    md.push_str(&summary_text(r, s, worst, None));
-    let _ = writeln!(md, "```\n\n## Worst cases\n");
-    let _ = writeln!(md, "| draw | axis | why | reproduce |\n|---|---|---|---|");
-    let dist = r.distribution;
-    for (i, a, why, _) in worst {
-        let d = mc::draw(&dist, r.seed(), *i);
-        let file = format!("draw-{i}.toml");
-        let toml = toml::to_string(&d.config).context("serialising a plant file")?;
-        std::fs::write(dir.join(&file), toml)
-            .with_context(|| format!("writing {}", dir.join(&file).display()))?;
-        let _ = writeln!(
-            md,
-            "| {i} | {a} | {why} | `eodtune tune --axis {a} --plant {file} --seed {}` |",
-            d.noise_seed
+        print!(
+            "{}",
+            crate::report::montecarlo::summary_text(r, &s, &worst, wall_s)
         );
     }
-    // Every director with a loop that did not end well gets its plant file too.
-    for d in &r.draws {
-        let bad = d
-            .loops
-            .iter()
-            .any(|l| !l.saved || l.true_stable != Some(true));
-        let file = dir.join(format!("draw-{}.toml", d.index));
-        if bad && !file.exists() {
-            let dr = mc::draw(&dist, r.seed(), d.index);
-            let toml = toml::to_string(&dr.config).context("serialising a plant file")?;
-            std::fs::write(&file, toml).with_context(|| format!("writing {}", file.display()))?;
-        }
-    }
-    let _ = writeln!(md, "\n## Every loop\n");
-    let _ = writeln!(
-        md,
-        "| draw | axis | α id/true | L id/true (samples) | K180 id/true | true GM dB | true PM ° | reported GM / PM | result |\n|---|---|---|---|---|---|---|---|---|"
-    );
-    for d in &r.draws {
-        for l in &d.loops {
-            let id = l.identified;
-            let f = |x: Option<f64>, p: usize| x.map_or("–".to_string(), |v| format!("{v:.p$}"));
-            let tm = l.true_margins;
-            let _ = writeln!(
-                md,
-                "| {} | {} | {} / {:.4} | {} / {:.2} | {} / {:.3e} | {} | {} | {} | {} |",
-                d.index,
-                l.axis,
-                f(id.map(|i| i.alpha), 4),
-                l.truth.alpha,
-                f(id.map(|i| i.delay_s / hal::TS_S), 2),
-                l.truth.delay_s / hal::TS_S,
-                id.map_or("–".into(), |i| format!("{:.3e}", i.k180)),
-                l.truth.k180,
-                tm.and_then(|m| m.gm_db)
-                    .map_or("∞/–".into(), |g| format!("{g:.2}")),
-                f(tm.map(|m| m.pm_deg), 1),
-                l.reported.map_or("–".into(), |m| format!(
-                    "{} / {:.1}",
-                    m.gm_db.map_or("∞".into(), |g| format!("{g:.2}")),
-                    m.pm_deg
-                )),
-                if l.saved {
-                    "saved".to_string()
-                } else {
-                    l.error
-                        .clone()
-                        .unwrap_or_else(|| "not saved".into())
-                        .replace('|', "/")
-                }
-            );
-        }
-    }
-    let path = dir.join("montecarlo.md");
-    std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }

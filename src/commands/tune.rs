@@ -552,15 +552,19 @@ pub fn run(args: &TuneArgs) -> Result<()> {
         }
     }
     if let Some(dir) = &args.report {
-        match write_full_report(dir, &iface_name, &results, &axes, &prov) {
+        let doc = report::tune::TuneDoc {
+            provenance: prov.clone(),
+            interface: iface_name.clone(),
+            axes: axes
+                .iter()
+                .map(|a| report::tune::TunedAxis::new(a.axis, a.outcome.clone(), a.error.clone()))
+                .collect(),
+            fra: fra_sweeps.clone(),
+        };
+        match report::write_and_render(&doc, dir) {
             Ok(path) if !quiet => eprintln!("report: {}", path.display()),
             Ok(_) => {}
             Err(e) => write_errors.push(format!("report: {}", crate::chain_text(&e))),
-        }
-        if !fra_sweeps.is_empty()
-            && let Err(e) = append_fra_report(dir, &fra_sweeps)
-        {
-            write_errors.push(format!("report: {}", crate::chain_text(&e)));
         }
     }
     if let Some(path) = &args.gains_out {
@@ -706,51 +710,4 @@ pub fn save_with_backup(g: &GainsFile, path: &Path) -> Result<Option<std::path::
     };
     g.save(path)?;
     Ok(backup)
-}
-
-/// `tune --fra --report`: the sweeps' sections and Bode plots appended to report.md.
-fn append_fra_report(dir: &Path, sweeps: &[crate::commands::experiments::FraSweep]) -> Result<()> {
-    let path = dir.join("report.md");
-    let mut md = std::fs::read_to_string(&path)
-        .with_context(|| format!("reading back {}", path.display()))?;
-    md.push('\n');
-    md.push_str(&report::write_fra_sections(dir, sweeps)?);
-    output::write_atomic(&path, md.as_bytes())
-}
-
-/// The Markdown report for the axes that have an outcome, plus a section naming every axis
-/// that failed, why, and what had been measured by then.
-fn write_full_report(
-    dir: &Path,
-    iface: &str,
-    results: &[(Axis, AxisOutcome)],
-    axes: &[AxisResult],
-    prov: &crate::provenance::Provenance,
-) -> Result<std::path::PathBuf> {
-    let path = report::write_stamped_report(dir, "eodtune tune report", iface, results, prov)?;
-    let failed: Vec<&AxisResult> = axes.iter().filter(|a| a.error.is_some()).collect();
-    if failed.is_empty() {
-        return Ok(path);
-    }
-    let mut md = std::fs::read_to_string(&path)
-        .with_context(|| format!("reading back {}", path.display()))?;
-    md.push_str("\n## Failed axes\n\n");
-    for a in failed {
-        let error = a.error.as_deref().unwrap_or_default();
-        let measured = match &a.outcome {
-            Some(o) => format!(
-                "{:.2} s of plant time; identified α = {:.4}, L = {:.2} ms (sections above)",
-                o.plant_time_s,
-                o.identified.alpha,
-                o.identified.delay_s * 1e3
-            ),
-            None => "nothing: it stopped before the identification finished".to_string(),
-        };
-        md.push_str(&format!(
-            "- **{}**: {error}. Measured before the failure: {measured}.\n",
-            a.axis
-        ));
-    }
-    output::write_atomic(&path, md.as_bytes())?;
-    Ok(path)
 }

@@ -8,31 +8,38 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use plotters::prelude::*;
 
+use serde::{Deserialize, Serialize};
+
 use super::plot::*;
 use super::{axis_title, num, opt_num};
+use crate::commands::experiments::FraSweep;
+use crate::provenance::Provenance;
 
-// FRA sweeps (`eodtune fra --report`, `tune --fra --report`)
+/// `fra --report`'s result document, `outcome.json` in the report directory.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FraDoc {
+    #[serde(flatten)]
+    pub provenance: Provenance,
+    /// The interface as the connection names it.
+    pub interface: String,
+    pub sweeps: Vec<FraSweep>,
+}
 
 /// Writes `dir/fra.md` and `<axis>_fra_bode.svg` per sweep; returns the path of `fra.md`.
-pub fn write_fra_report(
-    dir: &Path,
-    iface: &str,
-    sweeps: &[crate::commands::experiments::FraSweep],
-) -> Result<PathBuf> {
+pub fn render(doc: &FraDoc, dir: &Path) -> Result<PathBuf> {
     std::fs::create_dir_all(dir)
         .with_context(|| format!("creating the report directory {}", dir.display()))?;
-    let mut md = format!("# eodtune FRA report\n\nInterface: `{iface}`.\n\n");
-    md.push_str(&write_fra_sections(dir, sweeps)?);
+    let mut md = String::from("# eodtune FRA report\n\n");
+    md.push_str(&super::provenance_block(&doc.provenance));
+    let _ = writeln!(md, "Interface: `{}`.\n", doc.interface);
+    md.push_str(&write_fra_sections(dir, &doc.sweeps)?);
     let path = dir.join("fra.md");
     std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
     Ok(path)
 }
 
 /// Writes each sweep's `<axis>_fra_bode.svg` into `dir` and returns the Markdown sections.
-pub fn write_fra_sections(
-    dir: &Path,
-    sweeps: &[crate::commands::experiments::FraSweep],
-) -> Result<String> {
+pub fn write_fra_sections(dir: &Path, sweeps: &[FraSweep]) -> Result<String> {
     let mut md = String::new();
     for sw in sweeps {
         let file = format!("{}_fra_bode.svg", sw.axis.name());
@@ -51,11 +58,7 @@ pub fn write_fra_sections(
     Ok(md)
 }
 
-fn fra_section(
-    md: &mut String,
-    sw: &crate::commands::experiments::FraSweep,
-    plot: &std::result::Result<String, String>,
-) {
+fn fra_section(md: &mut String, sw: &FraSweep, plot: &std::result::Result<String, String>) {
     let _ = writeln!(md, "## {}: frequency response (FRA)\n", axis_title(sw.axis));
     let Some(a) = &sw.analysis else {
         let _ = writeln!(
@@ -203,7 +206,7 @@ fn fra_section(
 
 /// Bode plot of the identified model's plant and loop (lines) with the measured plant and
 /// loop (markers), the 0 dB / −180° lines and the margins in the title.
-fn fra_bode_svg(sw: &crate::commands::experiments::FraSweep) -> Result<Option<String>> {
+fn fra_bode_svg(sw: &FraSweep) -> Result<Option<String>> {
     use std::f64::consts::TAU;
     use tuner::model::FrequencyResponse;
     let Some(a) = &sw.analysis else {

@@ -10,7 +10,6 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
-
 /// Plot width, px.
 pub(super) const WIDTH: u32 = 1000;
 /// Height of one stacked panel, px.
@@ -288,7 +287,11 @@ pub(super) fn tick(v: f64, scale: f64) -> String {
 }
 
 /// Draws a stack of time-series panels sharing the time axis.
-pub(super) fn time_panels(title: &str, x_desc: &str, panels: &[Panel<'_>]) -> Result<Option<String>> {
+pub(super) fn time_panels(
+    title: &str,
+    x_desc: &str,
+    panels: &[Panel<'_>],
+) -> Result<Option<String>> {
     let any = panels
         .iter()
         .flat_map(|p| &p.lines)
@@ -412,7 +415,6 @@ pub(super) fn emptiest_corner(
         .clone()
 }
 
-
 /// Linear interpolation of `ys` at `x` on a log-`xs` axis (xs ascending, positive).
 pub(super) fn interp_log(xs: &[f64], ys: &[f64], x: f64) -> Option<f64> {
     if !(x > 0.0 && x.is_finite()) {
@@ -444,4 +446,3 @@ pub(super) fn crossing_down(xs: &[f64], ys: &[f64], level: f64) -> Option<f64> {
         })
     })
 }
-

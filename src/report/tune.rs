@@ -12,19 +12,112 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, ensure};
 use hal::Axis;
 use plotters::prelude::*;
-use tuner::outcome::{AxisOutcome, DesignOutcome};
+use serde::{Deserialize, Serialize};
+use tuner::outcome::{AxisOutcome, DesignOutcome, Traces};
 
 use super::plot::*;
 use super::{axis_title, cell, gm, num, pass, provenance_block};
 use crate::provenance::Provenance;
 
+/// `tune --report`'s result document, `outcome.json` in the report directory: the provenance,
+/// the interface, every axis tried (its outcome with the traces, the error it stopped on, or
+/// both) and the `--fra` sweeps. [`render`] draws the report from it alone.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TuneDoc {
+    #[serde(flatten)]
+    pub provenance: Provenance,
+    /// The interface as the connection names it (`sim (in-process emulator)`, `can:vcan0`).
+    pub interface: String,
+    pub axes: Vec<TunedAxis>,
+    #[serde(default)]
+    pub fra: Vec<crate::commands::experiments::FraSweep>,
+}
+
+/// One axis of a [`TuneDoc`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TunedAxis {
+    #[serde(with = "super::axis_name")]
+    pub axis: Axis,
+    /// What was measured and designed (the traces are [`TunedAxis::traces`]).
+    pub outcome: Option<AxisOutcome>,
+    pub traces: Option<Traces>,
+    /// Why the axis stopped, if it did not pass.
+    pub error: Option<String>,
+}
+
+impl TunedAxis {
+    /// The axis' result as the tuner gave it: outcome and traces together.
+    pub fn new(axis: Axis, outcome: Option<AxisOutcome>, error: Option<String>) -> Self {
+        let traces = outcome.as_ref().map(|o| o.traces.clone());
+        TunedAxis {
+            axis,
+            outcome,
+            traces,
+            error,
+        }
+    }
+
+    fn outcome_with_traces(&self) -> Option<AxisOutcome> {
+        let mut o = self.outcome.clone()?;
+        if let Some(t) = &self.traces {
+            o.traces = t.clone();
+        }
+        Some(o)
+    }
+}
+
+/// Writes the tune report for `doc` into `dir`: `report.md`, per tuned axis
+/// `<axis>_relay.svg`, `<axis>_rls.svg`, `<axis>_bode.svg` and `<axis>_verify.svg`, a section
+/// naming every axis that failed, why and what had been measured by then, and the `--fra`
+/// sweeps' sections and Bode plots. Creates `dir` if needed; returns the path of `report.md`.
+pub fn render(doc: &TuneDoc, dir: &Path) -> Result<PathBuf> {
+    let results: Vec<(Axis, AxisOutcome)> = doc
+        .axes
+        .iter()
+        .filter_map(|a| a.outcome_with_traces().map(|o| (a.axis, o)))
+        .collect();
+    let mut md = markdown_with(
+        dir,
+        "eodtune tune report",
+        &doc.interface,
+        &results,
+        Some(&doc.provenance),
+    )?;
+    let failed: Vec<&TunedAxis> = doc.axes.iter().filter(|a| a.error.is_some()).collect();
+    if !failed.is_empty() {
+        md.push_str("\n## Failed axes\n\n");
+    }
+    for a in failed {
+        let error = a.error.as_deref().unwrap_or_default();
+        let measured = match &a.outcome {
+            Some(o) => format!(
+                "{:.2} s of plant time; identified α = {:.4}, L = {:.2} ms (sections above)",
+                o.plant_time_s,
+                o.identified.alpha,
+                o.identified.delay_s * 1e3
+            ),
+            None => "nothing: it stopped before the identification finished".to_string(),
+        };
+        let _ = writeln!(
+            md,
+            "- **{}**: {error}. Measured before the failure: {measured}.",
+            a.axis
+        );
+    }
+    if !doc.fra.is_empty() {
+        md.push('\n');
+        md.push_str(&super::fra::write_fra_sections(dir, &doc.fra)?);
+    }
+    let path = dir.join("report.md");
+    std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
 
 /// Writes `dir/report.md` and, per axis, `<axis>_relay.svg`, `<axis>_rls.svg`,
 /// `<axis>_bode.svg` and `<axis>_verify.svg`; creates `dir` if needed. Returns the path of
 /// `report.md`. A plot whose trace is empty is skipped (and any stale file of that name
 /// removed) with a note in the report.
-// The binary writes stamped reports only; the unstamped form stays for the tests.
-#[cfg_attr(not(test), allow(dead_code))]
+#[cfg(test)]
 pub fn write_report(
     dir: &Path,
     title: &str,
@@ -35,6 +128,7 @@ pub fn write_report(
 }
 
 /// [`write_report`] with the provenance header block ([`provenance_block`]) under the title.
+#[cfg(test)]
 pub fn write_stamped_report(
     dir: &Path,
     title: &str,
@@ -45,6 +139,7 @@ pub fn write_stamped_report(
     write_report_with(dir, title, iface, axes, Some(provenance))
 }
 
+#[cfg(test)]
 fn write_report_with(
     dir: &Path,
     title: &str,
@@ -52,6 +147,20 @@ fn write_report_with(
     axes: &[(Axis, AxisOutcome)],
     provenance: Option<&Provenance>,
 ) -> Result<PathBuf> {
+    let md = markdown_with(dir, title, iface, axes, provenance)?;
+    let path = dir.join("report.md");
+    std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
+
+/// The report's Markdown for `axes`, its plots written into `dir` (created if needed).
+fn markdown_with(
+    dir: &Path,
+    title: &str,
+    iface: &str,
+    axes: &[(Axis, AxisOutcome)],
+    provenance: Option<&Provenance>,
+) -> Result<String> {
     for (i, (a, _)) in axes.iter().enumerate() {
         ensure!(
             axes[..i].iter().all(|(b, _)| b != a),
@@ -70,10 +179,7 @@ fn write_report_with(
         }
         axis_section(&mut md, *axis, out, &plots);
     }
-
-    let path = dir.join("report.md");
-    std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
-    Ok(path)
+    Ok(md)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -316,7 +422,6 @@ fn design_row(name: &str, d: &DesignOutcome) -> String {
     )
 }
 
-
 // ---------------------------------------------------------------------------------------------
 // Plots
 
@@ -392,7 +497,6 @@ fn write_plot(dir: &Path, axis: Axis, out: &AxisOutcome, kind: PlotKind) -> Resu
     }
     Ok(PlotResult { kind, outcome })
 }
-
 
 fn relay_svg(axis: Axis, out: &AxisOutcome) -> Result<Option<String>> {
     let tr = &out.traces;
@@ -552,7 +656,6 @@ fn verify_svg(axis: Axis, out: &AxisOutcome) -> Result<Option<String>> {
         &panels,
     )
 }
-
 
 fn bode_svg(axis: Axis, out: &AxisOutcome) -> Result<Option<String>> {
     let tr = &out.traces;
@@ -736,7 +839,6 @@ fn bode_svg(axis: Axis, out: &AxisOutcome) -> Result<Option<String>> {
     }
     Ok(Some(svg))
 }
-
 
 #[cfg(test)]
 mod tests {
@@ -1122,4 +1224,3 @@ mod tests {
         assert_eq!(interp_log(&f, &m, 1000.0), None);
     }
 }
-

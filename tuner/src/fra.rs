@@ -89,37 +89,49 @@ impl Default for FraConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FraPoint {
     /// The exact test frequency (adjusted to whole periods in whole samples).
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub freq_hz: f64,
     /// 20·log10|Y/U|.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub gain_db: f64,
     /// arg(Y/U), unwrapped along frequency from the point of highest coherence outwards, that
     /// point in (−360°, 0°] (a lag plant) unless [`unwrap_phase`] was given a reference.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub phase_deg: f64,
     /// Share of the signals' variance explained by the test sinusoid (min over y and u),
     /// 1 for a clean linear response, → 0 when noise or nonlinearity dominates.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub coherence: f64,
     /// Y/U, real part.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub re: f64,
     /// Y/U, imaginary part.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub im: f64,
     /// Injected amplitude at this point, V.
     #[serde(default)]
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub amplitude_volts: f64,
     /// Settling discarded before the correlation window, s, and in periods of the test
     /// frequency.
     #[serde(default)]
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub settle_s: f64,
     #[serde(default)]
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub settle_periods: f64,
     /// Correlation window, s (a whole number of periods).
     #[serde(default)]
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub measure_s: f64,
     /// |G₁ − G₂|/|G|: the responses fitted on the first and the second half of the window.
     #[serde(default)]
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub half_mismatch: f64,
     /// What the noise allows for [`half_mismatch`](Self::half_mismatch) (0.05 plus three
     /// standard deviations of the difference, estimated from the fit residuals; at most 0.3).
     #[serde(default)]
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub settle_tolerance: f64,
     /// The halves agree within the tolerance: the point had settled.
     #[serde(default)]

@@ -31,6 +31,7 @@ pub mod procedure;
 pub mod relay;
 pub mod resonance;
 pub mod rls;
+pub mod serde_float;
 pub mod startup;
 #[doc(hidden)]
 pub mod testplant;

@@ -66,8 +66,11 @@ fn check(name: &'static str, value: f64, ok: bool, why: &'static str) -> Result<
 /// (may be 0: a pure integrator), `delay_s` the effective loop delay.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FirstOrderDelay {
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub alpha: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub beta: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub delay_s: f64,
 }
 

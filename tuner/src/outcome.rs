@@ -7,38 +7,53 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Identified {
     /// α of α/(s+β) (rad/s² per volt of u).
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub alpha: f64,
     /// β of α/(s+β) (1/s).
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub beta: f64,
     /// Estimated loop delay L, s.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub delay_s: f64,
     /// Gain at the −180° frequency, K180 = |G(jω180)| of the identified model (3.9).
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub k180: f64,
     /// −180° frequency, Hz, from the delay probe's phase measurement (relay as fallback).
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub f180_hz: f64,
     /// α̂ = K180·ω180 from the relay alone (3.13).
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub alpha_relay: f64,
     /// Coulomb friction in volts of u, from RLS (4.33).
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub uf_volts: f64,
     /// Control level that saturates the PWM (§4.2.4), capped at 10 V.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub us_volts: f64,
     /// Whether the relay ramp saw the gain fall (i.e. `us_volts` was measured, not capped).
     pub us_found: bool,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub noise_var_fine: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub noise_var_coarse: f64,
     /// Gyro offset at rest (fused), rad/s.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub gyro_offset_rad_s: f64,
     /// α from RLS (4.33) and from the delay probe's gain (|G|·ω, D/A hold removed); the
     /// design uses the RLS α where the two agree, the probe's where they do not (0: none).
     /// β as RLS (4.31) estimated it, with its standard deviation, 1/s; `beta` above is what
     /// the design used (0: not identifiable in the data, the integrator limit).
     #[serde(default)]
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub beta_rls: f64,
     #[serde(default)]
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub beta_rls_std: f64,
     #[serde(default)]
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub alpha_rls: f64,
     #[serde(default)]
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub alpha_probe: f64,
     /// Gain margin measured on the axis before the design was run: the chosen controller
     /// against the relay's and the probe's measured points of the plant, dB (`None`: no
@@ -52,19 +67,25 @@ pub struct Identified {
 pub struct DesignOutcome {
     /// Proportional gain, V per rad/s (results of older versions called it `K`).
     #[serde(alias = "K")]
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub k: f64,
     /// Integral time, s (`Ti` in older results).
     #[serde(alias = "Ti")]
+    #[serde(deserialize_with = "crate::serde_float::inf_if_null")]
     pub ti_s: f64,
     /// Derivative time, s (`Td` in older results).
     #[serde(alias = "Td")]
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub td_s: f64,
     /// Gain margin, dB (`None` when infinite).
     pub gm_db: Option<f64>,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub pm_deg: f64,
     /// Gain-crossover frequency, Hz.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub fc_hz: f64,
     /// Peak sensitivity max |1/(1+L)|.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub ms: f64,
 }
 
@@ -72,14 +93,22 @@ pub struct DesignOutcome {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Verification {
     pub passed: bool,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub step_rad_s: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub overshoot_pct: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub rise_time_s: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub settling_time_s: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub predicted_overshoot_pct: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub predicted_rise_time_s: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub predicted_settling_time_s: f64,
     /// RMS difference between measured and predicted response over the step, rad/s.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub rms_error_rad_s: f64,
     /// The loop measured on the axis with the new controller closed (a sine injected at the
     /// controller output at the design's gain and phase crossovers, thesis §4.1): gain margin dB, phase margin °, peak sensitivity seen, and the
@@ -98,37 +127,59 @@ pub struct Verification {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct Traces {
     /// Relay phase: t (s), fused rate (rad/s), u (V), amplitude estimate, frequency estimate (Hz).
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub relay_t_s: Vec<f64>,
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub relay_y_rad_s: Vec<f64>,
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub relay_u_volts: Vec<f64>,
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub relay_amp_est: Vec<f64>,
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub relay_freq_est_hz: Vec<f64>,
     /// RLS phase: t (s), α estimate, β estimate, u_f estimate (V).
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub rls_t_s: Vec<f64>,
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub rls_alpha: Vec<f64>,
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub rls_beta: Vec<f64>,
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub rls_uf: Vec<f64>,
     /// Verification: t (s) from the step, reference, measured, predicted (rad/s), u (V).
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub verify_t_s: Vec<f64>,
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub verify_ref_rad_s: Vec<f64>,
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub verify_y_rad_s: Vec<f64>,
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub verify_pred_rad_s: Vec<f64>,
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub verify_u_volts: Vec<f64>,
     /// Bode of the chosen open loop on the identified model: f (Hz), |L| (dB), arg L (deg).
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub bode_f_hz: Vec<f64>,
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub bode_mag_db: Vec<f64>,
+    #[serde(deserialize_with = "crate::serde_float::vec_nan_if_null")]
     pub bode_phase_deg: Vec<f64>,
 }
 
 /// The chosen controller, as saved in a gains file.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ChosenGains {
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub k: f64,
+    #[serde(deserialize_with = "crate::serde_float::inf_if_null")]
     pub ti_s: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub td_s: f64,
     /// Derivative filter N.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub n: f64,
     /// PWM saturation level for the anti-windup observer (5.8), V.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub us_volts: f64,
 }
 
@@ -145,8 +196,10 @@ pub struct AxisOutcome {
     /// Warnings (e.g. relay and RLS disagree) — the tune still passed.
     pub warnings: Vec<String>,
     /// Plant time the axis took, s (ticks / 512).
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub plant_time_s: f64,
     /// Wall time the axis took, s.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub wall_time_s: f64,
     #[serde(skip)]
     pub traces: Traces,

@@ -13,12 +13,16 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PidGains {
     /// Proportional gain K, V per rad/s.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub k: f64,
     /// Integral time Ti, s (`INFINITY`: no integral action).
+    #[serde(deserialize_with = "crate::serde_float::inf_if_null")]
     pub ti_s: f64,
     /// Derivative time Td, s (0: no derivative action).
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub td_s: f64,
     /// Derivative filter factor N (thesis: 3..20).
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub n: f64,
 }
 

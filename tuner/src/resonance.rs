@@ -41,11 +41,15 @@ pub enum NotchError {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Notch {
     /// Centre frequency, Hz.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub f0_hz: f64,
     /// Quality factor of the poles, Q = 1/(2ζp).
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub q: f64,
     /// Gain at the centre, dB (negative).
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub depth_db: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub fs_hz: f64,
     /// Numerator b0, b1, b2.
     pub b: [f64; 3],
@@ -171,41 +175,72 @@ impl Default for DetectConfig {
 /// One point of the model comparison.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Residual {
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub freq_hz: f64,
     /// 20·log10|G_meas/G_model| less the median over the usable points, dB.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub db: f64,
     /// arg(G_meas/G_model), deg, in (−180°, 180°].
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub phase_deg: f64,
     /// Detection threshold at this point, dB.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub threshold_db: f64,
     /// Standard deviation of the point's magnitude from its coherence, dB.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub sigma_db: f64,
 }
 
+/// How a resonance's frequency was read off the points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PeakMethod {
+    /// A local second-order fit of 1/ρ (docs/MODEL.md §7.7).
+    #[serde(rename = "second-order fit")]
+    SecondOrderFit,
+    /// The vertex of a parabola through the three points around the peak (log frequency).
+    #[serde(rename = "parabola")]
+    Parabola,
+}
+
+impl std::fmt::Display for PeakMethod {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            PeakMethod::SecondOrderFit => "second-order fit",
+            PeakMethod::Parabola => "parabola",
+        })
+    }
+}
+
 /// A peak of the measured plant the model does not explain.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Resonance {
     /// Interpolated resonance frequency, Hz.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub freq_hz: f64,
     /// The measured point at the peak, Hz.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub grid_freq_hz: f64,
     /// Residual at the peak (interpolated), dB above the model's level.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub peak_db: f64,
     /// The threshold it exceeded, dB.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub threshold_db: f64,
     /// Estimated damping ratio of the resonance.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub damping_ratio: f64,
-    /// "second-order fit" or "parabola".
-    pub method: &'static str,
+    /// How the frequency was read off.
+    pub method: PeakMethod,
     /// An anti-resonance dip below it (within an octave), Hz, and its depth, dB.
     pub antiresonance_hz: Option<f64>,
     pub antiresonance_db: Option<f64>,
 }
 
 /// What [`detect`] found.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Detection {
     /// Median of the log-magnitude residual over the usable points (model level error), dB.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub level_db: f64,
     pub usable_points: usize,
     pub residuals: Vec<Residual>,
@@ -303,7 +338,7 @@ pub fn detect(points: &[FraPoint], model: &FirstOrderDelay, cfg: &DetectConfig) 
             Some((xv, yv)) if xv > lx[0] && xv < lx[2] => (xv.exp(), yv.max(b.db)),
             _ => (b.freq_hz, b.db),
         };
-        let mut method = "parabola";
+        let mut method = PeakMethod::Parabola;
         let mut zeta = None;
         // Local second-order fit on the points within ±30 % of the parabola's estimate.
         let near: Vec<(f64, Complex<f64>)> = usable
@@ -337,7 +372,7 @@ pub fn detect(points: &[FraPoint], model: &FirstOrderDelay, cfg: &DetectConfig) 
                 let fr = (a_c / b_c).sqrt();
                 if a_c > 0.0 && b_c > 0.0 && fr > a.freq_hz && fr < c.freq_hz {
                     f_est = fr;
-                    method = "second-order fit";
+                    method = PeakMethod::SecondOrderFit;
                     // Im(1/ρ) ≈ A·2ζ·f/fr near fr: interpolate at fr.
                     let (mut sfi, mut sff) = (0.0, 0.0);
                     for (f, v) in &near {
@@ -497,11 +532,12 @@ pub fn loop_margins(
 }
 
 /// A suggested notch for one resonance, with the loop's margins.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct NotchSuggestion {
     pub resonance: Resonance,
     pub notch: Notch,
     /// −3 dB width ≈ f0/Q, Hz.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub width_hz: f64,
     /// arg N at the loop's crossover without the notch (measured, else the model's), deg.
     pub phase_lag_at_fc_deg: Option<f64>,
@@ -573,16 +609,24 @@ pub fn fit_model(points: &[FraPoint], cfg: &DetectConfig) -> Option<FirstOrderDe
 }
 
 /// One measured point as reported: the plant G and the open loop L = C·G.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SweepPoint {
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub freq_hz: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub plant_db: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub plant_deg: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub loop_db: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub loop_deg: f64,
     /// The identified model's plant at this frequency.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub model_db: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub model_deg: f64,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub coherence: f64,
     pub settled: bool,
     pub saturated: bool,
@@ -593,7 +637,7 @@ pub struct SweepPoint {
 }
 
 /// Where the model of a [`SweepAnalysis`] came from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ModelSource {
     /// The tune's identified model (or given on the command line).
@@ -603,11 +647,12 @@ pub enum ModelSource {
 }
 
 /// A whole sweep, analysed.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SweepAnalysis {
     pub model: FirstOrderDelay,
     pub model_source: ModelSource,
     pub gains: PidGains,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub min_coherence: f64,
     pub points: Vec<SweepPoint>,
     pub detection: Detection,
