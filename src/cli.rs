@@ -272,6 +272,10 @@ pub struct StepArgs {
     /// Write the response (time, rates, angle, u) as CSV to this file.
     #[arg(long)]
     pub csv: PathBuf,
+    /// Tuner configuration file (TOML), as for `tune --config`: its soft limits, commutation
+    /// and sensor timeout hold for this command too.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -293,6 +297,10 @@ pub struct TriangleArgs {
     /// Write the response (time, rates, angle, u) as CSV to this file.
     #[arg(long)]
     pub csv: PathBuf,
+    /// Tuner configuration file (TOML), as for `tune --config`: its soft limits, commutation
+    /// and sensor timeout hold for this command too.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -314,6 +322,10 @@ pub struct RelayArgs {
     /// Write the trace (time, rate, u) as CSV to this file.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// Tuner configuration file (TOML), as for `tune --config`: its soft limits, commutation
+    /// and sensor timeout hold for this command too.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -384,6 +396,10 @@ pub struct FraArgs {
     /// Print one JSON object with the results.
     #[arg(long)]
     pub json: bool,
+    /// Tuner configuration file (TOML), as for `tune --config`: its soft limits, commutation
+    /// and sensor timeout hold for this command too.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -408,6 +424,10 @@ pub struct RunArgs {
     /// Disable anti-windup (for comparison, thesis Fig. 6.1).
     #[arg(long)]
     pub no_anti_windup: bool,
+    /// Tuner configuration file (TOML), as for `tune --config`: its soft limits, commutation
+    /// and sensor timeout hold for this command too.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]

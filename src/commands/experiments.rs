@@ -45,11 +45,12 @@ fn open_moving(iface: &IfaceArgs, what: &str) -> Result<Connection> {
 fn run_exp<E: Experiment>(
     mut conn: Connection,
     iface: &IfaceArgs,
+    file: &TunerFile,
     axis: Axis,
     exp: &mut E,
     duration_s: Option<f64>,
 ) -> Result<tuner::driver::RunStats> {
-    let mut drv = driver_config(conn.is_sim(), &TunerFile::default())?;
+    let mut drv = driver_config(conn.is_sim(), file)?;
     if let Some(d) = duration_s {
         drv.max_plant_time_s = drv.max_plant_time_s.max(d + 1.0);
     }
@@ -81,6 +82,7 @@ pub fn step(args: &StepArgs) -> Result<()> {
         "step",
         wave,
         &args.iface,
+        args.config.as_deref(),
         args.axis,
         args.duration,
         &args.csv,
@@ -96,6 +98,7 @@ pub fn triangle(args: &TriangleArgs) -> Result<()> {
         "triangle",
         wave,
         &args.iface,
+        args.config.as_deref(),
         args.axis,
         args.duration,
         &args.csv,
@@ -108,14 +111,23 @@ fn open_loop(
     name: &str,
     wave: Waveform,
     iface: &IfaceArgs,
+    config: Option<&Path>,
     axis: AxisArg,
     duration_s: f64,
     csv: &Path,
 ) -> Result<()> {
+    let file = TunerFile::load(config)?;
     let mut exp = OpenLoop::new(wave, duration_s)?;
     output::check_file(csv, "--csv")?;
     let conn = open_moving(iface, name)?;
-    let res = run_exp(conn, iface, axis_of(axis), &mut exp, Some(duration_s));
+    let res = run_exp(
+        conn,
+        iface,
+        &file,
+        axis_of(axis),
+        &mut exp,
+        Some(duration_s),
+    );
     write_csv(csv, &exp.trace)?;
     res.map(|s| {
         println!(
@@ -128,6 +140,7 @@ fn open_loop(
 }
 
 pub fn relay(args: &RelayArgs) -> Result<()> {
+    let file = TunerFile::load(args.config.as_deref())?;
     let mut exp = RelayOnly::new(args.amplitude, args.duration)?;
     if let Some(csv) = &args.csv {
         output::check_file(csv, "--csv")?;
@@ -136,6 +149,7 @@ pub fn relay(args: &RelayArgs) -> Result<()> {
     let res = run_exp(
         conn,
         &args.iface,
+        &file,
         axis_of(args.axis),
         &mut exp,
         Some(args.duration),
@@ -186,6 +200,7 @@ pub fn relay(args: &RelayArgs) -> Result<()> {
 }
 
 pub fn run(args: &RunArgs) -> Result<()> {
+    let file = TunerFile::load(args.config.as_deref())?;
     let axis = axis_of(args.axis);
     let gains = GainsFile::load(&args.gains)?;
     let Some(g) = gains.axis(axis) else {
@@ -203,7 +218,14 @@ pub fn run(args: &RunArgs) -> Result<()> {
     )?;
     output::check_file(&args.csv, "--csv")?;
     let conn = open_moving(&args.iface, "run")?;
-    let res = run_exp(conn, &args.iface, axis, &mut exp, Some(args.duration));
+    let res = run_exp(
+        conn,
+        &args.iface,
+        &file,
+        axis,
+        &mut exp,
+        Some(args.duration),
+    );
     write_csv(&args.csv, &exp.trace)?;
     res.map(|s| {
         println!(
@@ -489,6 +511,7 @@ pub fn fra_json(sw: &FraSweep) -> serde_json::Value {
 }
 
 pub fn fra(args: &FraArgs) -> Result<()> {
+    let file = TunerFile::load(args.config.as_deref())?;
     let axis = axis_of(args.axis);
     let (pid, pid_cfg) = match &args.gains {
         Some(p) => {
@@ -538,7 +561,7 @@ pub fn fra(args: &FraArgs) -> Result<()> {
         output::check_dir(dir, "--report")?;
     }
     let mut conn = open_moving(&args.iface, "fra")?;
-    let drv = driver_config(conn.is_sim(), &TunerFile::default())?;
+    let drv = driver_config(conn.is_sim(), &file)?;
     let mut timing = TickTiming::new();
     // The points measured are written (and printed) even if the sweep stopped early.
     let (sw, res) = {
@@ -558,8 +581,9 @@ pub fn fra(args: &FraArgs) -> Result<()> {
     if let Some(csv) = &args.csv {
         output::write_atomic(csv, fra_csv(&sw).as_bytes())?;
     }
-    let mut prov =
-        crate::provenance::Provenance::new("fra").with_iface(&args.iface.iface, args.iface.seed);
+    let mut prov = crate::provenance::Provenance::new("fra")
+        .with_iface(&args.iface.iface, args.iface.seed)
+        .with_tuner_config(&file);
     if is_sim {
         prov = prov.with_plant(&connect::load_plant(args.iface.plant.as_deref())?);
     }

@@ -148,3 +148,85 @@ fn monitor_and_record_default_to_the_built_in_emulator() {
     assert_eq!(o.code, Some(0), "stderr: {}", o.stderr);
     assert!(o.stdout.contains("recorded"), "{}", o.stdout);
 }
+
+/// Every command that moves an axis takes the tuner file (`--config`) and honours it: a bad
+/// file is refused before anything opens (exit 2, naming the field), and its soft limits are
+/// the ones the guard enforces — not only on `tune`.
+#[test]
+fn every_moving_command_takes_and_honours_the_tuner_config() {
+    let dir = crate::util::tempdir();
+    let p = |name: &str| dir.path().join(name).to_str().expect("utf-8").to_string();
+    let bad = crate::util::write(
+        dir.path(),
+        "bad.toml",
+        "[soft_limits]\nhalf_width_deg = nan\n",
+    );
+    let bad = bad.to_str().expect("utf-8");
+    let gains = crate::util::write(dir.path(), "gains.toml", "[az]\nk = 40.0\nti_s = 0.05\n");
+    let gains = gains.to_str().expect("utf-8");
+    let csv = p("out.csv");
+    let commands: [Vec<&str>; 7] = [
+        vec!["step", "--axis", "az", "--amplitude", "1", "--csv", &csv],
+        vec![
+            "triangle",
+            "--axis",
+            "az",
+            "--amplitude",
+            "1",
+            "--csv",
+            &csv,
+        ],
+        vec!["relay", "--axis", "az", "--amplitude", "1"],
+        vec!["fra", "--axis", "az", "--gains", gains],
+        vec![
+            "run",
+            "--axis",
+            "az",
+            "--gains",
+            gains,
+            "--reference",
+            "0.1",
+            "--csv",
+            &csv,
+        ],
+        vec!["identify", "--axis", "az"],
+        vec!["tune", "--axis", "az"],
+    ];
+    for c in &commands {
+        let mut args = c.clone();
+        args.extend(["--config", bad]);
+        let o = run(&args, T);
+        assert_eq!(o.code, Some(2), "{c:?}: {}", o.stderr);
+        assert!(
+            o.stderr.contains("soft_limits.half_width_deg = NaN"),
+            "{c:?}: {}",
+            o.stderr
+        );
+        assert!(!std::path::Path::new(&csv).exists(), "{c:?} wrote output");
+    }
+    // The band the guard enforces is the file's: ±0.5° instead of the default ±5°.
+    let narrow = crate::util::write(
+        dir.path(),
+        "narrow.toml",
+        "[soft_limits]\nhalf_width_deg = 0.5\n",
+    );
+    let step = [
+        "step",
+        "--axis",
+        "el",
+        "--amplitude",
+        "1",
+        "--duration",
+        "1",
+        "--csv",
+        &csv,
+    ];
+    let o = run(&step, T);
+    assert_eq!(o.code, Some(1), "{}", o.stderr);
+    assert!(o.stderr.contains("band [-5.00°, 5.00°]"), "{}", o.stderr);
+    let mut with = step.to_vec();
+    with.extend(["--config", narrow.to_str().expect("utf-8")]);
+    let o = run(&with, T);
+    assert_eq!(o.code, Some(1), "{}", o.stderr);
+    assert!(o.stderr.contains("band [-0.50°, 0.50°]"), "{}", o.stderr);
+}
