@@ -146,6 +146,7 @@ pub fn relay(args: &RelayArgs) -> Result<()> {
         output::check_file(csv, "--csv")?;
     }
     let conn = open_moving(&args.iface, "relay")?;
+    let is_sim = conn.is_sim();
     let res = run_exp(
         conn,
         &args.iface,
@@ -164,7 +165,8 @@ pub fn relay(args: &RelayArgs) -> Result<()> {
     let f_osc = level.map_or(f64::NAN, |l| l.f_osc_hz);
     let k180 = level.map_or(f64::NAN, |l| l.k180_osc);
     if args.json {
-        let v = serde_json::json!({
+        let prov = crate::commands::tune::provenance_for("relay", &args.iface, &file, is_sim)?;
+        let v = prov.stamp(serde_json::json!({
             "axis": axis_of(args.axis).name(),
             "d_volts": args.amplitude,
             "amplitude_rad_s": amplitude,
@@ -174,7 +176,7 @@ pub fn relay(args: &RelayArgs) -> Result<()> {
             "delay_s": result.map(|r| r.delay_s),
             "f180_hz": result.map(|r| r.f180_hz),
             "levels": exp.levels,
-        });
+        }));
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         match level {

@@ -230,3 +230,100 @@ fn every_moving_command_takes_and_honours_the_tuner_config() {
     assert_eq!(o.code, Some(1), "{}", o.stderr);
     assert!(o.stderr.contains("band [-0.50°, 0.50°]"), "{}", o.stderr);
 }
+
+/// The subcommands `eodtune --help` lists (without `help`).
+fn subcommands() -> Vec<String> {
+    let o = run(&["--help"], T);
+    assert_eq!(o.code, Some(0), "{}", o.stderr);
+    o.stdout
+        .lines()
+        .skip_while(|l| !l.starts_with("Commands:"))
+        .skip(1)
+        .take_while(|l| l.starts_with("  "))
+        .filter_map(|l| l.split_whitespace().next().map(str::to_string))
+        .filter(|c| c != "help")
+        .collect()
+}
+
+/// Every command: an unknown flag is a usage error (exit 2) with the usage on stderr and
+/// nothing on stdout; `--help` is a result (exit 0, on stdout).
+#[test]
+fn every_command_refuses_an_unknown_flag_with_exit_2_and_prints_help_on_stdout() {
+    let cmds = subcommands();
+    assert!(cmds.len() >= 18, "{cmds:?}");
+    for c in &cmds {
+        let o = run(&[c, "--no-such-flag"], T);
+        assert_eq!(o.code, Some(2), "{c}: {}", o.stderr);
+        assert!(o.stdout.is_empty(), "{c}: stdout {:?}", o.stdout);
+        assert!(o.stderr.contains("Usage: eodtune"), "{c}: {}", o.stderr);
+        let o = run(&[c, "--help"], T);
+        assert_eq!(o.code, Some(0), "{c} --help: {}", o.stderr);
+        assert!(
+            o.stdout.contains("Usage: eodtune"),
+            "{c} --help: {}",
+            o.stdout
+        );
+    }
+}
+
+/// Every command with `--json` prints exactly one JSON object on stdout (nothing else there),
+/// stamped with the provenance header naming that command; diagnostics stay on stderr.
+#[test]
+fn every_json_result_is_one_stamped_object_on_stdout() {
+    let dir = crate::util::tempdir();
+    let p = |name: &str| dir.path().join(name).to_str().expect("utf-8").to_string();
+    let (gains, log, rec) = (p("gains.toml"), p("tune.log"), p("rec.log"));
+    let o = run(
+        &[
+            "tune",
+            "--axis",
+            "az",
+            "--gains-out",
+            &gains,
+            "--log-frames",
+            &log,
+        ],
+        T,
+    );
+    assert_eq!(o.code, Some(0), "{}", o.stderr);
+    let cases: Vec<(&str, Vec<&str>)> = vec![
+        ("tune", vec!["tune", "--axis", "az", "--json"]),
+        ("identify", vec!["identify", "--axis", "az", "--json"]),
+        (
+            "relay",
+            vec!["relay", "--axis", "az", "--amplitude", "1", "--json"],
+        ),
+        (
+            "fra",
+            vec![
+                "fra", "--axis", "az", "--gains", &gains, "--points", "4", "--json",
+            ],
+        ),
+        ("check", vec!["check", "--duration", "0.5", "--json"]),
+        (
+            "record",
+            vec!["record", "--out", &rec, "--duration", "0.1", "--json"],
+        ),
+        ("analyze", vec!["analyze", &log, "--json"]),
+        ("montecarlo", vec!["montecarlo", "--n", "1", "--json"]),
+        ("gains show", vec!["gains", "show", &gains, "--json"]),
+    ];
+    for (command, args) in cases {
+        let o = run(&args, T);
+        assert_eq!(o.code, Some(0), "{args:?}: {}", o.stderr);
+        let v: serde_json::Value = serde_json::from_str(&o.stdout).unwrap_or_else(|e| {
+            panic!("{args:?}: stdout is not one JSON value ({e}): {}", o.stdout)
+        });
+        assert!(v.is_object(), "{args:?}");
+        assert_eq!(v["command"], command, "{args:?}: command");
+        assert!(v["schema_version"].is_u64(), "{args:?}: schema_version");
+        assert!(
+            v["eodtune_version"].as_str().is_some_and(|s| !s.is_empty()),
+            "{args:?}: eodtune_version"
+        );
+        assert!(
+            !o.stderr.contains("\"schema_version\""),
+            "{args:?}: JSON on stderr"
+        );
+    }
+}
