@@ -943,7 +943,7 @@ mod tests {
             ..g
         };
         assert!(!true_stable(&m, &bad));
-        // f180 of the sampled model: the relay's 256/6–256/7 Hz (docs/MODEL.md §4.2.1) region.
+        // f180 of the sampled model: the relay's 256/6–256/7 Hz (docs/MODEL.md §3, thesis §4.2.1) region.
         assert!((38.0..44.0).contains(&t.f180_hz), "{}", t.f180_hz);
     }
 

@@ -258,7 +258,7 @@ impl RlsConfig {
     /// −0.6 % (noise on) and from −3.0 % to −2.3 % (noise off). The budget: both axes,
     /// including relay, probe and verification, in ≤ 9.5 s of plant time (docs/ARCHITECTURE.md P1: 10 s);
     /// azimuth converges in ≈ 1.6–1.9 s, elevation uses the whole 2 s (α within ±2 % over
-    /// seeds 1–10 on the emulator, `tests/emulator.rs`).
+    /// seeds 1–10 on the emulator, `tuner/tests/emulator.rs`).
     pub fn for_tuning(relay: &RelayResult, excitation: ExcitationConfig) -> Self {
         RlsConfig {
             gain_v_per_rad_s: 0.25 / relay.k180,
