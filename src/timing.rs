@@ -8,11 +8,11 @@
 //! the SLCAN host stamps the read that returned its bytes), on the monotonic clock.
 
 use std::path::Path;
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use hal::gateway::Gateway;
-use hal::{Axis, FrameIo, Hal, HalError, NodeStatus, PhaseRefs, TickSample};
+use hal::{Axis, FrameIo, Hal, HalError, NodeStatus, PhaseRefs, TickSample, Timestamp};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
@@ -65,10 +65,10 @@ impl Default for TickTiming {
 
 /// The arrival of a tick on the monotonic clock: its receive time where the backend knows
 /// it, else now.
-pub fn arrival_of(rx_time: Option<SystemTime>) -> Instant {
+pub fn arrival_of(rx_time: Option<Timestamp>) -> Instant {
     let now = Instant::now();
     let age = rx_time
-        .and_then(|t| SystemTime::now().duration_since(t).ok())
+        .and_then(|t| Timestamp::now().checked_duration_since(t))
         .filter(|age| *age < Duration::from_secs(1));
     age.and_then(|a| now.checked_sub(a)).unwrap_or(now)
 }

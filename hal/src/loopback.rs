@@ -9,7 +9,7 @@
 //!   LoopbackIo A ◀──recv── [bounded channel] ◀──send── LoopbackIo B
 //! ```
 
-use std::time::{Duration, SystemTime};
+use std::time::Duration;
 
 use crossbeam_channel::{
     Receiver, RecvTimeoutError, SendTimeoutError, Sender, TryRecvError, bounded,
@@ -18,6 +18,7 @@ use crossbeam_channel::{
 use crate::error::HalError;
 use crate::frame::CanFrame;
 use crate::io::{FrameIo, RxFrame};
+use crate::time::Timestamp;
 
 /// How long `send` waits for room when the peer's queue is full, by default.
 pub const DEFAULT_SEND_TIMEOUT: Duration = Duration::from_millis(100);
@@ -86,7 +87,7 @@ impl FrameIo for LoopbackIo {
         match got {
             Ok(frame) => Ok(Some(RxFrame {
                 frame,
-                timestamp: Some(SystemTime::now()),
+                timestamp: Some(Timestamp::now()),
             })),
             Err(RecvTimeoutError::Timeout) => Ok(None),
             Err(RecvTimeoutError::Disconnected) => {

@@ -48,6 +48,7 @@ use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
 use crate::error::HalError;
 use crate::frame::CanFrame;
 use crate::io::{FrameIo, RxFrame};
+use crate::time::Timestamp;
 
 /// A logged line reaches the output at most this long after it was logged (the guarantee).
 pub const FLUSH_INTERVAL: Duration = Duration::from_millis(100);
@@ -124,7 +125,7 @@ impl Stamper {
 
     /// The time of a frame now: plant time if the backend has one, else the monotonic clock
     /// less the age of the backend's receive stamp.
-    fn stamp(&mut self, plant: Option<Duration>, backend: Option<SystemTime>) -> SystemTime {
+    fn stamp(&mut self, plant: Option<Duration>, backend: Option<Timestamp>) -> SystemTime {
         let t = match plant {
             Some(p) => self.wall0 + p,
             None => {
@@ -132,7 +133,7 @@ impl Stamper {
                 // The backend stamped the frame `age` ago (on the wall clock, whose steps do
                 // not matter over this short span; a stamp from the future counts as now).
                 let age = backend
-                    .and_then(|ts| SystemTime::now().duration_since(ts).ok())
+                    .and_then(|ts| Timestamp::now().checked_duration_since(ts))
                     .unwrap_or_default()
                     .min(Duration::from_secs(1));
                 now.checked_sub(age).unwrap_or(now)
@@ -766,7 +767,7 @@ mod tests {
         let mut st = Stamper::new();
         let a = st.stamp(None, None);
         // A backend stamp 10 s old (the wall clock was stepped back): clamped, not earlier.
-        let b = st.stamp(None, Some(SystemTime::now() - Duration::from_secs(10)));
+        let b = st.stamp(None, Timestamp::now().checked_sub(Duration::from_secs(10)));
         assert!(b >= a);
         let c = st.stamp(None, None);
         assert!(c >= b);

@@ -16,7 +16,7 @@
 //! * **Timestamps** — `SO_TIMESTAMPNS` is enabled, so every received frame carries the kernel's
 //!   receive time (taken when the frame entered the CAN stack), read atomically with the frame
 //!   by `recvmsg`. If the option cannot be set, or a frame comes without the control message,
-//!   the host time at `recv` return (`SystemTime::now()`) is used instead.
+//!   the host time at `recv` return (`Timestamp::now()`) is used instead.
 //! * **Loopback** — local loopback stays on (kernel default), so other sockets and processes on
 //!   the same host see our frames; `CAN_RAW_RECV_OWN_MSGS` is off, so this socket never reads
 //!   back its own transmissions.
@@ -25,7 +25,7 @@
 //!   removed) are [`HalError::Disconnected`]; anything else is [`HalError::Io`].
 
 use std::io;
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, Instant};
 
 use socketcan::{
     CanDataFrame, CanFilter, CanFrame as SockFrame, CanSocket, EmbeddedFrame, ExtendedId, Id,
@@ -38,6 +38,7 @@ use crate::io::{FrameIo, RxFrame};
 use crate::protocol::{
     ID_CMD_AZ, ID_CMD_EL, ID_NODE_STATS, ID_NODE_STATUS, ID_SENS_AZ, ID_SENS_EL,
 };
+use crate::time::Timestamp;
 
 /// How to bring up a virtual CAN bus, quoted in error messages.
 pub const VCAN_HINT: &str =
@@ -243,14 +244,16 @@ impl FrameIo for SocketCanIo {
                 SockFrame::Data(d) => match d.id() {
                     Id::Standard(sid) => {
                         let frame = CanFrame::new(sid.as_raw(), d.data())?;
-                        let timestamp = Some(kernel_ts.unwrap_or_else(SystemTime::now));
+                        let timestamp =
+                            Some(kernel_ts.map_or_else(Timestamp::now, Timestamp::from));
                         return Ok(Some(RxFrame { frame, timestamp }));
                     }
                     Id::Extended(eid) => {
                         // Other traffic on the bus: handed out (a recorder logs every frame;
                         // the gateway skips it). Filtered sockets never see one.
                         let frame = CanFrame::new_extended(eid.as_raw(), d.data())?;
-                        let timestamp = Some(kernel_ts.unwrap_or_else(SystemTime::now));
+                        let timestamp =
+                            Some(kernel_ts.map_or_else(Timestamp::now, Timestamp::from));
                         return Ok(Some(RxFrame { frame, timestamp }));
                     }
                 },

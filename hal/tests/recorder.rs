@@ -61,8 +61,8 @@ fn read_lines(path: &Path) -> Vec<Line> {
         .collect()
 }
 
-fn micros(t: SystemTime) -> u64 {
-    let d = t.duration_since(UNIX_EPOCH).expect("after 1970");
+fn micros(t: impl Into<SystemTime>) -> u64 {
+    let d = t.into().duration_since(UNIX_EPOCH).expect("after 1970");
     d.as_secs() * 1_000_000 + u64::from(d.subsec_micros())
 }
 

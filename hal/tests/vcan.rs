@@ -92,7 +92,7 @@ fn vcan_round_trip_of_every_protocol_message() {
         assert_eq!(protocol::decode(&got.frame).expect("decode"), *msg);
         // The kernel receive timestamp lies between the send call and the recv return
         // (1 ms slack for clock granularity).
-        let ts = got.timestamp.expect("kernel timestamp");
+        let ts = SystemTime::from(got.timestamp.expect("kernel timestamp"));
         let slack = Duration::from_millis(1);
         assert!(
             ts + slack >= before && ts <= after + slack,
@@ -256,7 +256,9 @@ fn vcan_recorder_logs_both_directions_with_kernel_timestamps() {
         if let Some(ts) = rx_ts {
             // RX lines carry the kernel timestamp, carried onto the recorder's monotonic
             // clock (its age at the read): within 2 ms (the VM's clock reads are slow).
-            let d = ts.duration_since(UNIX_EPOCH).expect("after 1970");
+            let d = SystemTime::from(*ts)
+                .duration_since(UNIX_EPOCH)
+                .expect("after 1970");
             let stamp: f64 = line[1..line.find(')').expect("stamp")]
                 .parse()
                 .expect("stamp seconds");

@@ -109,7 +109,7 @@ pub fn monitor(args: &MonitorArgs) -> Result<()> {
         }
         if let Some(rx) = io.recv(Duration::from_millis(50))? {
             n += 1;
-            let t = rx.timestamp.unwrap_or_else(SystemTime::now);
+            let t = rx.timestamp.map_or_else(SystemTime::now, SystemTime::from);
             let rel = t.duration_since(t0).unwrap_or_default().as_secs_f64();
             if writeln!(out, "({rel:10.6}) {}", describe(&rx.frame)).is_err() {
                 break; // stdout closed (e.g. piped into head)

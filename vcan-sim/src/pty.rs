@@ -190,7 +190,7 @@ impl FrameIo for SlcanPty {
             if let Some(frame) = self.rx.pop_front() {
                 return Ok(Some(RxFrame {
                     frame,
-                    timestamp: Some(std::time::SystemTime::now()),
+                    timestamp: Some(hal::Timestamp::now()),
                 }));
             }
             let remaining = deadline.saturating_duration_since(Instant::now());

@@ -1,7 +1,7 @@
 //! The host side: [`SlcanIo`], a [`FrameIo`] over an SLCAN adapter on a serial port.
 
 use std::io::{self, Read, Write};
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, Instant};
 
 use serialport::SerialPort;
 
@@ -9,6 +9,7 @@ use super::codec::{Bitrate, LineParser, SlcanCommand, SlcanItem, format_frame};
 use crate::error::HalError;
 use crate::frame::CanFrame;
 use crate::io::{FrameIo, RxFrame};
+use crate::time::Timestamp;
 
 /// The serial baud rate used when an interface string gives none (`slcan:/dev/ttyACM0`).
 /// USB CDC adapters and ptys ignore it.
@@ -82,7 +83,7 @@ pub struct SlcanIo {
     rx_buf: [u8; 512],
     rx_pos: usize,
     rx_len: usize,
-    rx_time: SystemTime,
+    rx_time: Timestamp,
     pending: Option<RxFrame>,
     tx_buf: Vec<u8>,
     counters: SlcanCounters,
@@ -187,7 +188,7 @@ impl SlcanIo {
             rx_buf: [0; 512],
             rx_pos: 0,
             rx_len: 0,
-            rx_time: SystemTime::now(),
+            rx_time: Timestamp::now(),
             pending: None,
             tx_buf: Vec::with_capacity(32),
             counters: SlcanCounters::default(),
@@ -381,7 +382,7 @@ impl SlcanIo {
                 Ok(n) => {
                     self.rx_pos = 0;
                     self.rx_len = n;
-                    self.rx_time = SystemTime::now();
+                    self.rx_time = Timestamp::now();
                     return Ok(true);
                 }
                 Err(e)

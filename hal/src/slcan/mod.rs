@@ -13,9 +13,11 @@
 //!   [`SlcanCounters::last_adapter_timestamp_ms`] and traces).
 //! * [`SlcanDevice`]: a sans-IO adapter: `handle_bytes` from the host, `poll_event`,
 //!   `poll_output`, `encode_rx_frame` for frames from the bus.
+//!
+//! [`codec`] and [`device`] are `hal_core::slcan`'s (portable, `no_std`), re-exported here;
+//! [`host`] needs a serial port.
 
-pub mod codec;
-pub mod device;
+pub use hal_core::slcan::{codec, device};
 pub mod host;
 
 pub use codec::{

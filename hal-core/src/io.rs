@@ -1,16 +1,19 @@
 //! The raw-frame layer every backend implements.
 
-use std::time::{Duration, SystemTime};
+use alloc::boxed::Box;
+use core::time::Duration;
 
 use crate::error::HalError;
 use crate::frame::CanFrame;
+use crate::time::Timestamp;
 
 /// A received frame with the receive time, where the backend knows it (kernel timestamp on
 /// SocketCAN, adapter or host time on SLCAN).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RxFrame {
     pub frame: CanFrame,
-    pub timestamp: Option<SystemTime>,
+    /// On the wall clock, as time since the UNIX epoch.
+    pub timestamp: Option<Timestamp>,
 }
 
 /// Send and receive raw CAN frames.

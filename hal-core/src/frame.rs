@@ -1,5 +1,7 @@
 //! A classic CAN frame as a plain value, kept apart from sockets (socketcan-rs style).
 
+use alloc::format;
+
 use crate::error::HalError;
 
 /// Largest standard (11-bit) identifier.
@@ -109,8 +111,8 @@ impl CanFrame {
     }
 }
 
-impl std::fmt::Debug for CanFrame {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+impl core::fmt::Debug for CanFrame {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         if self.extended {
             write!(f, "{:08X}#", self.id)?;
         } else {

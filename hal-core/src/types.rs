@@ -1,8 +1,11 @@
 //! The physical-unit HAL trait the tuner runs against.
 
-use std::time::{Duration, SystemTime};
+use alloc::format;
+use alloc::string::String;
+use core::time::Duration;
 
 use crate::error::HalError;
+use crate::time::Timestamp;
 
 /// Controller rate, Hz (docs/MODEL.md §1).
 pub const FS_HZ: f64 = 512.0;
@@ -35,13 +38,13 @@ impl Axis {
     }
 }
 
-impl std::fmt::Display for Axis {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+impl core::fmt::Display for Axis {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.write_str(self.name())
     }
 }
 
-impl std::str::FromStr for Axis {
+impl core::str::FromStr for Axis {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s.to_ascii_lowercase().as_str() {
@@ -72,7 +75,7 @@ pub struct TickSample {
     pub az: AxisSample,
     pub el: AxisSample,
     /// Receive time of the tick's last frame, where the backend knows it.
-    pub rx_time: Option<SystemTime>,
+    pub rx_time: Option<Timestamp>,
 }
 
 impl TickSample {
@@ -149,8 +152,8 @@ impl NodeState {
     }
 }
 
-impl std::fmt::Display for NodeState {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+impl core::fmt::Display for NodeState {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             NodeState::Other(v) => write!(f, "undefined ({v})"),
             s => f.write_str(s.name()),
@@ -233,6 +236,7 @@ impl<T: Hal + ?Sized> Hal for &mut T {
 #[cfg(test)]
 mod node_state_tests {
     use super::NodeState;
+    use alloc::string::ToString;
 
     /// The value table of docs/protocol.dbc, and every other raw value kept as it came.
     #[test]

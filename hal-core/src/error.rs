@@ -1,7 +1,9 @@
 //! One error type for every backend, [`HalError`], with a coarse [`kind()`](Error::kind) so
 //! callers can react (time out, reconnect, refuse) without matching on backend details.
 
-use std::time::Duration;
+use alloc::boxed::Box;
+use alloc::string::String;
+use core::time::Duration;
 
 /// What went wrong, coarsely, so callers can react without matching on backend details.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -24,11 +26,12 @@ pub enum ErrorKind {
 }
 
 /// A HAL error: anything with a [`kind`](Error::kind).
-pub trait Error: std::error::Error + Send + Sync + 'static {
+pub trait Error: core::error::Error + Send + Sync + 'static {
     fn kind(&self) -> ErrorKind;
 }
 
-/// The concrete error every backend in this crate returns.
+/// The concrete error of the gateway, the codec and every backend (`hal`'s and any other
+/// [`FrameIo`](crate::io::FrameIo)).
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum HalError {
@@ -42,23 +45,35 @@ pub enum HalError {
     NotArmed,
     #[error("invalid input: {0}")]
     InvalidInput(String),
+    /// An I/O error of the platform (`std::io::Error` under std, the target's own on bare
+    /// metal), kept whole as the [`source`](core::error::Error::source).
     #[error("I/O error on {context}: {source}")]
     Io {
         context: String,
         #[source]
-        source: std::io::Error,
+        source: Box<dyn core::error::Error + Send + Sync + 'static>,
     },
     #[error("{0}")]
     Other(String),
 }
 
 impl HalError {
-    /// Wrap an `std::io::Error` with a short description of what was being done.
-    pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
+    /// An [`Io`](HalError::Io) error from any platform I/O error, with a short description
+    /// of what was being done.
+    pub fn io_source(
+        context: impl Into<String>,
+        source: impl core::error::Error + Send + Sync + 'static,
+    ) -> Self {
         HalError::Io {
             context: context.into(),
-            source,
+            source: Box::new(source),
         }
+    }
+
+    /// Wrap an `std::io::Error` with a short description of what was being done.
+    #[cfg(feature = "std")]
+    pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
+        Self::io_source(context, source)
     }
 }
 

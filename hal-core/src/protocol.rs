@@ -18,10 +18,12 @@
 //! **accepted and ignored** on decode, so a newer peer may use them without breaking this one.
 //! Unknown IDs and DLCs other than 8 are [`HalError::Malformed`].
 
-use std::f64::consts::TAU;
+use alloc::format;
+use core::f64::consts::TAU;
 
 use crate::error::HalError;
 use crate::frame::CanFrame;
+use crate::math;
 use crate::types::{Axis, AxisSample, NodeState, NodeStatus, PhaseRefs};
 
 /// Azimuth command frame (controller → I/O node). Lowest IDs: commands win arbitration.
@@ -326,7 +328,7 @@ fn to_counts(value: f64, per_count: f64, min: i64, max: i64) -> (i64, bool) {
     if value.is_nan() {
         return (0, false);
     }
-    let counts = (value / per_count).round();
+    let counts = math::round(value / per_count);
     if counts > max as f64 {
         (max, true)
     } else if counts < min as f64 {
@@ -381,7 +383,7 @@ pub fn resolver_to_raw(angle_rad: f64) -> u16 {
     if !angle_rad.is_finite() {
         return 0;
     }
-    let counts = (angle_rad.rem_euclid(TAU) / RESOLVER_RAD_PER_COUNT).round();
+    let counts = math::round(math::rem_euclid(angle_rad, TAU) / RESOLVER_RAD_PER_COUNT);
     // counts ∈ [0, 65536]; 65536 is the same angle as 0.
     ((counts as u32) & 0xFFFF) as u16
 }
@@ -640,6 +642,7 @@ pub fn encode(msg: &Message) -> CanFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use alloc::string::ToString;
 
     #[test]
     fn plus_ten_volts_saturates_at_32767_and_minus_ten_is_exact() {
@@ -657,7 +660,7 @@ mod tests {
         assert_eq!(resolver_to_raw(0.0), 0);
         assert_eq!(resolver_to_raw(TAU), 0);
         assert_eq!(resolver_to_raw(-RESOLVER_RAD_PER_COUNT), 65535);
-        assert_eq!(resolver_to_raw(std::f64::consts::PI), 32768);
+        assert_eq!(resolver_to_raw(core::f64::consts::PI), 32768);
         assert_eq!(resolver_to_raw(TAU - 0.4 * RESOLVER_RAD_PER_COUNT), 0);
         assert_eq!(resolver_to_raw(f64::INFINITY), 0);
     }

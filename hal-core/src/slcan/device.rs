@@ -12,7 +12,8 @@
 //! open, a frame while closed, `S`/`s`/`Z`/`M`/`m` while open, a bad line), `z\r` for every
 //! accepted `t` frame (as CANable firmware does), `V1013\r`, `vSTA1013\r`, `NA123\r`, `Fxx\r`.
 
-use std::collections::VecDeque;
+use alloc::collections::VecDeque;
+use alloc::vec::Vec;
 
 use super::codec::{AckKind, Bitrate, LineParser, SlcanCommand, SlcanItem, format_frame};
 use crate::frame::CanFrame;
@@ -281,7 +282,7 @@ impl SlcanDevice {
             SlcanCommand::StatusFlags => {
                 if self.open {
                     // Lawicel: reading the flags clears them.
-                    let flags = std::mem::take(&mut self.status_flags);
+                    let flags = core::mem::take(&mut self.status_flags);
                     let hex = b"0123456789ABCDEF";
                     let line = [
                         b'F',
@@ -334,6 +335,7 @@ impl SlcanDevice {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use alloc::vec;
 
     fn output(dev: &mut SlcanDevice) -> Vec<u8> {
         let mut out = Vec::new();
@@ -342,7 +344,7 @@ mod tests {
     }
 
     fn events(dev: &mut SlcanDevice) -> Vec<DeviceEvent> {
-        std::iter::from_fn(|| dev.poll_event()).collect()
+        core::iter::from_fn(|| dev.poll_event()).collect()
     }
 
     #[test]

@@ -17,6 +17,9 @@
 //! [`SlcanItem::Garbage`] and the parser resynchronises at the next `\r` or BEL.
 //! Hex digits are accepted in either case; [`format_frame`] writes upper case.
 
+use alloc::string::String;
+use alloc::vec::Vec;
+
 use crate::frame::CanFrame;
 
 /// Longest line (without its `\r`) the parser keeps. The longest valid classic line is a
@@ -147,8 +150,8 @@ impl CommandLine {
     }
 }
 
-impl std::fmt::Debug for CommandLine {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+impl core::fmt::Debug for CommandLine {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(
             f,
             "CommandLine({:?})",
@@ -451,8 +454,8 @@ fn push_hex(out: &mut Vec<u8>, value: u32, digits: u32) {
     }
 }
 
-/// One hex digit's value (either case); shared with the candump reader.
-pub(crate) fn hex_val(c: u8) -> Option<u8> {
+/// One hex digit's value (either case). Public for the candump reader of the `hal` crate.
+pub fn hex_val(c: u8) -> Option<u8> {
     match c {
         b'0'..=b'9' => Some(c - b'0'),
         b'a'..=b'f' => Some(c - b'a' + 10),
@@ -461,8 +464,9 @@ pub(crate) fn hex_val(c: u8) -> Option<u8> {
     }
 }
 
-/// 1..=8 hex digits as a number; shared with the candump reader.
-pub(crate) fn parse_hex(digits: &[u8]) -> Option<u32> {
+/// 1..=8 hex digits (either case) as a number; `None` for no digits, more than 8, or a
+/// non-hex byte. Public for the candump reader of the `hal` crate.
+pub fn parse_hex(digits: &[u8]) -> Option<u32> {
     if digits.is_empty() || digits.len() > 8 {
         return None;
     }
@@ -558,6 +562,7 @@ fn parse_remote(rest: &[u8], id_digits: usize) -> Option<SlcanItem> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use alloc::vec;
     use proptest::prelude::*;
 
     fn parse_all(bytes: &[u8]) -> Vec<SlcanItem> {
@@ -830,6 +835,6 @@ mod tests {
     #[test]
     fn parser_state_is_fixed_size() {
         // No heap fields: the whole state is the line buffer plus two words.
-        assert!(std::mem::size_of::<LineParser>() <= MAX_LINE_LEN + 3 * 8);
+        assert!(core::mem::size_of::<LineParser>() <= MAX_LINE_LEN + 3 * 8);
     }
 }

@@ -23,11 +23,16 @@
 //! continue it (counted in `discontinuities_followed` / `discontinuities_rejected`).
 //! [`Gateway::resync`] drops a stale backlog when a link is opened.
 
-use std::time::{Duration, Instant};
+use alloc::format;
+use alloc::string::String;
+use core::f64::consts::{PI, TAU};
+use core::time::Duration;
 
 use crate::error::HalError;
 use crate::io::{FrameIo, RxFrame};
+use crate::math;
 use crate::protocol::{self, CommandFrame, Message, SensorFrame, StatsFrame};
+use crate::time::MonotonicClock;
 use crate::types::{Axis, AxisSample, Hal, HalStats, NodeStatus, PhaseRefs, TickSample};
 
 /// A complete tick up to this many ticks *ahead* of the last one delivered continues the
@@ -99,6 +104,8 @@ struct Candidate {
 pub struct Gateway<F: FrameIo> {
     io: F,
     config: GatewayConfig,
+    /// What `read_tick`'s deadline is measured on.
+    clock: MonotonicClock,
     armed: bool,
     alive: [u8; 2],
     stats: HalStats,
@@ -129,12 +136,23 @@ fn in_forward_window(tick: u16, last: u16) -> bool {
     (1..=FORWARD_WINDOW_TICKS).contains(&tick_diff(tick, last))
 }
 
+#[cfg(feature = "std")]
 impl<F: FrameIo> Gateway<F> {
-    /// Take the backend by value; starts disarmed.
+    /// Take the backend by value; starts disarmed. `read_tick`'s deadline is measured on
+    /// `std::time::Instant` ([`std_monotonic`](crate::time::std_monotonic)).
     pub fn new(io: F, config: GatewayConfig) -> Self {
+        Self::with_clock(io, config, crate::time::std_monotonic)
+    }
+}
+
+impl<F: FrameIo> Gateway<F> {
+    /// Take the backend by value, with the monotonic clock `read_tick`'s deadline is measured
+    /// on (without std: the target's timer); starts disarmed.
+    pub fn with_clock(io: F, config: GatewayConfig, clock: MonotonicClock) -> Self {
         Gateway {
             io,
             config,
+            clock,
             armed: false,
             alive: [0; 2],
             stats: HalStats::default(),
@@ -162,7 +180,7 @@ impl<F: FrameIo> Gateway<F> {
         self.armed || !self.config.require_arm
     }
 
-    /// The configuration given to [`new`](Gateway::new).
+    /// The configuration the gateway was built with.
     pub fn config(&self) -> GatewayConfig {
         self.config
     }
@@ -275,9 +293,7 @@ impl<F: FrameIo> Gateway<F> {
         }
         if let Some((t0, a0)) = self.last_resolver[i] {
             let ticks = f64::from(tick_diff(s.tick, t0).unsigned_abs()).max(1.0);
-            let step = (v.resolver_rad - a0 + std::f64::consts::PI)
-                .rem_euclid(std::f64::consts::TAU)
-                - std::f64::consts::PI;
+            let step = math::rem_euclid(v.resolver_rad - a0 + PI, TAU) - PI;
             let max = MAX_RESOLVER_RATE_RAD_S * crate::types::TS_S * ticks + RESOLVER_SLACK_RAD;
             if step.abs() > max && self.resolver_rejects[i] < RESOLVER_REJECTS_BEFORE_FOLLOWING {
                 self.resolver_rejects[i] += 1;
@@ -466,10 +482,11 @@ impl<F: FrameIo> Gateway<F> {
 
 impl<F: FrameIo> Hal for Gateway<F> {
     fn read_tick(&mut self, timeout: Duration) -> Result<TickSample, HalError> {
-        let deadline = Instant::now() + timeout;
+        let now = self.clock;
+        let deadline = now().saturating_add(timeout);
         let mut after_deadline = 0u32;
         loop {
-            let remaining = deadline.saturating_duration_since(Instant::now());
+            let remaining = deadline.saturating_sub(now());
             let Some(rx) = self.io.recv(remaining)? else {
                 return Err(self.timeout_error(timeout));
             };
