@@ -25,7 +25,8 @@
 //!   `time::std_monotonic` (a [`MonotonicClock`] on `std::time::Instant`) and `Gateway::new`
 //!   on it. It only adds items: without it the crate has the same types, and a gateway is built
 //!   with [`Gateway::with_clock`](gateway::Gateway::with_clock) on the target's own monotonic
-//!   clock.
+//!   clock. (With it the codec rounds with std's `f64::round`; without it with its own exact
+//!   rounding, checked bit for bit against std's.)
 #![no_std]
 // Library code returns typed errors; only tests may unwrap or expect.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
