@@ -68,7 +68,7 @@ pub struct TuneConfig {
     /// Angle limits of this axis (elevation: set by [`crate::driver::tune_axis`] from the
     /// driver's soft limits). The RLS excitation is sized so the expected angle RMS is
     /// `angle_rms_fraction` of the room between the start angle and the nearer band edge.
-    pub soft_limits: Option<crate::driver::SoftLimits>,
+    pub soft_limits: Option<crate::limits::SoftLimits>,
     pub angle_rms_fraction: f64,
     /// Verification step size, rad/s (docs/MODEL.md §8: 0.1 rad/s).
     pub verify_step_rad_s: f64,
@@ -423,7 +423,7 @@ impl AxisTuning {
     fn step_rest(&mut self, s: &AxisSample) -> Result<Control, TuneError> {
         self.noise.handle_sample(s);
         if self.start_angle_rad.is_none() && s.resolver_rad.is_finite() {
-            self.start_angle_rad = Some(crate::driver::signed_angle(s.resolver_rad));
+            self.start_angle_rad = Some(crate::limits::signed_angle(s.resolver_rad));
         }
         if self.phase_ticks < self.rest_ticks {
             return Ok(Control::Command { u_volts: 0.0 });
@@ -1151,7 +1151,7 @@ impl AxisTuning {
         let room_sign = match (self.cfg.soft_limits, self.start_angle_rad) {
             (Some(lim), Some(start)) if s.resolver_rad.is_finite() => {
                 let (lo, hi) = lim.band(start)?;
-                let a = crate::driver::signed_angle(s.resolver_rad);
+                let a = crate::limits::signed_angle(s.resolver_rad);
                 if hi - a >= a - lo { 1.0 } else { -1.0 }
             }
             _ => 1.0,

@@ -26,7 +26,7 @@
 //! against the drift: an integral (angle) loop of bandwidth k_φ around the limit cycle. A
 //! rate offset ε then leaves a bounded angle error ε/k_φ instead of ε·t.
 
-use crate::rls::EventQueue;
+use crate::events::EventQueue;
 use hal::{FS_HZ, TS_S};
 use std::f64::consts::{FRAC_PI_2, PI};
 

@@ -201,7 +201,7 @@ impl Experiment for StartupProbe {
                 0.0
             }
             Some(p0) => {
-                let d = crate::driver::signed_angle(s.resolver_rad - p0 - self.last_phi);
+                let d = crate::limits::signed_angle(s.resolver_rad - p0 - self.last_phi);
                 self.last_phi + d
             }
         };

@@ -3,7 +3,7 @@
 //!
 //! NaN fails every check (all comparisons are written so that NaN is outside the range).
 
-use crate::driver::SoftLimits;
+use crate::limits::SoftLimits;
 use crate::procedure::VerifyCriteria;
 
 /// A number as a person would write it: `1e300`, not three hundred digits.
