@@ -29,6 +29,16 @@ pub struct Unidentified {
     pub reason: String,
 }
 
+/// What only a closed-loop experiment (the relay and RLS of a tune) identifies.
+const LOOP_KEYS: [&str; 6] = [
+    "beta",
+    "delay_s",
+    "k180",
+    "f180_hz",
+    "alpha_relay",
+    "us_volts",
+];
+
 fn un(key: &str, reason: &str) -> Unidentified {
     Unidentified {
         key: key.into(),
@@ -612,14 +622,7 @@ fn step(
              break the axis away, or the log is too short",
         )),
     }
-    for k in [
-        "beta",
-        "delay_s",
-        "k180",
-        "f180_hz",
-        "alpha_relay",
-        "us_volts",
-    ] {
+    for k in LOOP_KEYS {
         run.unidentified.push(un(
             k,
             "an open-loop step's slope says nothing of the loop delay, the −180° point, β or \
@@ -696,14 +699,7 @@ fn triangle(
         "a slow triangle is dominated by friction and back-EMF once the axis slides; α needs \
          steps at two levels, a relay or a tune",
     ));
-    for k in [
-        "beta",
-        "delay_s",
-        "k180",
-        "f180_hz",
-        "alpha_relay",
-        "us_volts",
-    ] {
+    for k in LOOP_KEYS {
         run.unidentified.push(un(
             k,
             "a slow open-loop triangle says nothing of the loop delay, the −180° point, β or \

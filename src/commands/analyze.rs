@@ -68,10 +68,7 @@ pub fn run(args: &AnalyzeArgs) -> Result<()> {
     }
     // The report and the summary are rendered from the same document `--json` prints.
     let mut v = prov.stamp(render::json(&a, &log_path));
-    let doc = match crate::report::Document::from_json(&v.to_string(), &log_path)? {
-        crate::report::Document::Analyze(d) => d,
-        other => anyhow::bail!("analyze made a {} document", other.command()),
-    };
+    let doc: crate::report::analyze::AnalyzeDoc = serde_json::from_value(v.clone())?;
     if let Some(d) = &args.report {
         match crate::report::write_and_render(&v, d) {
             Ok(path) if !args.json => eprintln!("report: {}", path.display()),

@@ -113,46 +113,6 @@ pub fn render(doc: &TuneDoc, dir: &Path) -> Result<PathBuf> {
     Ok(path)
 }
 
-/// Writes `dir/report.md` and, per axis, `<axis>_relay.svg`, `<axis>_rls.svg`,
-/// `<axis>_bode.svg` and `<axis>_verify.svg`; creates `dir` if needed. Returns the path of
-/// `report.md`. A plot whose trace is empty is skipped (and any stale file of that name
-/// removed) with a note in the report.
-#[cfg(test)]
-pub fn write_report(
-    dir: &Path,
-    title: &str,
-    iface: &str,
-    axes: &[(Axis, AxisOutcome)],
-) -> Result<PathBuf> {
-    write_report_with(dir, title, iface, axes, None)
-}
-
-/// [`write_report`] with the provenance header block ([`provenance_block`]) under the title.
-#[cfg(test)]
-pub fn write_stamped_report(
-    dir: &Path,
-    title: &str,
-    iface: &str,
-    axes: &[(Axis, AxisOutcome)],
-    provenance: &Provenance,
-) -> Result<PathBuf> {
-    write_report_with(dir, title, iface, axes, Some(provenance))
-}
-
-#[cfg(test)]
-fn write_report_with(
-    dir: &Path,
-    title: &str,
-    iface: &str,
-    axes: &[(Axis, AxisOutcome)],
-    provenance: Option<&Provenance>,
-) -> Result<PathBuf> {
-    let md = markdown_with(dir, title, iface, axes, provenance)?;
-    let path = dir.join("report.md");
-    std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
-    Ok(path)
-}
-
 /// The report's Markdown for `axes`, its plots written into `dir` (created if needed).
 fn markdown_with(
     dir: &Path,
@@ -848,6 +808,43 @@ mod tests {
     use tuner::outcome::{ChosenGains, Identified, Traces, Verification};
 
     use super::*;
+
+    /// Writes `dir/report.md` and, per axis, `<axis>_relay.svg`, `<axis>_rls.svg`,
+    /// `<axis>_bode.svg` and `<axis>_verify.svg`; creates `dir` if needed. Returns the path of
+    /// `report.md`. A plot whose trace is empty is skipped (and any stale file of that name
+    /// removed) with a note in the report.
+    fn write_report(
+        dir: &Path,
+        title: &str,
+        iface: &str,
+        axes: &[(Axis, AxisOutcome)],
+    ) -> Result<PathBuf> {
+        write_report_with(dir, title, iface, axes, None)
+    }
+
+    /// [`write_report`] with the provenance header block under the title.
+    fn write_stamped_report(
+        dir: &Path,
+        title: &str,
+        iface: &str,
+        axes: &[(Axis, AxisOutcome)],
+        provenance: &Provenance,
+    ) -> Result<PathBuf> {
+        write_report_with(dir, title, iface, axes, Some(provenance))
+    }
+
+    fn write_report_with(
+        dir: &Path,
+        title: &str,
+        iface: &str,
+        axes: &[(Axis, AxisOutcome)],
+        provenance: Option<&Provenance>,
+    ) -> Result<PathBuf> {
+        let md = markdown_with(dir, title, iface, axes, provenance)?;
+        let path = dir.join("report.md");
+        std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
+        Ok(path)
+    }
 
     /// Nominal azimuth numbers (docs/MODEL.md §7, Tables 5.4 and 5.6).
     fn outcome(with_traces: bool) -> AxisOutcome {
