@@ -250,3 +250,61 @@ fn files_that_are_not_result_documents_are_refused_as_usage_errors() {
     );
     assert_eq!(o.code, Some(2), "{}", o.stderr);
 }
+
+/// A saved document edited by hand or damaged: gaps (null), absurd numbers and traces cut
+/// short render without a panic (plots skip or draw what is finite); a field of the wrong type
+/// is refused as a usage error.
+#[test]
+fn damaged_documents_render_or_are_refused_never_panic() {
+    let text = std::fs::read_to_string(fixture("tune").join("outcome.json")).expect("fixture");
+    let base: serde_json::Value = serde_json::from_str(&text).expect("json");
+    // Every float of the numbers and traces replaced in turn by each of these.
+    fn damage(v: &mut serde_json::Value, with: &serde_json::Value, n: &mut usize) {
+        match v {
+            serde_json::Value::Number(x) if x.is_f64() => {
+                *n += 1;
+                if *n % 5 == 0 {
+                    *v = with.clone();
+                }
+            }
+            serde_json::Value::Array(a) => {
+                if a.len() > 10 && a.iter().all(|x| x.is_number() || x.is_null()) {
+                    a.truncate(a.len() / 3);
+                }
+                a.iter_mut().for_each(|x| damage(x, with, n));
+            }
+            serde_json::Value::Object(m) => m.values_mut().for_each(|x| damage(x, with, n)),
+            _ => {}
+        }
+    }
+    let dir = tempdir();
+    for (i, with) in [
+        serde_json::Value::Null,
+        serde_json::json!(1e300),
+        serde_json::json!(-1e300),
+        serde_json::json!(0.0),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let mut doc = base.clone();
+        damage(&mut doc["axes"], with, &mut 0);
+        let file = dir.path().join(format!("damaged-{i}.json"));
+        std::fs::write(&file, doc.to_string()).expect("write");
+        let out = dir.path().join(format!("out-{i}"));
+        let o = run(&["report", s(&file), "--out", s(&out)], T);
+        assert_eq!(o.code, Some(0), "{with}: {}", o.stderr);
+        assert!(out.join("report.md").is_file(), "{with}");
+    }
+    let mut doc = base;
+    doc["axes"][0]["outcome"]["plant_time_s"] = serde_json::json!("ten seconds");
+    let file = dir.path().join("wrong-type.json");
+    std::fs::write(&file, doc.to_string()).expect("write");
+    let o = run(&["report", s(&file), "--out", s(&dir.path().join("x"))], T);
+    assert_eq!(o.code, Some(2), "{}", o.stderr);
+    assert!(
+        o.stderr.contains("is not a `tune` result document"),
+        "{}",
+        o.stderr
+    );
+}
