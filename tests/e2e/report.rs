@@ -263,7 +263,7 @@ fn damaged_documents_render_or_are_refused_never_panic() {
         match v {
             serde_json::Value::Number(x) if x.is_f64() => {
                 *n += 1;
-                if *n % 5 == 0 {
+                if (*n).is_multiple_of(5) {
                     *v = with.clone();
                 }
             }
