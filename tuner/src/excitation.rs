@@ -25,11 +25,18 @@ pub fn angle_rms_per_rate_rms_s(pole_rad_s: f64) -> f64 {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum ExcitationError {
-    #[error("reference RMS must be finite and > 0, got {0} rad/s")]
+    #[error(
+        "reference RMS must be finite, > 0 and at most {RMS_MAX_RAD_S} rad/s (the coarse gyro's range), got {0} rad/s"
+    )]
     BadRms(f64),
     #[error("excitation pole must be finite, > 0 and well below fs, got {0} rad/s")]
     BadPole(f64),
 }
+
+/// The largest reference RMS accepted: the coarse gyro channel's full scale (docs/MODEL.md §5).
+/// A reference the gyro cannot measure identifies nothing, and a larger one would overflow the
+/// filter's arithmetic (a 1e306 rad/s RMS gave NaN samples).
+pub const RMS_MAX_RAD_S: f64 = 32768.0 * hal::protocol::GYRO_COARSE_RAD_S_PER_COUNT;
 
 /// Configuration of the reference signal.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -72,7 +79,7 @@ impl Excitation {
     /// so a faster pole buys excitation (input power) for a given angle budget.
     pub fn with_pole(cfg: ExcitationConfig, pole_rad_s: f64) -> Result<Self, ExcitationError> {
         // (4.34): G(s) = Kt·s/(s+a)³; ZOH-exact: Φ = e^{AT}, Γ = ∫₀ᵀ e^{Aτ}dτ·e1
-        if !(cfg.rms_rad_s.is_finite() && cfg.rms_rad_s > 0.0) {
+        if !(cfg.rms_rad_s.is_finite() && cfg.rms_rad_s > 0.0 && cfg.rms_rad_s <= RMS_MAX_RAD_S) {
             return Err(ExcitationError::BadRms(cfg.rms_rad_s));
         }
         if !(pole_rad_s.is_finite() && pole_rad_s > 0.0 && pole_rad_s * TS_S < 1.0) {
@@ -183,6 +190,18 @@ mod tests {
             })
             .is_err()
         );
+        // Beyond the coarse gyro's ±2.6 rad/s; 5.1e306 (found by the fuzzer) gave NaN samples.
+        for rms_rad_s in [RMS_MAX_RAD_S * 1.001, 5.1e306, f64::INFINITY] {
+            assert!(Excitation::new(ExcitationConfig { rms_rad_s, seed: 1 }).is_err());
+        }
+        let mut e = Excitation::new(ExcitationConfig {
+            rms_rad_s: RMS_MAX_RAD_S,
+            seed: 24301,
+        })
+        .expect("the full scale is accepted");
+        for _ in 0..10_000 {
+            assert!(e.next_rad_s().is_finite());
+        }
     }
 
     /// Same seed, same sequence (the experiments must be reproducible).
