@@ -89,18 +89,21 @@ impl Identified {
 
 /// Loop properties (gain and phase margins, crossovers, Ms) of `gains` on the identified
 /// `model`, exactly as the procedure reports them for every design: the controller in its
-/// discrete form at the 512 Hz sample time, on the default analysis grid. Use it to judge any
-/// saved controller on a model (`eodtune gains compare`).
+/// discrete form at the 512 Hz sample time, closed around the model as the sampled loop sees
+/// it ([`SampledFotd`](crate::model::SampledFotd): the D/A hold and the fractional delay
+/// exactly), on the default analysis grid. A delay the sampled model cannot hold (over 62.5
+/// samples) falls back to the continuous model. Use it to judge any saved controller on a
+/// model (`eodtune gains compare`).
 pub fn margins_on_model(
     model: &FirstOrderDelay,
     gains: &PidGains,
 ) -> Result<LoopProps, AnalysisError> {
-    crate::analysis::loop_props_with(
-        model,
-        gains,
-        crate::analysis::ControllerForm::Discrete { ts_s: hal::TS_S },
-        &crate::analysis::AnalysisGrid::default(),
-    )
+    let form = crate::analysis::ControllerForm::Discrete { ts_s: hal::TS_S };
+    let grid = crate::analysis::AnalysisGrid::default();
+    match crate::model::SampledFotd::new(model, hal::TS_S) {
+        Ok(sampled) => crate::analysis::loop_props_with(&sampled, gains, form, &grid),
+        Err(_) => crate::analysis::loop_props_with(model, gains, form, &grid),
+    }
 }
 
 /// Options of the margin-targeted PI.

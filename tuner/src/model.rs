@@ -260,27 +260,18 @@ impl FrequencyResponse for SecondOrderDelay {
 /// Longest input delay the simulator's fixed delay line holds, in samples.
 pub const MAX_DELAY_SAMPLES: usize = 62;
 
-/// Exact sampling of α/(s+β)·e^(−sL) with a zero-order hold: the input u(n) computed from
-/// y(n) acts on the plant from n·T + D to (n+1)·T + D with D = L − T/2 (the hold supplies the
-/// remaining half sample, docs/MODEL.md §3), so D = (d + φ)·T and
-/// `x(n+1) = a·x(n) + b1·u(n−d−1) + b2·u(n−d)`, a = e^(−βT).
-/// Fixed-size state, no allocation; inputs are clamped to ±`u_limit`.
-#[derive(Debug, Clone, Copy)]
-pub struct DiscreteFotd {
+/// The coefficients of the exact ZOH sampling of α/(s+β)·e^(−sL) (see [`DiscreteFotd`]):
+/// `x(n+1) = a·x(n) + b1·u(n−d−1) + b2·u(n−d)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ZohCoefficients {
     a: f64,
     b1: f64,
     b2: f64,
     d: usize,
-    x: f64,
-    /// u(n−1), u(n−2), … ring buffer; `hist[head]` is the most recent input.
-    hist: [f64; MAX_DELAY_SAMPLES + 2],
-    head: usize,
-    u_limit: f64,
 }
 
-impl DiscreteFotd {
-    /// Sample `model` at `ts_s`. The delay must lie in [T/2, (MAX_DELAY_SAMPLES + 0.5)·T].
-    pub fn new(model: &FirstOrderDelay, ts_s: f64) -> Result<Self, ModelError> {
+impl ZohCoefficients {
+    fn new(model: &FirstOrderDelay, ts_s: f64) -> Result<Self, ModelError> {
         model.validate()?;
         check("ts_s", ts_s, ts_s > 0.0, "must be > 0")?;
         let samples = model.delay_s / ts_s;
@@ -311,11 +302,162 @@ impl DiscreteFotd {
         };
         let b2 = g((1.0 - phi) * ts_s);
         let b1 = g(ts_s) - b2;
-        Ok(DiscreteFotd {
+        Ok(ZohCoefficients {
             a: (-model.beta * ts_s).exp(),
             b1,
             b2,
             d,
+        })
+    }
+}
+
+/// The identified model as the sampled loop sees it: the exact frequency response from the
+/// command u(n) to the rate sample y(n) of α/(s+β)·e^(−sL) behind the D/A hold — what the
+/// tuner's discrete controller is closed around, and what a correlation of the sampled
+/// command and rate (the delay probe, the FRA) measures.
+///
+/// It is not the continuous G(jω) with L standing in for the hold: a delay that is not a
+/// whole number of samples plus the hold's half sample reaches the samples as an interpolation
+/// between two commands (b1, b2), which loses gain and bends the phase near f180 — 5.7 % of
+/// gain at 58.9 Hz for a 2.15-sample delay, beyond the hold's own x/sin x — so a model's α read from a measured gain there,
+/// its f180 and K180, and its margins, all come from this response
+/// (`vcan_sim::SampledModel` is the same sampling of the emulator's full model).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampledFotd {
+    model: FirstOrderDelay,
+    ts_s: f64,
+    c: ZohCoefficients,
+}
+
+impl SampledFotd {
+    /// Sample `model` at `ts_s`; the delay must lie in [T/2, (MAX_DELAY_SAMPLES + 0.5)·T].
+    pub fn new(model: &FirstOrderDelay, ts_s: f64) -> Result<Self, ModelError> {
+        Ok(SampledFotd {
+            model: *model,
+            ts_s,
+            c: ZohCoefficients::new(model, ts_s)?,
+        })
+    }
+
+    /// The continuous model sampled.
+    pub fn model(&self) -> &FirstOrderDelay {
+        &self.model
+    }
+
+    /// The Nyquist frequency π/T, rad/s.
+    pub fn w_nyquist_rad_s(&self) -> f64 {
+        std::f64::consts::PI / self.ts_s
+    }
+
+    /// |G(e^(jωT))|.
+    pub fn gain(&self, w_rad_s: f64) -> f64 {
+        self.freq_response(w_rad_s).norm()
+    }
+
+    /// Unwrapped phase of G(e^(jωT)), rad, for 0 < ω < π/T: `−d·θ + arg(b2 + b1·e^(−jθ)) −
+    /// arg(e^(jθ) − a)`, θ = ωT; each term is continuous there (the FIR's imaginary part is
+    /// ≤ 0 and the pole term's > 0), and the sum strictly decreasing.
+    pub fn phase_rad(&self, w_rad_s: f64) -> f64 {
+        let th = w_rad_s * self.ts_s;
+        let c = &self.c;
+        let fir = (-c.b1 * th.sin()).atan2(c.b2 + c.b1 * th.cos());
+        let pole = th.sin().atan2(th.cos() - c.a);
+        -(c.d as f64) * th + fir - pole
+    }
+
+    /// The first frequency below Nyquist where the phase lag is 180°; an error if there is
+    /// none (with β = 0 a delay under ¾ sample reaches −180° only at Nyquist).
+    pub fn w180(&self) -> Result<f64, ModelError> {
+        let wn = self.w_nyquist_rad_s() * (1.0 - 1e-9);
+        let h = |w: f64| -self.phase_rad(w) - std::f64::consts::PI;
+        if h(wn) <= 0.0 {
+            return Err(ModelError::InvalidParameter {
+                name: "delay_s",
+                value: self.model.delay_s,
+                why: "the sampled phase does not reach -180 deg below the Nyquist frequency",
+            });
+        }
+        Ok(bisect_increasing(h, 0.0, wn))
+    }
+
+    /// K180 = |G| at [`w180`](Self::w180).
+    pub fn k180(&self) -> Result<f64, ModelError> {
+        Ok(self.gain(self.w180()?))
+    }
+
+    /// The effective delay L of α/(s+β)·e^(−sL), sampled at `ts_s`, whose phase lag at
+    /// `w_rad_s` is `lag_rad`: the inversion of a measured phase (the delay probe). `None`
+    /// outside [T/2, (MAX_DELAY_SAMPLES + 0.5)·T] or for a frequency at or above Nyquist.
+    /// (The phase lag grows strictly with L, and continuously: at a whole sample the
+    /// interpolation hands over from one pair of commands to the next.)
+    pub fn delay_for_phase(beta: f64, w_rad_s: f64, lag_rad: f64, ts_s: f64) -> Option<f64> {
+        let lag_at = |l: f64| {
+            let m = FirstOrderDelay {
+                alpha: 1.0,
+                beta,
+                delay_s: l,
+            };
+            SampledFotd::new(&m, ts_s)
+                .map(|s| -s.phase_rad(w_rad_s))
+                .ok()
+        };
+        if !(w_rad_s.is_finite()
+            && w_rad_s > 0.0
+            && w_rad_s * ts_s < std::f64::consts::PI
+            && lag_rad.is_finite())
+        {
+            return None;
+        }
+        let (lo, hi) = (0.5 * ts_s, (MAX_DELAY_SAMPLES as f64 + 0.5) * ts_s);
+        let (lag_lo, lag_hi) = (lag_at(lo)?, lag_at(hi)?);
+        if !(lag_lo..=lag_hi).contains(&lag_rad) {
+            return None;
+        }
+        Some(bisect_increasing(
+            |l| lag_at(l).unwrap_or(f64::NAN) - lag_rad,
+            lo,
+            hi,
+        ))
+    }
+}
+
+impl FrequencyResponse for SampledFotd {
+    fn freq_response(&self, w_rad_s: f64) -> Complex<f64> {
+        let c = &self.c;
+        let z = Complex::from_polar(1.0, w_rad_s * self.ts_s);
+        let zi = z.inv();
+        let num = (zi * c.b1 + c.b2) * zi.powi(c.d as i32);
+        num / (z - c.a)
+    }
+}
+
+/// Exact sampling of α/(s+β)·e^(−sL) with a zero-order hold: the input u(n) computed from
+/// y(n) acts on the plant from n·T + D to (n+1)·T + D with D = L − T/2 (the hold supplies the
+/// remaining half sample, docs/MODEL.md §3), so D = (d + φ)·T and
+/// `x(n+1) = a·x(n) + b1·u(n−d−1) + b2·u(n−d)`, a = e^(−βT).
+/// Fixed-size state, no allocation; inputs are clamped to ±`u_limit`.
+#[derive(Debug, Clone, Copy)]
+pub struct DiscreteFotd {
+    a: f64,
+    b1: f64,
+    b2: f64,
+    d: usize,
+    x: f64,
+    /// u(n−1), u(n−2), … ring buffer; `hist[head]` is the most recent input.
+    hist: [f64; MAX_DELAY_SAMPLES + 2],
+    head: usize,
+    u_limit: f64,
+}
+
+impl DiscreteFotd {
+    /// Sample `model` at `ts_s`. The delay must lie in [T/2, (MAX_DELAY_SAMPLES + 0.5)·T].
+    pub fn new(model: &FirstOrderDelay, ts_s: f64) -> Result<Self, ModelError> {
+        let c = ZohCoefficients::new(model, ts_s)?;
+        Ok(DiscreteFotd {
+            a: c.a,
+            b1: c.b1,
+            b2: c.b2,
+            d: c.d,
             x: 0.0,
             hist: [0.0; MAX_DELAY_SAMPLES + 2],
             head: 0,
@@ -473,6 +615,94 @@ pub fn predict_step(
 
 #[cfg(test)]
 mod tests {
+    /// The sampled response is the transform of the simulator's own impulse response (an
+    /// independent computation: the recursion, not the formula), at fractional delays.
+    #[test]
+    fn sampled_response_is_the_simulators_transfer_function() {
+        let ts = 1.0 / 512.0;
+        for (beta, samples) in [(0.0, 2.15), (0.2, 3.0), (5.0, 4.73), (0.0, 0.8)] {
+            let m = FirstOrderDelay::new(1.3, beta, samples * ts).unwrap();
+            let s = SampledFotd::new(&m, ts).unwrap();
+            let mut sim = DiscreteFotd::new(&m, ts).unwrap();
+            // Impulse u(0) = 1 (the output is y(n+1) after u(n)); sum y(n)·z^(−n).
+            let mut h = vec![0.0];
+            h.push(sim.advance(1.0));
+            for _ in 0..200_000 {
+                h.push(sim.advance(0.0));
+            }
+            for f in [3.0, 25.0, 58.9, 200.0] {
+                let w = std::f64::consts::TAU * f;
+                let g: Complex<f64> = h
+                    .iter()
+                    .enumerate()
+                    .map(|(n, y)| Complex::from_polar(*y, -w * ts * n as f64))
+                    .sum();
+                let e = s.freq_response(w);
+                if beta > 0.0 {
+                    assert!(
+                        (g - e).norm() < 1e-9 * e.norm(),
+                        "{beta} {samples} {f}: {g} vs {e}"
+                    );
+                }
+                // The unwrapped phase is the argument, up to whole turns.
+                let d = (s.phase_rad(w) - e.arg()) / std::f64::consts::TAU;
+                assert!((d - d.round()).abs() < 1e-12, "{d}");
+            }
+        }
+    }
+
+    /// A 2.15-sample delay (D/A hold included) reaches the samples as an interpolation of two
+    /// commands: at 58.9 Hz the sampled gain is 5.7 % below α/ω with the hold's x/sin x, which the
+    /// emulator's exact sampled model (vcan_sim::SampledModel) also shows (0.943 with its
+    /// electrical pole). With a
+    /// whole number of samples plus the half, the integrator's sampled gain is
+    /// α·T·cos(θ/2)/(2·sin(θ/2)) and its phase −π/2 − ωL exactly.
+    #[test]
+    fn fractional_delay_loses_gain_near_f180() {
+        let ts = 1.0 / 512.0;
+        let m = FirstOrderDelay::new(1.0, 0.0, 2.15 * ts).unwrap();
+        let s = SampledFotd::new(&m, ts).unwrap();
+        let w = std::f64::consts::TAU * 58.9;
+        let x = 0.5 * w * ts;
+        let r = s.gain(w) * w * x.sin() / x;
+        assert!((r - 0.9414).abs() < 1e-4, "{r}");
+        let m3 = FirstOrderDelay::new(1.0, 0.0, 3.0 * ts).unwrap();
+        let s3 = SampledFotd::new(&m3, ts).unwrap();
+        let th = w * ts;
+        let g = ts * (th / 2.0).cos() / (2.0 * (th / 2.0).sin());
+        assert!((s3.gain(w) / g - 1.0).abs() < 1e-12);
+        assert!((s3.phase_rad(w) + std::f64::consts::FRAC_PI_2 + w * 3.0 * ts).abs() < 1e-12);
+        // ω180 of the sampled model equals the continuous one there (π/(2L)); K180 is lower.
+        let w180 = s3.w180().unwrap();
+        assert!((w180 - m3.w180().unwrap()).abs() < 1e-6 * w180);
+        assert!(s3.k180().unwrap() < m3.k180().unwrap());
+        // Under ¾ sample with β = 0 the phase reaches −180° only at Nyquist.
+        let m1 = FirstOrderDelay::new(1.0, 0.0, 0.6 * ts).unwrap();
+        assert!(SampledFotd::new(&m1, ts).unwrap().w180().is_err());
+    }
+
+    /// `delay_for_phase` inverts the sampled phase, across whole-sample boundaries.
+    #[test]
+    fn delay_for_phase_inverts_the_sampled_phase() {
+        let ts = 1.0 / 512.0;
+        let w = std::f64::consts::TAU * 45.0;
+        for samples in [0.5, 0.9, 1.5, 2.0, 2.15, 2.999, 3.0, 3.5, 4.9, 12.3] {
+            for beta in [0.0, 0.25, 30.0] {
+                let m = FirstOrderDelay::new(1.0, beta, samples * ts).unwrap();
+                let lag = -SampledFotd::new(&m, ts).unwrap().phase_rad(w);
+                let l = SampledFotd::delay_for_phase(beta, w, lag, ts).unwrap();
+                assert!(
+                    (l / ts - samples).abs() < 1e-9,
+                    "{samples} {beta}: {}",
+                    l / ts
+                );
+            }
+        }
+        assert!(SampledFotd::delay_for_phase(0.0, w, 0.1, ts).is_none());
+        assert!(SampledFotd::delay_for_phase(0.0, 2000.0 * 3.2, 2.0, ts).is_none());
+        assert!(SampledFotd::delay_for_phase(0.0, w, f64::NAN, ts).is_none());
+    }
+
     use super::*;
 
     /// docs/MODEL.md §2: azimuth ≈ 1.36/(s+0.043), elevation ≈ 3.75/(s+0.20) from (2.18).
