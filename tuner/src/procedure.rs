@@ -19,7 +19,7 @@ use crate::excitation::ExcitationConfig;
 use crate::experiment::{Control, Experiment, TuneError};
 use crate::fra::{Fra, FraConfig, FraPoint};
 use crate::fusion::{Fusion, NoiseEstimator, NoiseStats};
-use crate::model::{FirstOrderDelay, StepMetrics};
+use crate::model::{FirstOrderDelay, SampledFotd, StepMetrics};
 use crate::outcome::{AxisOutcome, ChosenGains, DesignOutcome, Identified, Traces, Verification};
 use crate::pid::{Pid, PidConfig, PidGains};
 use crate::relay::{
@@ -97,6 +97,11 @@ pub struct TuneConfig {
     /// settling). The delay's standard deviation goes as 1/√N whatever the period (the rate
     /// amplitude falls as 1/ω, the phase per sample of delay grows as ω).
     pub probe_samples: u32,
+    /// The probe runs on past `probe_samples` until the relative standard error of its gain
+    /// (and so of α; the same figure is the phase's in rad) is at most this...
+    pub probe_target_rel_se: f64,
+    /// ...or until this many samples are correlated (noise costs plant time, not accuracy).
+    pub probe_max_samples: u32,
 }
 
 impl Default for TuneConfig {
@@ -145,6 +150,8 @@ impl Default for TuneConfig {
             alpha_warn_fraction: 0.15,
             probe_fraction: 0.25,
             probe_samples: 256,
+            probe_target_rel_se: PROBE_TARGET_REL_SE,
+            probe_max_samples: PROBE_MAX_SAMPLES,
         }
     }
 }
@@ -202,6 +209,13 @@ pub fn excitation_for(
         a,
     )
 }
+
+/// The probe's target relative standard error of α: 5 % is 3 of them.
+pub const PROBE_TARGET_REL_SE: f64 = 0.015;
+/// A probe α at most this relative standard error is used over RLS's (see `design`).
+pub const PROBE_TRUSTED_REL_SE: f64 = 0.02;
+/// The probe's longest run: 6 s of correlation.
+pub const PROBE_MAX_SAMPLES: u32 = 3072;
 
 /// The probe amplitude is a fraction of min(us, this), V (see [`TuneConfig::probe_fraction`];
 /// in azimuth the staircase slew adds ≈ 0.03 samples of phase per volt of probe).
@@ -537,7 +551,11 @@ impl AxisTuning {
             settle_periods: 36u32.div_ceil(period),
             periods: self.cfg.probe_samples.div_ceil(period),
         })
-        .map_err(TuneError::Relay)?;
+        .map_err(TuneError::Relay)?
+        .extend_until(
+            self.cfg.probe_target_rel_se,
+            self.cfg.probe_max_samples.div_ceil(period),
+        );
         self.probe = Some(probe);
         self.enter(Phase::Probe);
         Ok(())
@@ -557,6 +575,16 @@ impl AxisTuning {
             return Ok(Control::Command { u_volts: u });
         }
         let result = probe.result();
+        if let Some(p) = &result {
+            tracing::debug!(
+                gain = p.gain,
+                rel_se = p.rel_se,
+                periods = p.periods,
+                batches = p.batches,
+                lag = p.phase_lag_rad,
+                "delay probe done"
+            );
+        }
         let mut relay = self
             .relay_result
             .clone()
@@ -571,7 +599,7 @@ impl AxisTuning {
                     ));
                 }
                 relay.delay_s = l;
-                relay.w180_rad_s = crate::relay::solve_w180(relay.beta_rad_s, l);
+                relay.w180_rad_s = w180_sampled(relay.beta_rad_s, l);
                 relay.f180_hz = relay.w180_rad_s / (2.0 * std::f64::consts::PI);
                 self.probe_result = Some(p);
             }
@@ -773,30 +801,29 @@ impl AxisTuning {
         );
         if let Some(l) = probe_delay.filter(|l| l.is_finite() && *l >= TS_S / 2.0) {
             relay.delay_s = l;
-            relay.w180_rad_s = crate::relay::solve_w180(beta, l);
+            relay.w180_rad_s = w180_sampled(beta, l);
             relay.f180_hz = relay.w180_rad_s / (2.0 * std::f64::consts::PI);
         } else if rls.delay_refined && rls.delay_s.is_finite() && rls.delay_s > 0.0 {
             relay.delay_s = rls.delay_s;
-            relay.w180_rad_s = crate::relay::solve_w180(beta, rls.delay_s);
+            relay.w180_rad_s = w180_sampled(beta, rls.delay_s);
             relay.f180_hz = relay.w180_rad_s / (2.0 * std::f64::consts::PI);
         }
         // Three views of one α: RLS (broadband, but biased by friction it cannot model, an
         // unbalance torque or a long delay), the relay's α̂ (biased by gyro noise and the
-        // PWM slew) and the probe's gain |G(jω)|·ω at one frequency near f180 (a correlation
+        // PWM slew) and the probe's gain |G| at one frequency near f180 (a correlation
         // over ≥ 320 samples: insensitive to white noise, constant torques and friction in
-        // pre-sliding, whose spring sits near 4 Hz). The probe's α is the sampled plant's
-        // gain with the D/A hold's x/sin x (x = ωTs/2, +1.1 % at 42 Hz) taken out.
+        // pre-sliding, whose spring sits near 4 Hz). The probe's α inverts the gain of the
+        // model as the sampled loop sees it (`SampledFotd`: the D/A hold and the interpolation
+        // of a fractional delay, −3.4 % at 42.7 Hz for the nominal 3 samples and −5.7 % at
+        // 58.9 Hz for 2.15 samples, which |G|·ω read as α).
         let alpha_rls = (rls.alpha.is_finite() && rls.alpha > 0.0).then_some(rls.alpha);
+        let delay = relay.delay_s;
         let alpha_probe = self.probe_result.and_then(|p| {
-            let hold = |w: f64| {
-                let x = 0.5 * w * TS_S;
-                x.sin() / x
-            };
-            let g1 = p.gain * (p.w_rad_s.powi(2) + beta * beta).sqrt() * hold(p.w_rad_s);
+            let g1 = p.alpha(beta, delay);
             // Near rest the friction is in pre-sliding: its bristle spring σ0 makes the axis
-            // a mass on a spring, |G|·ω = α·ω²/(ω² − ωn²), which reads α high by ≈ 5 % at
-            // f180 in elevation (ωn ≈ 26–50 rad/s). The scan's point at 0.7·f180 sees twice
-            // that: the two points give α and ωn² (a = 1/α, b = ωn²/α, 1/g = a − b/ω²).
+            // a mass on a spring, α·ω²/(ω² − ωn²), which reads α high by ≈ 5 % at f180 in
+            // elevation (ωn ≈ 26–50 rad/s). The scan's point at 0.7·f180 sees twice that:
+            // the two points give α and ωn² (a = 1/α, b = ωn²/α, 1/g = a − b/ω²).
             let low = self
                 .scan_points
                 .iter()
@@ -808,7 +835,8 @@ impl AxisTuning {
             let a = match low {
                 Some(s) => {
                     let w2 = 2.0 * std::f64::consts::PI * s.freq_hz;
-                    let g2 = s.response().norm() * w2 * hold(w2);
+                    let g2 = crate::relay::unit_sampled_gain(beta, delay, w2)
+                        .map_or(f64::NAN, |u| s.response().norm() / u);
                     let w1 = p.w_rad_s;
                     let b = (1.0 / g1 - 1.0 / g2) / (1.0 / (w2 * w2) - 1.0 / (w1 * w1));
                     // A spring below ω2/2 only (b ≥ 0, ωn < 0.5·ω2); else the points are not
@@ -831,7 +859,12 @@ impl AxisTuning {
             };
             (a.is_finite() && a > 0.0).then_some(a)
         });
+        // A precise probe (its batch-means standard error at most PROBE_TRUSTED_REL_SE) is
+        // taken over RLS: on the population without resonances at Table 2.1 noise it is
+        // within 5 % of the true α on 98.5 % of the axes, RLS on 58 % (friction, unbalance).
+        let probe_rel_se = self.probe_result.map_or(f64::NAN, |p| p.rel_se);
         let alpha = match (alpha_rls, alpha_probe) {
+            (_, Some(p)) if probe_rel_se <= PROBE_TRUSTED_REL_SE => p,
             (Some(r), Some(p)) if (r / p - 1.0).abs() <= ALPHA_AGREE_FRACTION => r,
             (Some(r), Some(p)) => {
                 self.warnings.push(format!(
@@ -847,9 +880,13 @@ impl AxisTuning {
         };
         self.identified.alpha_rls = alpha_rls.unwrap_or(0.0);
         self.identified.alpha_probe = alpha_probe.unwrap_or(0.0);
-        // K180 at the identified ω180 from the RLS α (the relay's α̂ carries the PWM-slew and
-        // noise biases of its levels, a few percent; RLS is within 1 % on the emulator).
-        let k180 = alpha / (relay.w180_rad_s.powi(2) + beta * beta).sqrt();
+        // K180 of the identified model at its ω180, both as the sampled loop sees them (the
+        // relay's own K180 carries the describing function's and the PWM slew's biases).
+        let k180 = crate::relay::unit_sampled_gain(beta, relay.delay_s, relay.w180_rad_s)
+            .map_or_else(
+                || alpha / (relay.w180_rad_s.powi(2) + beta * beta).sqrt(),
+                |u| alpha * u,
+            );
         let id = design::Identified {
             k180,
             f180_hz: relay.f180_hz,
@@ -1690,6 +1727,16 @@ pub fn predict_with_friction(
         }
     }
     Ok(())
+}
+
+/// ω180 of 1/(s+β)·e^(−sL) as the sampled loop sees it ([`SampledFotd`]), rad/s; the
+/// continuous one where the sampled phase does not reach −180° below Nyquist.
+fn w180_sampled(beta_rad_s: f64, delay_s: f64) -> f64 {
+    FirstOrderDelay::new(1.0, beta_rad_s.max(0.0), delay_s)
+        .ok()
+        .and_then(|m| SampledFotd::new(&m, TS_S).ok())
+        .and_then(|s| s.w180().ok())
+        .unwrap_or_else(|| crate::relay::solve_w180(beta_rad_s, delay_s))
 }
 
 #[cfg(test)]

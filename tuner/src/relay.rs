@@ -27,6 +27,7 @@
 //! rate offset ε then leaves a bounded angle error ε/k_φ instead of ε·t.
 
 use crate::events::EventQueue;
+use crate::model::{FirstOrderDelay, SampledFotd};
 use hal::{FS_HZ, TS_S};
 use std::f64::consts::{FRAC_PI_2, PI};
 
@@ -954,7 +955,22 @@ pub struct DelayProbe {
     last_tick: Option<u16>,
     phase: Phase,
     error: Option<RelayError>,
+    /// Batch means for the standard error: periods per batch, the batch under way
+    /// (cross, uu, periods) and the batches' G = cross/uu (preallocated, `max_batches`).
+    batch_periods: u32,
+    batch: ((f64, f64), f64, u32),
+    batches: Vec<(f64, f64)>,
+    /// Stop once the relative standard error of |G| is at most this (after `periods`)...
+    target_rel_se: f64,
+    /// ...or at this many periods.
+    max_periods: u32,
 }
+
+/// Samples per batch of the probe's batch-means standard error: 64 (an eighth of a second)
+/// or the next whole period; the default 256-sample probe has four to five batches.
+const PROBE_BATCH_SAMPLES: u32 = 64;
+/// Fewest batches a standard error is computed from.
+const PROBE_MIN_BATCHES: usize = 4;
 
 /// The probe's result.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -967,18 +983,40 @@ pub struct ProbeResult {
     pub gain: f64,
     pub periods: u32,
     pub amplitude_volts: f64,
+    /// Relative standard error of `gain` (equal to the standard error of the phase in rad)
+    /// from the scatter of the batch means; NaN with fewer than four batches.
+    pub rel_se: f64,
+    /// Batches it comes from.
+    pub batches: u32,
 }
 
 impl ProbeResult {
-    /// The effective delay of α/(s+β)·e^{−sL} with this phase: (lag − atan(ω/β))/ω, s.
+    /// The effective delay L of α/(s+β)·e^(−sL) sampled behind the D/A hold whose phase lag
+    /// at the probe frequency is the measured one (`SampledFotd::delay_for_phase`), s; NaN if
+    /// no delay in the supported range has it. For a whole number of samples plus the hold's
+    /// half this is `(lag − π/2)/ω` with β = 0; in between it is not: the delay reaches the
+    /// samples as an interpolation of two commands, whose phase is not linear in ω.
     pub fn delay_s(&self, beta_rad_s: f64) -> f64 {
-        let plant_lag = if beta_rad_s > 0.0 {
-            (self.w_rad_s / beta_rad_s).atan()
-        } else {
-            FRAC_PI_2
-        };
-        (self.phase_lag_rad - plant_lag) / self.w_rad_s
+        SampledFotd::delay_for_phase(beta_rad_s.max(0.0), self.w_rad_s, self.phase_lag_rad, TS_S)
+            .unwrap_or(f64::NAN)
     }
+
+    /// The α of α/(s+β)·e^(−sL) sampled behind the D/A hold whose gain at the probe
+    /// frequency is the measured one: |G| over the sampled model's gain with α = 1. NaN for a
+    /// delay outside the supported range.
+    pub fn alpha(&self, beta_rad_s: f64, delay_s: f64) -> f64 {
+        unit_sampled_gain(beta_rad_s, delay_s, self.w_rad_s).map_or(f64::NAN, |g| self.gain / g)
+    }
+}
+
+/// |G| at `w_rad_s` of 1/(s+β)·e^(−sL) sampled behind the D/A hold (α = 1).
+pub fn unit_sampled_gain(beta_rad_s: f64, delay_s: f64, w_rad_s: f64) -> Option<f64> {
+    let m = FirstOrderDelay {
+        alpha: 1.0,
+        beta: beta_rad_s.max(0.0),
+        delay_s,
+    };
+    SampledFotd::new(&m, TS_S).ok().map(|s| s.gain(w_rad_s))
 }
 
 impl DelayProbe {
@@ -1013,7 +1051,55 @@ impl DelayProbe {
             last_tick: None,
             phase: Phase::Running,
             error: None,
+            batch_periods: PROBE_BATCH_SAMPLES.div_ceil(cfg.period_samples),
+            batch: ((0.0, 0.0), 0.0, 0),
+            batches: Vec::with_capacity(
+                cfg.periods
+                    .div_ceil(PROBE_BATCH_SAMPLES.div_ceil(cfg.period_samples))
+                    .min(4096) as usize
+                    + 1,
+            ),
+            target_rel_se: 0.0,
+            max_periods: cfg.periods,
         })
+    }
+
+    /// Run past `periods` until the relative standard error of |G| (batch means) is at
+    /// most `target_rel_se`, or `max_periods` periods are used: noise costs time, not
+    /// accuracy. Allocates the batch store once, here.
+    pub fn extend_until(mut self, target_rel_se: f64, max_periods: u32) -> Self {
+        self.target_rel_se = if target_rel_se.is_finite() {
+            target_rel_se.max(0.0)
+        } else {
+            0.0
+        };
+        self.max_periods = max_periods.max(self.cfg.periods);
+        let want = self.max_periods.div_ceil(self.batch_periods).min(4096) as usize + 1;
+        self.batches
+            .reserve_exact(want.saturating_sub(self.batches.len()));
+        self
+    }
+
+    /// Relative standard error of |G| from the batch means so far (NaN with fewer than
+    /// [`PROBE_MIN_BATCHES`]): the complex scatter of the batches' G about their mean, per
+    /// component, over √B, relative to |mean|.
+    fn rel_se(&self) -> f64 {
+        let n = self.batches.len();
+        if n < PROBE_MIN_BATCHES {
+            return f64::NAN;
+        }
+        let nf = n as f64;
+        let (mr, mi) = self
+            .batches
+            .iter()
+            .fold((0.0, 0.0), |a, g| (a.0 + g.0 / nf, a.1 + g.1 / nf));
+        let ss: f64 = self
+            .batches
+            .iter()
+            .map(|g| (g.0 - mr).powi(2) + (g.1 - mi).powi(2))
+            .sum();
+        let var_component = ss / (2.0 * (nf - 1.0));
+        (var_component / nf).sqrt() / mr.hypot(mi)
     }
 
     pub fn is_done(&self) -> bool {
@@ -1060,15 +1146,37 @@ impl DelayProbe {
             self.periods_seen += 1;
             if !self.skip && self.periods_seen > self.cfg.settle_periods {
                 let ((yr, yi), (ur, ui)) = self.cur;
-                self.cross.0 += yr * ur + yi * ui;
-                self.cross.1 += yi * ur - yr * ui;
-                self.uu += ur * ur + ui * ui;
+                let (cr, ci, uu) = (yr * ur + yi * ui, yi * ur - yr * ui, ur * ur + ui * ui);
+                self.cross.0 += cr;
+                self.cross.1 += ci;
+                self.uu += uu;
                 self.used += 1;
+                let b = &mut self.batch;
+                b.0.0 += cr;
+                b.0.1 += ci;
+                b.1 += uu;
+                b.2 += 1;
+                if b.2 == self.batch_periods {
+                    // Never grows in the loop: the store was sized for max_periods.
+                    if b.1 > 0.0 && self.batches.len() < self.batches.capacity() {
+                        self.batches.push((b.0.0 / b.1, b.0.1 / b.1));
+                    }
+                    self.batch = ((0.0, 0.0), 0.0, 0);
+                }
             }
             self.cur = ((0.0, 0.0), (0.0, 0.0));
             self.skip = false;
             if self.used >= self.cfg.periods {
-                self.phase = Phase::Done;
+                let se = self.rel_se();
+                // Without a standard error yet (too few batches) an extended probe goes on.
+                let precise = if se.is_nan() {
+                    self.max_periods <= self.cfg.periods
+                } else {
+                    se <= self.target_rel_se
+                };
+                if precise || self.used >= self.max_periods {
+                    self.phase = Phase::Done;
+                }
             }
         }
         u
@@ -1088,6 +1196,8 @@ impl DelayProbe {
             gain,
             periods: self.used,
             amplitude_volts: self.cfg.amplitude_volts,
+            rel_se: self.rel_se(),
+            batches: self.batches.len() as u32,
         })
     }
 }
@@ -1185,11 +1295,22 @@ mod tests {
         let g = alpha * TS_S * (w / 2.0).cos() / (2.0 * (w / 2.0).sin());
         assert!((r.gain / g - 1.0).abs() < 1e-6, "gain {} vs {g}", r.gain);
         assert_eq!(r.periods, 16);
-        // With β > 0 the plant's own lag atan(ω/β) is taken out instead of π/2: the
-        // difference is atan(β/ω)/ω.
+        // The probe's α inverts the sampled gain: exact here, where |G|·ω·sin(x)/x (the
+        // hold alone, x = ωTs/2) would read α·cos x, 3.4 % low.
+        assert!((r.alpha(0.0, r.delay_s(0.0)) / alpha - 1.0).abs() < 1e-6);
+        // With β > 0 the plant's own lag is taken out: close to atan(β/ω)/ω less for the
+        // continuous pole, exactly the sampled model's phase.
         let wr = r.w_rad_s;
-        let d = r.delay_s(0.2) - r.delay_s(0.0);
-        assert!((d - (0.2 / wr).atan() / wr).abs() < 1e-12, "{d}");
+        let l2 = r.delay_s(0.2);
+        let d = l2 - r.delay_s(0.0);
+        assert!((d - (0.2 / wr).atan() / wr).abs() < 1e-3 * TS_S, "{d}");
+        let m = FirstOrderDelay::new(1.0, 0.2, l2).unwrap();
+        let lag = -SampledFotd::new(&m, TS_S).unwrap().phase_rad(wr);
+        assert!(
+            (lag - r.phase_lag_rad).abs() < 1e-9,
+            "{lag} vs {}",
+            r.phase_lag_rad
+        );
     }
 
     #[test]

@@ -205,7 +205,16 @@ fn check_axis(name: &str, plant: &PlantConfig, axis: Axis, r: &AxisRunResult) ->
         Axis::Az => 0.05,
         Axis::El => 0.06,
     };
-    let true_id = design::Identified::from_model(&fo).expect("true model");
+    // The ultimate point the ZN rule (Table 5.1) takes is the sampled loop's: |G| at the
+    // −180° point of the true model behind the D/A hold (`SampledFotd`), 2.3 % below the
+    // continuous α/ω180 for the 3-sample delay (what a relay on the sampled loop measures).
+    let sampled = tuner::model::SampledFotd::new(&fo, TS_S).expect("sampled true model");
+    let w180_sampled = sampled.w180().expect("sampled −180° point");
+    let true_id = design::Identified {
+        k180: sampled.gain(w180_sampled),
+        f180_hz: w180_sampled / (2.0 * std::f64::consts::PI),
+        ..design::Identified::from_model(&fo).expect("true model")
+    };
     for rule in [Rule::ZnPi, Rule::AmigoPi] {
         let g = design::design(rule, &true_id).expect("design on the true model");
         let d = &r.outcome.designs[rule.name()];
@@ -310,9 +319,10 @@ fn run_plant(name: &str, toml: &str) -> Vec<String> {
 /// Plant time of both axes including the start-up probe, the resonance scan and the
 /// verification with its closed-loop margin check. ARCHITECTURE.md P1 asks for 10 s; those
 /// three phases added ≈ 1.9 s to the 8.4 s the tune took without them, and the default plant
-/// now takes 9.6–10.0 s over seeds 1–10, the test plants up to 10.7 s. The budget here is
-/// the measured worst case, not the target.
-const PLANT_TIME_BUDGET_S: f64 = 10.8;
+/// now takes 9.6–10.0 s over seeds 1–10, the test plants up to 10.7 s; the probe that runs
+/// on until its α is precise (1.5 % standard error) adds up to 0.1 s on the heavier, weaker
+/// plant (10.81 s). The budget here is the measured worst case, not the target.
+const PLANT_TIME_BUDGET_S: f64 = 10.9;
 
 /// Both axes within [`PLANT_TIME_BUDGET_S`].
 fn check_time(name: &str, runs: &[AxisRunResult; 2]) -> Vec<String> {
