@@ -541,6 +541,10 @@ pub struct MontecarloArgs {
     /// slices' `--out` files with `montecarlo merge`.
     #[arg(long)]
     pub shard: Option<crate::montecarlo::Shard>,
+    /// Population file (TOML): any field of the distribution (docs/ROBUSTNESS.md), the
+    /// others at their defaults; e.g. `gyro_noise = [1.0, 1.0]` for Table 2.1 noise only.
+    #[arg(long)]
+    pub distribution: Option<PathBuf>,
     #[command(flatten)]
     pub output: MontecarloOutput,
 }

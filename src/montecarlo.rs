@@ -34,7 +34,7 @@ fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
 /// The population: every factor is drawn uniformly in its range (documented in
 /// docs/ROBUSTNESS.md, which quotes `Distribution::describe`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct Distribution {
     /// Relative tolerances (±) of R, L, Kb, Kt, azimuth (thesis App. A).
     pub az_tol: [f64; 4],
@@ -84,6 +84,79 @@ impl Default for Distribution {
             resonance_load_fraction: [0.3, 0.7],
             el_start_deg: [-30.0, 80.0],
         }
+    }
+}
+
+impl Distribution {
+    /// A distribution file (`montecarlo --distribution FILE`): TOML with any of the fields,
+    /// the others at their defaults; validated.
+    pub fn from_toml_str(text: &str) -> Result<Distribution, String> {
+        let d: Distribution = toml::from_str(text).map_err(|e| e.to_string())?;
+        d.validate()?;
+        Ok(d)
+    }
+
+    /// Every factor finite and inside the range where the drawn plant is still a director:
+    /// tolerances in [0, 1), factor ranges positive with low ≤ high, probabilities in [0, 1].
+    pub fn validate(&self) -> Result<(), String> {
+        let tol = |name: &str, v: f64| {
+            if v.is_finite() && (0.0..1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v}: a tolerance must be in [0, 1)"))
+            }
+        };
+        for (i, part) in ["R", "L", "Kb", "Kt"].iter().enumerate() {
+            tol(&format!("az_tol ({part})"), self.az_tol[i])?;
+            tol(&format!("el_tol ({part})"), self.el_tol[i])?;
+        }
+        tol("j_tol", self.j_tol)?;
+        tol("ka_kj_tol", self.ka_kj_tol)?;
+        let range = |name: &str, r: [f64; 2], lo: f64, hi: f64| {
+            if r.iter().all(|v| v.is_finite()) && lo <= r[0] && r[0] <= r[1] && r[1] <= hi {
+                Ok(())
+            } else {
+                Err(format!(
+                    "{name} = [{}, {}]: must be a range low <= high within [{lo}, {hi}]",
+                    r[0], r[1]
+                ))
+            }
+        };
+        range("coulomb", self.coulomb, 0.0, 100.0)?;
+        range("stiffness", self.stiffness, 1e-3, 1e3)?;
+        range("gyro_noise", self.gyro_noise, 0.0, 100.0)?;
+        // The emulator's delay line: at least the D/A half sample, at most 16 samples.
+        range("delay_samples", self.delay_samples, 0.5, 16.0)?;
+        range("resonance_hz", self.resonance_hz, 1.0, 0.5 / TS_S)?;
+        range("resonance_damping", self.resonance_damping, 1e-4, 1.0)?;
+        range(
+            "resonance_load_fraction",
+            self.resonance_load_fraction,
+            0.01,
+            0.99,
+        )?;
+        range("el_start_deg", self.el_start_deg, -30.0, 80.0)?;
+        let scalar = |name: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v}: must be within [{lo}, {hi}]"))
+            }
+        };
+        scalar("commutation_deg", self.commutation_deg, 0.0, 60.0)?;
+        scalar(
+            "unbalance_of_friction",
+            self.unbalance_of_friction,
+            0.0,
+            10.0,
+        )?;
+        scalar(
+            "resonance_probability",
+            self.resonance_probability,
+            0.0,
+            1.0,
+        )?;
+        Ok(())
     }
 }
 
@@ -179,6 +252,7 @@ pub fn draw(dist: &Distribution, seed: u64, index: u64) -> Draw {
 /// The truth of one axis, from the emulator's own model of it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Truth {
+    /// α of (2.22)–(2.24) times the commutation factor cos ε: what the tuner can identify.
     #[serde(deserialize_with = "f64_or_nan")]
     pub alpha: f64,
     #[serde(deserialize_with = "f64_or_nan")]
@@ -338,7 +412,8 @@ pub fn truth(plant: &Plant, axis: Axis, tuner_offset_rad: f64) -> (Truth, Sample
     let (f180, k180) = sm.phase_crossover(0.5).unwrap_or((f64::NAN, f64::NAN));
     (
         Truth {
-            alpha: lm.alpha,
+            // The α the tuner's commands see: the commutation error's cos ε included.
+            alpha: lm.alpha * sm.input_gain,
             beta: lm.beta,
             delay_s: lm.delay_s,
             k180,

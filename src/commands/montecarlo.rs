@@ -44,7 +44,19 @@ pub fn run(args: &MontecarloArgs) -> Result<()> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating report directory {}", dir.display()))?;
     }
-    let dist = Distribution::default();
+    let dist = match &args.distribution {
+        None => Distribution::default(),
+        Some(path) => {
+            let text = match std::fs::read_to_string(path) {
+                Ok(t) => t,
+                Err(e) => crate::bad_input!("reading {}: {e}", path.display()),
+            };
+            match Distribution::from_toml_str(&text) {
+                Ok(d) => d,
+                Err(e) => crate::bad_input!("{}: {e}", path.display()),
+            }
+        }
+    };
     let rule = rule_of(args.rule);
     let indices: Vec<u64> = (0..args.n)
         .filter(|i| args.shard.is_none_or(|s| i % s.m == s.k))
