@@ -312,6 +312,11 @@ pub struct Ident {
     pub us_volts: f64,
     pub us_found: bool,
     pub measured_gm_db: Option<f64>,
+    /// The tuner's 95 % intervals of α and L (absent where it gives none).
+    #[serde(default)]
+    pub alpha_ci95: Option<[f64; 2]>,
+    #[serde(default)]
+    pub delay_ci95_s: Option<[f64; 2]>,
 }
 
 impl From<&tuner::outcome::Identified> for Ident {
@@ -329,6 +334,8 @@ impl From<&tuner::outcome::Identified> for Ident {
             us_volts: i.us_volts,
             us_found: i.us_found,
             measured_gm_db: i.measured_gm_db,
+            alpha_ci95: i.alpha_ci95,
+            delay_ci95_s: i.delay_ci95_s,
         }
     }
 }
@@ -664,6 +671,11 @@ pub struct Summary {
     pub delay_5pct: Count,
     pub k180_5pct: Count,
     pub identified_5pct: Count,
+    /// Of the loops with a 95 % interval of α (of L): the interval holds the truth.
+    #[serde(default)]
+    pub alpha_ci95_covers: Count,
+    #[serde(default)]
+    pub delay_ci95_covers: Count,
     /// Of the designed: reported GM within 1 dB and PM within 3° of the true plant's.
     pub reported_within: Count,
     /// Of the designed with a closed-loop check: measured PM within 3° of the true plant's
@@ -729,6 +741,13 @@ pub fn summarize(draws: &[DrawResult]) -> Summary {
             s.delay_5pct.add(d);
             s.k180_5pct.add(k);
             s.identified_5pct.add(a && d && k);
+            if let Some([lo, hi]) = id.alpha_ci95 {
+                s.alpha_ci95_covers.add((lo..=hi).contains(&l.truth.alpha));
+            }
+            if let Some([lo, hi]) = id.delay_ci95_s {
+                s.delay_ci95_covers
+                    .add((lo..=hi).contains(&l.truth.delay_s));
+            }
         }
         let tm = l.true_margins;
         s.designed.add(l.gains.is_some());

@@ -35,6 +35,8 @@ pub fn summary_text(
         ("delay within 5 %", s.delay_5pct),
         ("K180 within 5 %", s.k180_5pct),
         ("alpha, delay and K180 within 5 %", s.identified_5pct),
+        ("alpha 95 % interval holds the truth", s.alpha_ci95_covers),
+        ("delay 95 % interval holds the truth", s.delay_ci95_covers),
         ("reported margins within 1 dB / 3 deg", s.reported_within),
         ("measured margins within 1 dB / 3 deg", s.measured_within),
         ("non-resonant loops with saved gains", s.saved_non_resonant),

@@ -866,6 +866,8 @@ mod tests {
             beta_rls_std: 0.52,
             alpha_probe: 1.3281,
             measured_gm_db: Some(8.21),
+            alpha_ci95: None,
+            delay_ci95_s: None,
         };
         let mut designs = BTreeMap::new();
         designs.insert(

@@ -141,3 +141,52 @@ fn the_report_writes_reproducible_worst_cases() {
     let bad = util::run(&["montecarlo", "--shard", "3/2"], T);
     assert_eq!(bad.code, Some(2), "{}", bad.stderr);
 }
+
+/// `--distribution FILE` sets any field of the population and keeps the others; a bad file
+/// (unknown key, a range backwards, a probability above 1) is refused with exit 2 before a
+/// director is drawn. At Table 2.1 noise and without resonances (the clean population) the
+/// probe's α is precise and the design takes it: α and K180 within 5 % of the truth on
+/// almost every loop (N = 100, seed 1: 98.5 % and 96.0 %; here N = 20).
+#[test]
+fn a_distribution_file_sets_the_population() {
+    let dir = util::tempdir();
+    let file = dir.path().join("clean.toml");
+    std::fs::write(
+        &file,
+        "gyro_noise = [1.0, 1.0]\nresonance_probability = 0.0\n",
+    )
+    .unwrap();
+    let f = file.to_str().unwrap();
+    let v = json(&[
+        "montecarlo",
+        "--n",
+        "20",
+        "--seed",
+        "1",
+        "--distribution",
+        f,
+        "--json",
+    ]);
+    let d = &v["distribution"];
+    assert_eq!(d["gyro_noise"], serde_json::json!([1.0, 1.0]));
+    assert_eq!(d["resonance_probability"], 0.0);
+    assert_eq!(d["j_tol"], 0.25, "an unset field keeps its default");
+    let s = &v["summary"];
+    let (unstable, _) = count(s, "unstable");
+    assert_eq!(unstable, 0);
+    for key in ["alpha_5pct", "k180_5pct"] {
+        let (n, of) = count(s, key);
+        assert!(of >= 38 && n as f64 >= 0.9 * of as f64, "{key}: {n}/{of}");
+    }
+    for bad in [
+        "gyro_nois = [1.0, 1.0]\n",
+        "gyro_noise = [3.0, 1.0]\n",
+        "resonance_probability = 1.5\n",
+        "j_tol = nan\n",
+    ] {
+        std::fs::write(&file, bad).unwrap();
+        let out = util::run(&["montecarlo", "--n", "2", "--distribution", f], T);
+        assert_eq!(out.code, Some(2), "{bad}: {}", out.stderr);
+        assert!(out.stderr.contains("clean.toml"), "{bad}: {}", out.stderr);
+    }
+}

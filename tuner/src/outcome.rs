@@ -60,6 +60,15 @@ pub struct Identified {
     /// point measured near −180° of the loop).
     #[serde(default)]
     pub measured_gm_db: Option<f64>,
+    /// 95 % interval [low, high] of α, from the delay probe's batch-means standard error
+    /// (±1.96 σ), when the design's α is the probe's (`None` otherwise, or with too few
+    /// batches).
+    #[serde(default)]
+    pub alpha_ci95: Option<[f64; 2]>,
+    /// 95 % interval of the loop delay L, s, from the probe's phase standard error, when L
+    /// is the probe's.
+    #[serde(default)]
+    pub delay_ci95_s: Option<[f64; 2]>,
 }
 
 /// One controller design and its open-loop properties on the identified model.

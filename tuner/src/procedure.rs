@@ -878,6 +878,24 @@ impl AxisTuning {
             (Some(r), None) => r,
             (None, None) => relay.alpha_hat,
         };
+        // 95 % intervals from the probe's own scatter, where its values are the design's.
+        let z95 = 1.96;
+        let probe_se = self
+            .probe_result
+            .filter(|p| p.rel_se.is_finite() && p.rel_se > 0.0);
+        self.identified.alpha_ci95 = probe_se.filter(|_| alpha_probe == Some(alpha)).map(|p| {
+            [
+                alpha * (1.0 - z95 * p.rel_se),
+                alpha * (1.0 + z95 * p.rel_se),
+            ]
+        });
+        self.identified.delay_ci95_s =
+            probe_se
+                .filter(|_| probe_delay == Some(relay.delay_s))
+                .map(|p| {
+                    let sd = p.rel_se / p.w_rad_s;
+                    [relay.delay_s - z95 * sd, relay.delay_s + z95 * sd]
+                });
         self.identified.alpha_rls = alpha_rls.unwrap_or(0.0);
         self.identified.alpha_probe = alpha_probe.unwrap_or(0.0);
         // K180 of the identified model at its ω180, both as the sampled loop sees them (the
