@@ -934,11 +934,15 @@ pub fn probe_period_for(f180_hz: f64) -> u32 {
 /// small oscillation (§3.1): the bristle damping leads by ≈ 0.04 samples.
 ///
 /// Both rate and command are differenced (Δy, Δu: the same factor 1 − z⁻¹, so the ratio is
-/// unchanged; it removes the slow drift of the rate from the bin), and each whole period
-/// contributes Y_p·conj(U_p): over whole periods every other harmonic of the probe
-/// cancels. The command includes the P controller's reaction, so the ratio is the plant's,
-/// open loop (the gyro noise it feeds back adds a real term along G, which is ≈ −π at f180:
-/// no phase error).
+/// unchanged; it removes the slow drift of the rate from the bin), and G is the ratio of the
+/// bins summed over whole periods, ΣY_p / ΣU_p: over whole periods every other harmonic of
+/// the probe cancels. The command includes the P controller's reaction, so the ratio is the
+/// plant's, open loop. Summing the bins — correlating both with the periodic reference
+/// rather than y with u — is what makes it unbiased in closed loop: with U = (A − K·N)/(1 + KG)
+/// and Y = G·U + N, the cross-spectrum ΣY_p·conj(U_p)/Σ|U_p|² carries the noise's own power
+/// −conj(K/(1+KG))·E|N|²/E|U|² as a bias (real at f180, so |G| read high, +5.5 % median on
+/// the elevation population at gyro noise ×7–10), while in ΣY/ΣU the noise averages out
+/// against the reference, which adds up coherently.
 #[derive(Debug, Clone)]
 pub struct DelayProbe {
     cfg: ProbeConfig,
@@ -949,16 +953,17 @@ pub struct DelayProbe {
     cur: ((f64, f64), (f64, f64)),
     /// The period under way started after a gap or during the settling: not used.
     skip: bool,
-    cross: (f64, f64),
-    uu: f64,
+    /// ΣY_p and ΣU_p over the periods used.
+    sum_y: (f64, f64),
+    sum_u: (f64, f64),
     used: u32,
     last_tick: Option<u16>,
     phase: Phase,
     error: Option<RelayError>,
     /// Batch means for the standard error: periods per batch, the batch under way
-    /// (cross, uu, periods) and the batches' G = cross/uu (preallocated, `max_batches`).
+    /// (ΣY, ΣU, periods) and the batches' G = ΣY/ΣU (preallocated, `max_batches`).
     batch_periods: u32,
-    batch: ((f64, f64), f64, u32),
+    batch: ((f64, f64), (f64, f64), u32),
     batches: Vec<(f64, f64)>,
     /// Stop once the relative standard error of |G| is at most this (after `periods`)...
     target_rel_se: f64,
@@ -1009,6 +1014,13 @@ impl ProbeResult {
     }
 }
 
+/// a / b for complex numbers as (re, im); `None` if |b| is zero or the result not finite.
+fn complex_ratio(a: (f64, f64), b: (f64, f64)) -> Option<(f64, f64)> {
+    let d = b.0 * b.0 + b.1 * b.1;
+    let r = ((a.0 * b.0 + a.1 * b.1) / d, (a.1 * b.0 - a.0 * b.1) / d);
+    (d > 0.0 && r.0.is_finite() && r.1.is_finite()).then_some(r)
+}
+
 /// |G| at `w_rad_s` of 1/(s+β)·e^(−sL) sampled behind the D/A hold (α = 1).
 pub fn unit_sampled_gain(beta_rad_s: f64, delay_s: f64, w_rad_s: f64) -> Option<f64> {
     let m = FirstOrderDelay {
@@ -1045,14 +1057,14 @@ impl DelayProbe {
             prev: None,
             cur: ((0.0, 0.0), (0.0, 0.0)),
             skip: true,
-            cross: (0.0, 0.0),
-            uu: 0.0,
+            sum_y: (0.0, 0.0),
+            sum_u: (0.0, 0.0),
             used: 0,
             last_tick: None,
             phase: Phase::Running,
             error: None,
             batch_periods: PROBE_BATCH_SAMPLES.div_ceil(cfg.period_samples),
-            batch: ((0.0, 0.0), 0.0, 0),
+            batch: ((0.0, 0.0), (0.0, 0.0), 0),
             batches: Vec::with_capacity(
                 cfg.periods
                     .div_ceil(PROBE_BATCH_SAMPLES.div_ceil(cfg.period_samples))
@@ -1146,22 +1158,21 @@ impl DelayProbe {
             self.periods_seen += 1;
             if !self.skip && self.periods_seen > self.cfg.settle_periods {
                 let ((yr, yi), (ur, ui)) = self.cur;
-                let (cr, ci, uu) = (yr * ur + yi * ui, yi * ur - yr * ui, ur * ur + ui * ui);
-                self.cross.0 += cr;
-                self.cross.1 += ci;
-                self.uu += uu;
+                self.sum_y = (self.sum_y.0 + yr, self.sum_y.1 + yi);
+                self.sum_u = (self.sum_u.0 + ur, self.sum_u.1 + ui);
                 self.used += 1;
                 let b = &mut self.batch;
-                b.0.0 += cr;
-                b.0.1 += ci;
-                b.1 += uu;
+                b.0 = (b.0.0 + yr, b.0.1 + yi);
+                b.1 = (b.1.0 + ur, b.1.1 + ui);
                 b.2 += 1;
                 if b.2 == self.batch_periods {
                     // Never grows in the loop: the store was sized for max_periods.
-                    if b.1 > 0.0 && self.batches.len() < self.batches.capacity() {
-                        self.batches.push((b.0.0 / b.1, b.0.1 / b.1));
+                    if let Some(g) = complex_ratio(b.0, b.1)
+                        && self.batches.len() < self.batches.capacity()
+                    {
+                        self.batches.push(g);
                     }
-                    self.batch = ((0.0, 0.0), 0.0, 0);
+                    self.batch = ((0.0, 0.0), (0.0, 0.0), 0);
                 }
             }
             self.cur = ((0.0, 0.0), (0.0, 0.0));
@@ -1184,12 +1195,12 @@ impl DelayProbe {
 
     /// The phase and gain over the periods used (`None` before the first one).
     pub fn result(&self) -> Option<ProbeResult> {
-        let (gr, gi) = self.cross;
-        if self.used == 0 || self.uu.is_nan() || self.uu <= 0.0 {
+        if self.used == 0 {
             return None;
         }
+        let (gr, gi) = complex_ratio(self.sum_y, self.sum_u)?;
         let phase_lag_rad = (-gi.atan2(gr)).rem_euclid(2.0 * PI);
-        let gain = (gr * gr + gi * gi).sqrt() / self.uu;
+        let gain = gr.hypot(gi);
         (phase_lag_rad.is_finite() && gain.is_finite()).then_some(ProbeResult {
             w_rad_s: self.w * FS_HZ,
             phase_lag_rad,
