@@ -77,14 +77,24 @@ pub struct GuardConfig {
     /// A disagreement must last this many consecutive ticks (a single corrupted sample is
     /// not a sensor fault).
     pub persist_ticks: u32,
-    /// Torque check: |u| at least this for the whole window, V, so that friction cannot
-    /// explain an opposite acceleration: azimuth 9.5 V (break-away near 5 V, docs/MODEL.md
+    /// Torque check: |u| at least this for the whole window, V, and the axis driven against u
+    /// beyond the pre-sliding range (friction can brake an axis coasting along u to rest and
+    /// spring it back, never drive it on against u), so that neither friction nor unbalance
+    /// can explain an opposite acceleration: azimuth 9.5 V (break-away near 5 V, docs/MODEL.md
     /// §2.5, and up to twice that on a stiff director: at 6 V a population with friction
     /// ×0.5–2 tripped it on healthy axes), elevation 1.5 V (u_f ≈ 0.5 V, ×2 = 1 V; the PWM
     /// limits it near 2 V, §4).
     pub torque_check_volts: f64,
     /// ... and the rate changing against u faster than this, rad/s².
     pub torque_accel_tol_rad_s2: f64,
+    /// ... and the axis moved against u by more than this since the command took its sign
+    /// (gyro integral), rad: the spring-back of the friction's pre-sliding deflection when
+    /// friction above |u| brakes an axis to rest is at most 2·(F_c − T_u)/σ0 (the
+    /// elasto-plastic friction of docs/MODEL.md §9.2): ≈ 17 mrad in azimuth with friction ×2
+    /// (41 N·m against 33 N·m at 9.5 V) and the bristles half as stiff (1000 N·m/rad). A
+    /// Only an axis that moved along u (faster than 0.05 rad/s) in that time has the
+    /// allowance: one driven against u from rest is caught at once.
+    pub torque_presliding_allowance_rad: f64,
     /// Window of the torque check, ticks.
     pub torque_window_ticks: u32,
     /// Ticks from a command to its effect on the rate (loop delay 2.5 ticks, rounded up).
@@ -117,11 +127,16 @@ impl Default for GuardConfig {
             persist_ticks: 4,
             torque_check_volts: 9.5,
             torque_accel_tol_rad_s2: 1.0,
+            torque_presliding_allowance_rad: 0.02,
             torque_window_ticks: 16,
             delay_ticks: 3,
         }
     }
 }
+
+/// The torque check's pre-sliding allowance applies once the axis has moved along u faster
+/// than this (mean of 4 samples), rad/s: 8σ of that mean at ten times Table 2.1 noise.
+const TORQUE_COAST_RATE_RAD_S: f64 = 0.05;
 
 /// Ticks over which the median fine − coarse difference is taken.
 const FINE_COARSE_MEAN_TICKS: usize = 8;
@@ -158,6 +173,11 @@ pub struct SensorGuard {
     fine_coarse_diffs: VecDeque<f64>,
     gyro_resolver_count: u32,
     torque_count: u32,
+    /// Angle moved against u while the torque check's window held one sign above its
+    /// level, rad (reset when it does not).
+    against_u_rad: f64,
+    /// Fastest motion along u in that time, rad/s.
+    along_u_max_rad_s: f64,
     last_rate: f64,
     resolver_rate: Option<f64>,
     window_gyro_rate: Option<f64>,
@@ -177,6 +197,8 @@ impl SensorGuard {
             fine_coarse_diffs: VecDeque::with_capacity(FINE_COARSE_MEAN_TICKS),
             gyro_resolver_count: 0,
             torque_count: 0,
+            against_u_rad: 0.0,
+            along_u_max_rad_s: 0.0,
             last_rate: 0.0,
             resolver_rate: None,
             window_gyro_rate: None,
@@ -379,9 +401,28 @@ impl SensorGuard {
                 } else {
                     0.0
                 };
-                sign * accel < -self.cfg.torque_accel_tol_rad_s2
+                // Friction opposes the motion, so it can brake an axis that coasts along u
+                // to rest (Coulomb friction above |u|: azimuth break-away reaches 12 V on a
+                // population with friction ×2), and the pre-sliding spring then relaxes it
+                // back against u by part of its deflection — at up to 0.07 rad/s, for tens
+                // of ms — but it cannot drive it on against u beyond the pre-sliding range.
+                // An axis that never moved along u was not braked: no allowance, so a
+                // reversed torque from rest is caught at once.
+                self.against_u_rad -= sign * self.last_rate * TS_S;
+                let recent: f64 = self.window.iter().rev().take(4).map(|x| x.rate_rad_s).sum();
+                self.along_u_max_rad_s = self.along_u_max_rad_s.max(sign * recent / 4.0);
+                let allowance = if self.along_u_max_rad_s > TORQUE_COAST_RATE_RAD_S {
+                    self.cfg.torque_presliding_allowance_rad
+                } else {
+                    0.0
+                };
+                sign * accel < -self.cfg.torque_accel_tol_rad_s2 && self.against_u_rad > allowance
             }
-            _ => false,
+            _ => {
+                self.against_u_rad = 0.0;
+                self.along_u_max_rad_s = 0.0;
+                false
+            }
         };
         self.torque_count = if bad { self.torque_count + 1 } else { 0 };
         if self.torque_count >= self.cfg.persist_ticks {
@@ -487,6 +528,42 @@ mod tests {
                 phi += w * TS_S;
                 let r = g.handle_sample(1, &sample(w, phi)).err();
                 g.handle_command(10.0);
+                r
+            })
+            .expect("trip");
+        assert_eq!(e.check, SensorCheck::TorqueVsMotion);
+    }
+
+    /// −10 V held while the axis coasts the same way and friction above 10 V (12 V, azimuth
+    /// friction ×2 with the Kt tolerance) brakes it at 2 rad/s² to rest: friction, not a
+    /// fault; the same acceleration driving it on against u is.
+    #[test]
+    fn friction_braking_an_axis_that_coasts_along_u_passes() {
+        let mut g = SensorGuard::new(GuardConfig::default());
+        let (mut phi, mut w) = (1.0, -0.3);
+        for _ in 0..70 {
+            w += 2.0 * TS_S;
+            phi += w * TS_S;
+            g.handle_sample(1, &sample(w, phi))
+                .expect("friction explains it");
+            g.handle_command(-10.0);
+        }
+        assert!(w < 0.0, "still coasting along u: {w}");
+        // Friction brakes it to rest and holds it there (the window still sees the braking).
+        for _ in 0..60 {
+            w = (w + 2.0 * TS_S).min(0.0);
+            phi += w * TS_S;
+            g.handle_sample(1, &sample(w, phi))
+                .expect("held by friction");
+            g.handle_command(-10.0);
+        }
+        // Driven against u from rest by the same acceleration: a fault.
+        let e = (0..100)
+            .find_map(|_| {
+                w += 2.0 * TS_S;
+                phi += w * TS_S;
+                let r = g.handle_sample(1, &sample(w, phi)).err();
+                g.handle_command(-10.0);
                 r
             })
             .expect("trip");
