@@ -299,6 +299,33 @@ pub fn controller_response(gains: &PidGains, form: ControllerForm, w_rad_s: f64)
     }
 }
 
+/// How a closed loop passes white sensor noise of unit variance to the measured output it
+/// feeds back: y = S·n with S = 1/(1 + L). Returns the variance of one sample of y and the
+/// variance of the mean of `n_mean` consecutive samples, as multiples of the noise variance:
+/// (1/π)∫₀^π |S|²·|D|² dω with D the mean's response sin(nω/2)/(n·sin(ω/2)) (1 for one
+/// sample), by the midpoint rule on 2048 points of (0, π) rad/sample. With L = 0 both are
+/// exact: 1 and 1/n. An integrating loop has S(0) = 0, so the mean is quieter than 1/n; S's
+/// peak near the crossover makes single samples noisier than the sensor.
+pub fn closed_loop_noise_gain(
+    open_loop: impl Fn(f64) -> Complex<f64>,
+    ts_s: f64,
+    n_mean: usize,
+) -> (f64, f64) {
+    const K: usize = 2048;
+    let n = n_mean.max(1) as f64;
+    let (mut one, mut mean) = (0.0, 0.0);
+    for k in 0..K {
+        let theta = (k as f64 + 0.5) * PI / K as f64;
+        let s2 = (Complex::new(1.0, 0.0) + open_loop(theta / ts_s))
+            .norm_sqr()
+            .recip();
+        let d = (n * theta / 2.0).sin() / (n * (theta / 2.0).sin());
+        one += s2;
+        mean += s2 * d * d;
+    }
+    (one / K as f64, mean / K as f64)
+}
+
 /// Loop properties of the continuous PI/PID `gains` on `plant`, default grid.
 pub fn loop_props<P: FrequencyResponse + ?Sized>(
     plant: &P,
@@ -333,6 +360,64 @@ pub fn loop_props_with<P: FrequencyResponse + ?Sized>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Open loop (L = 0): white noise passes unchanged, its n-sample mean has variance 1/n
+    /// (Parseval). Closed by a PI around the nominal azimuth model (α 1.47, L 2.5 samples),
+    /// against a time-domain simulation of the same discrete loop fed 400 000 samples of
+    /// white noise: one sample and the 20-sample mean within 3 %.
+    #[test]
+    fn closed_loop_noise_gain_matches_parseval_and_a_simulated_loop() {
+        use rand::SeedableRng;
+        use rand_distr::Distribution;
+        let ts = 1.0 / 512.0;
+        let (one, mean) = closed_loop_noise_gain(|_| Complex::new(0.0, 0.0), ts, 20);
+        assert!((one - 1.0).abs() < 1e-12, "{one}");
+        assert!((mean - 1.0 / 20.0).abs() < 1e-4, "{mean}");
+        let m = crate::model::FirstOrderDelay {
+            alpha: 1.47,
+            beta: 0.0,
+            delay_s: 2.5 * ts,
+        };
+        let sampled = crate::model::SampledFotd::new(&m, ts).expect("model");
+        let g = PidGains::pi(8.0, 0.03);
+        let form = ControllerForm::Discrete { ts_s: ts };
+        let l = |w: f64| controller_response(&g, form, w) * sampled.freq_response(w);
+        let (one, mean) = closed_loop_noise_gain(l, ts, 20);
+        let mut plant = crate::model::DiscreteFotd::new(&m, ts).expect("plant");
+        // Noise of unit variance keeps |u| far below the 1e6 V limit: a linear loop.
+        let mut pid = crate::pid::Pid::new(
+            g,
+            crate::pid::PidConfig {
+                u_max_volts: 1e6,
+                ..Default::default()
+            },
+        )
+        .expect("pid");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let white = rand_distr::Normal::new(0.0, 1.0).expect("normal");
+        let (mut s1, mut s20, mut block, mut nb) = (0.0, 0.0, 0.0, 0usize);
+        let n = 400_000;
+        for k in 0..n {
+            let y = plant.output() + white.sample(&mut rng);
+            plant.advance(pid.update(0.0, y));
+            s1 += y * y;
+            block += y;
+            if k % 20 == 19 {
+                s20 += (block / 20.0).powi(2);
+                block = 0.0;
+                nb += 1;
+            }
+        }
+        let (sim1, sim20) = (s1 / n as f64, s20 / nb as f64);
+        assert!(
+            (one / sim1 - 1.0).abs() < 0.03,
+            "one sample: {one} vs {sim1}"
+        );
+        assert!(
+            (mean / sim20 - 1.0).abs() < 0.03,
+            "20-sample mean: {mean} vs {sim20}"
+        );
+    }
 
     /// L = K/s·e^(−sL): PM = 90° − K·L rad, ωc = K; GM at π/(2L): 20·log10(π/(2·K·L)).
     #[test]

@@ -19,7 +19,7 @@ use crate::excitation::ExcitationConfig;
 use crate::experiment::{Control, Experiment, TuneError};
 use crate::fra::{Fra, FraConfig, FraPoint};
 use crate::fusion::{Fusion, NoiseEstimator, NoiseStats};
-use crate::model::{FirstOrderDelay, SampledFotd, StepMetrics};
+use crate::model::{FirstOrderDelay, FrequencyResponse as _, SampledFotd, StepMetrics};
 use crate::outcome::{AxisOutcome, ChosenGains, DesignOutcome, Identified, Traces, Verification};
 use crate::pid::{Pid, PidConfig, PidGains};
 use crate::relay::{
@@ -299,6 +299,21 @@ struct VerifyState {
     /// After the doublet: the closed-loop margin check, and the command sent last tick.
     fra: Option<Fra>,
     last_u: f64,
+    /// Ticks of the doublet's first half with the command at its limit, and the limit, V.
+    saturated_ticks: usize,
+    u_limit_volts: f64,
+    /// The sensor noise as the closed loop passes it to the measured step.
+    noise: VerifyNoise,
+}
+
+/// Standard deviations of the gyro noise in the measured verification step: of one sample
+/// and of the mean over the step's last fifth (the final value), rad/s. From the noise
+/// variance measured at rest and the identified loop's sensitivity
+/// ([`analysis::closed_loop_noise_gain`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct VerifyNoise {
+    pub sample_rad_s: f64,
+    pub final_mean_rad_s: f64,
 }
 
 /// One axis' whole tune. See the module docs.
@@ -1172,6 +1187,22 @@ impl AxisTuning {
             &mut predicted_linear,
         )?;
         let pid = Pid::new(gains, pid_cfg).map_err(|e| TuneError::Design(e.to_string()))?;
+        let noise_var = self.identified.noise_var_fine;
+        let noise = match SampledFotd::new(model, TS_S) {
+            Ok(sampled) if noise_var.is_finite() && noise_var > 0.0 => {
+                let form = ControllerForm::Discrete { ts_s: TS_S };
+                let (one, mean) = analysis::closed_loop_noise_gain(
+                    |w| analysis::controller_response(&gains, form, w) * sampled.freq_response(w),
+                    TS_S,
+                    n_hold - n_hold * 4 / 5,
+                );
+                VerifyNoise {
+                    sample_rad_s: (noise_var * one).sqrt(),
+                    final_mean_rad_s: (noise_var * mean).sqrt(),
+                }
+            }
+            _ => VerifyNoise::default(),
+        };
         self.chosen = Some((gains, pid_cfg));
         self.verify = Some(VerifyState {
             pid,
@@ -1186,6 +1217,9 @@ impl AxisTuning {
             props,
             fra: None,
             last_u: 0.0,
+            saturated_ticks: 0,
+            u_limit_volts: pid_cfg.us_volts,
+            noise,
         });
         let cap = 3 * n_hold + 8;
         self.traces.verify_t_s = vec_cap(cap);
@@ -1260,6 +1294,9 @@ impl AxisTuning {
             v.measured.push(v.sign * y);
         }
         let u = v.pid.update(r, y);
+        if k < n && u.abs() >= 0.999 * v.u_limit_volts {
+            v.saturated_ticks += 1;
+        }
         let pred = v.sign * v.predicted.get(k).copied().unwrap_or(f64::NAN);
         self.traces.verify_t_s.push(k as f64 * TS_S);
         self.traces.verify_ref_rad_s.push(r);
@@ -1322,7 +1359,7 @@ impl AxisTuning {
             let pred = measure_step(pred_y, step, TS_S);
             let tail = &v.measured[v.measured.len() * 4 / 5..];
             let final_mean = tail.iter().sum::<f64>() / tail.len().max(1) as f64;
-            verify_reasons(&c, step, &meas, &pred, rms, final_mean)
+            verify_reasons(&c, step, &meas, &pred, rms, final_mean, &v.noise)
         };
         let (reasons_f, reasons_l) = (
             judge(&v.predicted, rms_f),
@@ -1349,6 +1386,22 @@ impl AxisTuning {
         };
         let mut reasons = reasons;
         reasons.extend(margin_reasons(&check));
+        // A step the drive could not follow: name the cause, not only its symptoms.
+        let saturated = v.saturated_ticks as f64 / v.n_hold.max(1) as f64;
+        if !reasons.is_empty() && saturated >= VERIFY_SATURATED_FRACTION {
+            reasons.push(format!(
+                "the command sat at its ±{:.1} V limit for {:.0} % of the step: the drive cannot \
+                 move the axis against its friction (identified break-away {:.2} V{})",
+                v.u_limit_volts,
+                100.0 * saturated,
+                self.identified.us_volts,
+                if self.identified.us_found {
+                    ""
+                } else {
+                    ", not reached by the ramp"
+                }
+            ));
+        }
         self.verification = Verification {
             passed: reasons.is_empty(),
             step_rad_s: step,
@@ -1558,6 +1611,10 @@ fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> Mea
     m
 }
 
+/// A failed verification step whose command sat at its limit for at least this fraction of
+/// the first half is reported as one the drive could not follow.
+const VERIFY_SATURATED_FRACTION: f64 = 0.5;
+
 fn margin_reasons(m: &MeasuredMargins) -> Vec<String> {
     let mut r = Vec::new();
     if let Some(gm) = m.gm_db.filter(|g| *g < CHECK_MIN_GM_DB) {
@@ -1575,7 +1632,11 @@ fn margin_reasons(m: &MeasuredMargins) -> Vec<String> {
 
 /// Why a measured verification step `meas` fails against the prediction `pred` (empty:
 /// it passes). `rms` is the RMS of measured − predicted, `final_mean` the measured mean over
-/// the last 20 %.
+/// the last 20 %. Each band is the criterion's own plus what the sensor noise alone does to
+/// the figure (`noise`): three standard deviations on the peak and on the final mean, and
+/// the noise's own RMS on the RMS error. At Table 2.1 noise that adds 0.4 % of a 0.1 rad/s
+/// step to the overshoot; at ten times it, ≈ 45 %, where a healthy loop's peak read 90 %
+/// against 30 % predicted.
 fn verify_reasons(
     c: &VerifyCriteria,
     step: f64,
@@ -1583,16 +1644,24 @@ fn verify_reasons(
     pred: &StepMetrics,
     rms: f64,
     final_mean: f64,
+    noise: &VerifyNoise,
 ) -> Vec<String> {
+    let peak_noise_pct = 100.0 * 3.0 * noise.sample_rad_s / step.abs();
+    let final_noise = 3.0 * noise.final_mean_rad_s;
+    let rms_limit = (c.max_rms_error_fraction * step).hypot(noise.sample_rad_s);
     let mut reasons = Vec::new();
     // The doublet moves the axis a few tens of mrad, where friction shapes the response
     // (pre-sliding, stick-slip); the loop's margins are judged by the closed-loop check
     // that follows it. The doublet catches gross failures only: far more overshoot than
     // predicted, too slow, no tracking, no settling.
-    if meas.overshoot_pct > pred.overshoot_pct + c.max_overshoot_excess_pct {
+    if meas.overshoot_pct > pred.overshoot_pct + c.max_overshoot_excess_pct + peak_noise_pct {
         reasons.push(format!(
-            "overshoot {:.1} % vs {:.1} % predicted",
-            meas.overshoot_pct, pred.overshoot_pct
+            "overshoot {:.1} % vs {:.1} % predicted (allowed {:.0} % more, {:.0} of them for \
+             the noise)",
+            meas.overshoot_pct,
+            pred.overshoot_pct,
+            c.max_overshoot_excess_pct + peak_noise_pct,
+            peak_noise_pct
         ));
     }
     let slack = 2.0 * TS_S;
@@ -1604,16 +1673,15 @@ fn verify_reasons(
             meas.rise_time_s, pred.rise_time_s
         ));
     }
-    if rms > c.max_rms_error_fraction * step {
+    if rms > rms_limit {
         reasons.push(format!(
-            "response differs from the prediction by {:.4} rad/s RMS (limit {:.4})",
-            rms,
-            c.max_rms_error_fraction * step
+            "response differs from the prediction by {rms:.4} rad/s RMS (limit {rms_limit:.4})"
         ));
     }
-    if (final_mean - step).abs() > c.max_final_error_fraction * step {
+    let final_tol = c.max_final_error_fraction * step.abs() + final_noise;
+    if (final_mean - step).abs() > final_tol {
         reasons.push(format!(
-            "did not settle: {final_mean:.4} rad/s against {step} rad/s"
+            "did not settle: {final_mean:.4} rad/s against {step} rad/s (±{final_tol:.4})"
         ));
     }
     reasons
