@@ -272,6 +272,14 @@ pub struct Truth {
     #[serde(deserialize_with = "f64_or_nan")]
     pub commutation_gain: f64,
     pub resonance_hz: Option<f64>,
+    /// Gyro noise of this director over the nominal (std ratio, both channels); NaN in
+    /// files written before it was recorded.
+    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    pub gyro_noise_factor: f64,
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 /// Margins of a controller on a plant.
@@ -429,6 +437,12 @@ pub fn truth(plant: &Plant, axis: Axis, tuner_offset_rad: f64) -> (Truth, Sample
             us_volts: lm.us_volts,
             commutation_gain: sm.input_gain,
             resonance_hz: c.resonance.enabled.then_some(c.resonance.freq_hz),
+            gyro_noise_factor: (c.noise.fine_white_var_rad2_s2
+                / PlantConfig::default()
+                    .axis(axis)
+                    .noise
+                    .fine_white_var_rad2_s2)
+                .sqrt(),
         },
         sm,
     )
@@ -683,6 +697,14 @@ pub struct Summary {
     pub measured_within: Count,
     /// Of the non-resonant loops: the tune ended with saved gains.
     pub saved_non_resonant: Count,
+    /// Of the non-resonant loops whose Coulomb friction is below the ±10 V command limit
+    /// (the drive can slide the axis): the tune ended with saved gains.
+    #[serde(default)]
+    pub saved_drivable: Count,
+    /// Of the non-resonant loops whose friction the drive cannot overcome: the tune failed
+    /// naming the command limit (or saved gains that hold their true margins).
+    #[serde(default)]
+    pub undrivable_handled: Count,
     /// Of the resonant loops: saved with true margins OK, or failed naming the resonance.
     pub resonant_handled: Count,
     /// Verification passed although the true GM < 4 dB or PM < 30°.
@@ -776,10 +798,23 @@ pub fn summarize(draws: &[DrawResult]) -> Summary {
             s.resonant_handled.add(handled);
         } else {
             s.saved_non_resonant.add(l.saved);
+            if l.truth.uf_volts < DRIVE_LIMIT_VOLTS {
+                s.saved_drivable.add(l.saved);
+            } else {
+                s.undrivable_handled.add(if l.saved {
+                    tm.as_ref().is_some_and(good_margins)
+                } else {
+                    l.error.as_ref().is_some_and(|e| e.contains("V limit"))
+                });
+            }
         }
     }
     s
 }
+
+/// The command limit, V (the D/A's full scale): an axis whose Coulomb friction is at least
+/// this cannot slide under any controller.
+const DRIVE_LIMIT_VOLTS: f64 = 10.0;
 
 /// The worst loops: unstable or bad true margins first, then the largest identification
 /// errors; (draw index, axis, why).

@@ -40,6 +40,8 @@ pub fn summary_text(
         ("reported margins within 1 dB / 3 deg", s.reported_within),
         ("measured margins within 1 dB / 3 deg", s.measured_within),
         ("non-resonant loops with saved gains", s.saved_non_resonant),
+        ("  of them with friction below 10 V", s.saved_drivable),
+        ("  friction >= 10 V: named or saved", s.undrivable_handled),
         ("resonant loops handled", s.resonant_handled),
     ];
     for (name, c) in rows {
@@ -94,8 +96,7 @@ fn write_report(
     for (i, a, why, _) in worst {
         let d = mc::draw(&dist, r.seed(), *i);
         let file = format!("draw-{i}.toml");
-        let toml = toml::to_string(&d.config).context("serialising a plant file")?;
-        std::fs::write(dir.join(&file), toml)
+        std::fs::write(dir.join(&file), plant_file_text(&d, r.seed())?)
             .with_context(|| format!("writing {}", dir.join(&file).display()))?;
         let _ = writeln!(
             md,
@@ -112,8 +113,8 @@ fn write_report(
         let file = dir.join(format!("draw-{}.toml", d.index));
         if bad && !file.exists() {
             let dr = mc::draw(&dist, r.seed(), d.index);
-            let toml = toml::to_string(&dr.config).context("serialising a plant file")?;
-            std::fs::write(&file, toml).with_context(|| format!("writing {}", file.display()))?;
+            std::fs::write(&file, plant_file_text(&dr, r.seed())?)
+                .with_context(|| format!("writing {}", file.display()))?;
         }
     }
     let _ = writeln!(md, "\n## Every loop\n");
@@ -159,4 +160,15 @@ fn write_report(
     let path = dir.join("montecarlo.md");
     std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
     Ok(path)
+}
+
+/// The plant file of director `d`, headed by the command that reproduces its tune (the
+/// emulator's noise seed is not part of the plant).
+fn plant_file_text(d: &mc::Draw, population_seed: u64) -> Result<String> {
+    let toml = toml::to_string(&d.config).context("serialising a plant file")?;
+    Ok(format!(
+        "# director {} of population seed {population_seed}: \
+         eodtune tune --plant draw-{}.toml --seed {}\n{toml}",
+        d.index, d.index, d.noise_seed
+    ))
 }
