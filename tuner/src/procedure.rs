@@ -833,12 +833,18 @@ impl AxisTuning {
         // 58.9 Hz for 2.15 samples, which |G|·ω read as α).
         let alpha_rls = (rls.alpha.is_finite() && rls.alpha > 0.0).then_some(rls.alpha);
         let delay = relay.delay_s;
-        let alpha_probe = self.probe_result.and_then(|p| {
+        // The probe's α with its relative standard error (the probe's batch-means one, or
+        // propagated through the spring correction below).
+        let probe_alpha = self.probe_result.and_then(|p| {
             let g1 = p.alpha(beta, delay);
             // Near rest the friction is in pre-sliding: its bristle spring σ0 makes the axis
             // a mass on a spring, α·ω²/(ω² − ωn²), which reads α high by ≈ 5 % at f180 in
             // elevation (ωn ≈ 26–50 rad/s). The scan's point at 0.7·f180 sees twice that:
-            // the two points give α and ωn² (a = 1/α, b = ωn²/α, 1/g = a − b/ω²).
+            // the two points give α and ωn² (a = 1/α, b = ωn²/α, 1/g = a − b/ω²). The
+            // extrapolation amplifies both points' errors: 1/α = (1 + c)/g1 − c/g2 with
+            // c = ω2²/(ω1² − ω2²) (0.96 at 0.7·f180), so the relative standard error is
+            // √((1 + c)²·se1² + c²·se2²) ≈ 2.2·se1, se2 from the scan point's two halves
+            // (|G₁ − G₂|/(2√2·|G|) per component, like the probe's).
             let low = self
                 .scan_points
                 .iter()
@@ -865,15 +871,23 @@ impl AxisTuning {
                             g2,
                             "pre-sliding spring from the probe and scan"
                         );
-                        1.0 / a_inv
+                        let c = w2 * w2 / (w1 * w1 - w2 * w2);
+                        let se2 = s.half_mismatch / (2.0 * std::f64::consts::SQRT_2);
+                        let se = if se2.is_finite() {
+                            ((1.0 + c).powi(2) * p.rel_se.powi(2) + (c * se2).powi(2)).sqrt()
+                        } else {
+                            f64::NAN
+                        };
+                        (1.0 / a_inv, se)
                     } else {
-                        g1
+                        (g1, p.rel_se)
                     }
                 }
-                None => g1,
+                None => (g1, p.rel_se),
             };
-            (a.is_finite() && a > 0.0).then_some(a)
+            (a.0.is_finite() && a.0 > 0.0).then_some(a)
         });
+        let alpha_probe = probe_alpha.map(|a| a.0);
         // A precise probe (its batch-means standard error at most PROBE_TRUSTED_REL_SE) is
         // taken over RLS: on the population without resonances at Table 2.1 noise it is
         // within 5 % of the true α on 98.5 % of the axes, RLS on 58 % (friction, unbalance).
@@ -893,24 +907,24 @@ impl AxisTuning {
             (Some(r), None) => r,
             (None, None) => relay.alpha_hat,
         };
-        // 95 % intervals from the probe's own scatter, where its values are the design's.
-        let z95 = 1.96;
-        let probe_se = self
+        // 95 % intervals from the probe's own scatter, where its values are the design's:
+        // Student's t on the batches' degrees of freedom.
+        let t95 = self.probe_result.map_or(f64::NAN, |p| p.ci95_factor());
+        self.identified.alpha_ci95 = probe_alpha
+            .filter(|a| a.0 == alpha && a.1.is_finite() && a.1 > 0.0 && t95.is_finite())
+            .map(|(_, se)| [alpha * (1.0 - t95 * se), alpha * (1.0 + t95 * se)]);
+        self.identified.delay_ci95_s = self
             .probe_result
-            .filter(|p| p.rel_se.is_finite() && p.rel_se > 0.0);
-        self.identified.alpha_ci95 = probe_se.filter(|_| alpha_probe == Some(alpha)).map(|p| {
-            [
-                alpha * (1.0 - z95 * p.rel_se),
-                alpha * (1.0 + z95 * p.rel_se),
-            ]
-        });
-        self.identified.delay_ci95_s =
-            probe_se
-                .filter(|_| probe_delay == Some(relay.delay_s))
-                .map(|p| {
-                    let sd = p.rel_se / p.w_rad_s;
-                    [relay.delay_s - z95 * sd, relay.delay_s + z95 * sd]
-                });
+            .filter(|p| {
+                p.rel_se.is_finite()
+                    && p.rel_se > 0.0
+                    && t95.is_finite()
+                    && probe_delay == Some(relay.delay_s)
+            })
+            .map(|p| {
+                let sd = p.rel_se / p.w_rad_s;
+                [relay.delay_s - t95 * sd, relay.delay_s + t95 * sd]
+            });
         self.identified.alpha_rls = alpha_rls.unwrap_or(0.0);
         self.identified.alpha_probe = alpha_probe.unwrap_or(0.0);
         // K180 of the identified model at its ω180, both as the sampled loop sees them (the
