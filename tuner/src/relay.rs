@@ -1023,7 +1023,7 @@ impl ProbeResult {
 
 /// The two-sided 95 % quantile of Student's t with `dof` degrees of freedom (1.96 as
 /// dof → ∞), by the Cornish–Fisher expansion to 1/dof³: within 0.8 % of the tables from
-/// 3 degrees of freedom on (3.159 against 3.182 at 3, 2.2622 against 2.2622 at 9); NaN below 1.
+/// 3 degrees of freedom on (3.159 against 3.182 at 3, 2.2619 against 2.2622 at 9); NaN below 1.
 pub fn student_t95(dof: f64) -> f64 {
     if dof.is_nan() || dof < 1.0 {
         return f64::NAN;
