@@ -1648,9 +1648,9 @@ fn margin_reasons(m: &MeasuredMargins) -> Vec<String> {
 /// it passes). `rms` is the RMS of measured − predicted, `final_mean` the measured mean over
 /// the last 20 %. Each band is the criterion's own plus what the sensor noise alone does to
 /// the figure (`noise`): three standard deviations on the peak and on the final mean, and
-/// the noise's own RMS on the RMS error. At Table 2.1 noise that adds 0.4 % of a 0.1 rad/s
-/// step to the overshoot; at ten times it, ≈ 45 %, where a healthy loop's peak read 90 %
-/// against 30 % predicted.
+/// the noise's own RMS on the RMS error. On a 0.1 rad/s step that adds ≈ 7 percentage points
+/// to the overshoot band at Table 2.1 noise and ≈ 55 at ten times it, where healthy loops'
+/// noisy peaks read 90 % against 30 % predicted.
 fn verify_reasons(
     c: &VerifyCriteria,
     step: f64,
