@@ -257,8 +257,17 @@ pub struct Truth {
     pub alpha: f64,
     #[serde(deserialize_with = "f64_or_nan")]
     pub beta: f64,
+    /// The effective delay L (thesis §3.2): the delay that puts the −180° point of the
+    /// first-order model α/(s+β)·e^(−sL), sampled behind the D/A hold, at the exact sampled
+    /// model's — the loop delay plus the lag of the fast dynamics there (the electrical
+    /// pole of (2.18): +0.02 samples in azimuth, +0.08 in elevation). What the relay and the
+    /// probe measure and what the design needs.
     #[serde(deserialize_with = "f64_or_nan")]
     pub delay_s: f64,
+    /// The configured loop delay alone (the emulator's dead time), s; NaN in files written
+    /// before it was recorded.
+    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    pub loop_delay_s: f64,
     /// The −180° point of the exact sampled model (what a relay test measures).
     #[serde(deserialize_with = "f64_or_nan")]
     pub k180: f64,
@@ -430,7 +439,14 @@ pub fn truth(plant: &Plant, axis: Axis, tuner_offset_rad: f64) -> (Truth, Sample
             // The α the tuner's commands see: the commutation error's cos ε included.
             alpha: lm.alpha * sm.input_gain,
             beta: lm.beta,
-            delay_s: lm.delay_s,
+            delay_s: tuner::model::SampledFotd::delay_for_phase(
+                lm.beta.max(0.0),
+                2.0 * PI * f180,
+                PI,
+                TS_S,
+            )
+            .unwrap_or(lm.delay_s),
+            loop_delay_s: lm.delay_s,
             k180,
             f180_hz: f180,
             uf_volts: lm.coulomb_volts,
