@@ -808,9 +808,14 @@ impl AxisTuning {
         // (relay.rs, `DelayProbe`), else the one refined by RLS (rls.rs), else the relay's;
         // and the −180° point of α/(s+β)·e^(−sL) at that delay.
         let mut relay = relay0.with_beta(beta);
-        let probe_delay = self.probe_result.map(|p| p.delay_s(beta));
+        // The probe's delay with its standard error (statistical and model).
+        let probe_delay_se = self
+            .probe_result
+            .map(|p| self.probe_delay_with_se(&p, beta));
+        let probe_delay = probe_delay_se.map(|d| d.0);
         tracing::debug!(
             probe_delay_samples = probe_delay.map(|l| l / TS_S),
+            probe_delay_sd_samples = probe_delay_se.map(|d| d.1 / TS_S),
             relay_delay_samples = relay0.delay_s / TS_S,
             "loop delay"
         );
@@ -845,14 +850,7 @@ impl AxisTuning {
             // c = ω2²/(ω1² − ω2²) (0.96 at 0.7·f180), so the relative standard error is
             // √((1 + c)²·se1² + c²·se2²) ≈ 2.2·se1, se2 from the scan point's two halves
             // (|G₁ − G₂|/(2√2·|G|) per component, like the probe's).
-            let low = self
-                .scan_points
-                .iter()
-                .filter(|s| {
-                    let w = 2.0 * std::f64::consts::PI * s.freq_hz;
-                    w < 0.85 * p.w_rad_s && w > 0.5 * p.w_rad_s
-                })
-                .min_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz));
+            let low = self.low_scan_point(p.w_rad_s);
             let a = match low {
                 Some(s) => {
                     let w2 = 2.0 * std::f64::consts::PI * s.freq_hz;
@@ -913,18 +911,9 @@ impl AxisTuning {
         self.identified.alpha_ci95 = probe_alpha
             .filter(|a| a.0 == alpha && a.1.is_finite() && a.1 > 0.0 && t95.is_finite())
             .map(|(_, se)| [alpha * (1.0 - t95 * se), alpha * (1.0 + t95 * se)]);
-        self.identified.delay_ci95_s = self
-            .probe_result
-            .filter(|p| {
-                p.rel_se.is_finite()
-                    && p.rel_se > 0.0
-                    && t95.is_finite()
-                    && probe_delay == Some(relay.delay_s)
-            })
-            .map(|p| {
-                let sd = p.rel_se / p.w_rad_s;
-                [relay.delay_s - t95 * sd, relay.delay_s + t95 * sd]
-            });
+        self.identified.delay_ci95_s = probe_delay_se
+            .filter(|d| d.1.is_finite() && d.1 > 0.0 && t95.is_finite() && d.0 == relay.delay_s)
+            .map(|(l, sd)| [l - t95 * sd, l + t95 * sd]);
         self.identified.alpha_rls = alpha_rls.unwrap_or(0.0);
         self.identified.alpha_probe = alpha_probe.unwrap_or(0.0);
         // K180 of the identified model at its ω180, both as the sampled loop sees them (the
@@ -1171,6 +1160,44 @@ impl AxisTuning {
             self.traces.bode_f_hz.push(f);
             self.traces.bode_mag_db.push(20.0 * l.norm().log10());
             self.traces.bode_phase_deg.push(ph);
+        }
+    }
+
+    /// The scan's point between 0.5 and 0.85 of the probe frequency (the lowest), where the
+    /// pre-sliding spring and damping show twice as much as at f180.
+    fn low_scan_point(&self, w_probe_rad_s: f64) -> Option<&FraPoint> {
+        self.scan_points
+            .iter()
+            .filter(|s| {
+                let w = 2.0 * std::f64::consts::PI * s.freq_hz;
+                w < 0.85 * w_probe_rad_s && w > 0.5 * w_probe_rad_s
+            })
+            .min_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz))
+    }
+
+    /// The probe's effective delay and its standard error, s: the batch-means error, and the
+    /// model's own where the scan's point at ≈ 0.7·f180 disagrees. A first-order model has
+    /// one delay at every frequency; the sampled plant at rest does not (the pre-sliding
+    /// damping leads the phase by σ1/(J·ω), a delay short by ∝ 1/ω²: 0.02 samples at 2.5
+    /// samples of delay, 0.13 at 5 on the population), and the extrapolation of the two
+    /// points' delays to the sliding axis, c·|L1 − L2| with c = ω2²/(ω1² − ω2²), is taken as
+    /// two standard deviations of model error. It is not applied as a correction: on the
+    /// nominal plant it read 0.09 samples where the probe was already within 0.01 of the truth.
+    fn probe_delay_with_se(&self, p: &crate::relay::ProbeResult, beta: f64) -> (f64, f64) {
+        let l1 = p.delay_s(beta);
+        let sd1 = p.rel_se / p.w_rad_s;
+        let Some(s) = self.low_scan_point(p.w_rad_s) else {
+            return (l1, sd1);
+        };
+        let w2 = 2.0 * std::f64::consts::PI * s.freq_hz;
+        let lag2 = (-s.response().arg()).rem_euclid(2.0 * std::f64::consts::PI);
+        let l2 = SampledFotd::delay_for_phase(beta.max(0.0), w2, lag2, TS_S).unwrap_or(f64::NAN);
+        let w1 = p.w_rad_s;
+        let model_sd = 0.5 * w2 * w2 / (w1 * w1 - w2 * w2) * (l1 - l2).abs();
+        if model_sd.is_finite() && model_sd <= DELAY_MODEL_SD_MAX_S {
+            (l1, sd1.hypot(model_sd))
+        } else {
+            (l1, sd1)
         }
     }
 
@@ -1624,6 +1651,10 @@ fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> Mea
     }
     m
 }
+
+/// The largest model-error term of the probe's delay taken from the scan point, s
+/// (0.15 samples); beyond it the scan point is not read as the same plant (a resonance).
+const DELAY_MODEL_SD_MAX_S: f64 = 0.15 * TS_S;
 
 /// A failed verification step whose command sat at its limit for at least this fraction of
 /// the first half is reported as one the drive could not follow.
