@@ -292,6 +292,8 @@ struct VerifyState {
     predicted: Vec<f64>,
     /// Prediction without friction (the linear model).
     predicted_linear: Vec<f64>,
+    /// Prediction with the pre-sliding spring (where the probe and scan measured it).
+    predicted_presliding: Option<Vec<f64>>,
     /// Direction of the doublet's first half (+1 or −1).
     sign: f64,
     /// The chosen design's loop on the identified model (where the closed-loop check looks).
@@ -338,6 +340,8 @@ pub struct AxisTuning {
     scan_points: Vec<FraPoint>,
     /// Set by the pre-flight when a measured point is well above the model.
     resonance_note: Option<String>,
+    /// ωn² of the pre-sliding spring from the probe and the scan point, 1/s².
+    presliding_wn2: Option<f64>,
     rls: Option<RlsExperiment>,
     rls_result: Option<RlsResult>,
     identified: Identified,
@@ -402,6 +406,7 @@ impl AxisTuning {
             scan: None,
             scan_points: Vec::new(),
             resonance_note: None,
+            presliding_wn2: None,
             rls: None,
             rls_result: None,
             identified: Identified::default(),
@@ -876,16 +881,17 @@ impl AxisTuning {
                         } else {
                             f64::NAN
                         };
-                        (1.0 / a_inv, se)
+                        (1.0 / a_inv, se, Some(wn2))
                     } else {
-                        (g1, p.rel_se)
+                        (g1, p.rel_se, None)
                     }
                 }
-                None => (g1, p.rel_se),
+                None => (g1, p.rel_se, None),
             };
             (a.0.is_finite() && a.0 > 0.0).then_some(a)
         });
         let alpha_probe = probe_alpha.map(|a| a.0);
+        self.presliding_wn2 = probe_alpha.and_then(|a| a.2);
         // A precise probe (its batch-means standard error at most PROBE_TRUSTED_REL_SE) is
         // taken over RLS: on the population without resonances at Table 2.1 noise it is
         // within 5 % of the true α on 98.5 % of the axes, RLS on 58 % (friction, unbalance).
@@ -910,7 +916,7 @@ impl AxisTuning {
         let t95 = self.probe_result.map_or(f64::NAN, |p| p.ci95_factor());
         self.identified.alpha_ci95 = probe_alpha
             .filter(|a| a.0 == alpha && a.1.is_finite() && a.1 > 0.0 && t95.is_finite())
-            .map(|(_, se)| [alpha * (1.0 - t95 * se), alpha * (1.0 + t95 * se)]);
+            .map(|(_, se, _)| [alpha * (1.0 - t95 * se), alpha * (1.0 + t95 * se)]);
         self.identified.delay_ci95_s = probe_delay_se
             .filter(|d| d.1.is_finite() && d.1 > 0.0 && t95.is_finite() && d.0 == relay.delay_s)
             .map(|(l, sd)| [l - t95 * sd, l + t95 * sd]);
@@ -1227,6 +1233,24 @@ impl AxisTuning {
             self.cfg.verify_step_rad_s,
             &mut predicted_linear,
         )?;
+        let predicted_presliding = match self.presliding_wn2 {
+            Some(wn2) if self.identified.uf_volts > 0.0 => {
+                let mut out = vec![0.0; n_hold];
+                predict_step(
+                    model,
+                    &gains,
+                    &pid_cfg,
+                    StepFriction::ElastoPlastic {
+                        uf_volts: self.identified.uf_volts,
+                        wn2_per_s2: wn2,
+                    },
+                    self.cfg.verify_step_rad_s,
+                    &mut out,
+                )?;
+                Some(out)
+            }
+            _ => None,
+        };
         let pid = Pid::new(gains, pid_cfg).map_err(|e| TuneError::Design(e.to_string()))?;
         let noise_var = self.identified.noise_var_fine;
         let noise = match SampledFotd::new(model, TS_S) {
@@ -1254,6 +1278,7 @@ impl AxisTuning {
             measured: Vec::with_capacity(n_hold),
             predicted,
             predicted_linear,
+            predicted_presliding,
             sign: 1.0,
             props,
             fra: None,
@@ -1392,33 +1417,61 @@ impl AxisTuning {
         // A 0.1 rad/s step moves the axis by a few tens of mrad, comparable to a
         // displacement-friction (pre-sliding) range: the thesis found friction nearly absent
         // from small motions (§3.1), while (4.33) models it as Coulomb. The truth lies between
-        // the linear prediction and the Coulomb one; the measured step is judged against the
-        // one it is closer to (RMS).
-        let (rms_f, rms_l) = (rms_of(&v.predicted), rms_of(&v.predicted_linear));
+        // the linear prediction, the Coulomb one and — where the probe and the scan measured
+        // the bristles' spring — the elasto-plastic one, in which the axis creeps on the
+        // spring until its force reaches u_f (a healthy azimuth read 0.066 of a 0.1 rad/s step
+        // after 0.2 s while the integrator wound up against it). The measured step is judged
+        // against the one that passes, or the closest (RMS).
         let c = self.cfg.verify;
-        let judge = |pred_y: &[f64], rms: f64| -> Vec<String> {
-            let pred = measure_step(pred_y, step, TS_S);
-            let tail = &v.measured[v.measured.len() * 4 / 5..];
-            let final_mean = tail.iter().sum::<f64>() / tail.len().max(1) as f64;
-            verify_reasons(&c, step, &meas, &pred, rms, final_mean, &v.noise)
-        };
-        let (reasons_f, reasons_l) = (
-            judge(&v.predicted, rms_f),
-            judge(&v.predicted_linear, rms_l),
-        );
-        let use_linear = if reasons_f.is_empty() != reasons_l.is_empty() {
-            reasons_l.is_empty()
-        } else {
-            rms_l < rms_f
-        };
-        let reasons = if use_linear { reasons_l } else { reasons_f };
-        if use_linear {
-            std::mem::swap(&mut v.predicted, &mut v.predicted_linear);
+        let tail = &v.measured[v.measured.len() * 4 / 5..];
+        let final_mean = tail.iter().sum::<f64>() / tail.len().max(1) as f64;
+        let mut best: Option<(usize, f64, Vec<String>)> = None;
+        let candidates = [
+            Some(&v.predicted),
+            Some(&v.predicted_linear),
+            v.predicted_presliding.as_ref(),
+        ];
+        for (i, p) in candidates.iter().enumerate() {
+            let Some(p) = p else { continue };
+            let rms = rms_of(p);
+            let reasons = verify_reasons(
+                &c,
+                step,
+                &meas,
+                &measure_step(p, step, TS_S),
+                rms,
+                final_mean,
+                &v.noise,
+            );
+            let better = match &best {
+                None => true,
+                Some((_, r, why)) => {
+                    if reasons.is_empty() != why.is_empty() {
+                        reasons.is_empty()
+                    } else {
+                        rms < *r
+                    }
+                }
+            };
+            if better {
+                best = Some((i, rms, reasons));
+            }
+        }
+        let (chosen, rms, reasons) = best.ok_or(TuneError::Internal("no prediction"))?;
+        match chosen {
+            1 => std::mem::swap(&mut v.predicted, &mut v.predicted_linear),
+            2 => {
+                if let Some(p) = v.predicted_presliding.as_mut() {
+                    std::mem::swap(&mut v.predicted, p);
+                }
+            }
+            _ => {}
+        }
+        if chosen != 0 {
             for (t, p) in self.traces.verify_pred_rad_s.iter_mut().zip(&v.predicted) {
                 *t = v.sign * *p;
             }
         }
-        let rms = if use_linear { rms_l } else { rms_f };
         let pred = measure_step(&v.predicted, step, TS_S);
         let gains = self.chosen.map(|(g, _)| g);
         let check = match (v.fra.as_ref(), gains) {
@@ -1723,10 +1776,18 @@ fn verify_reasons(
             "response differs from the prediction by {rms:.4} rad/s RMS (limit {rms_limit:.4})"
         ));
     }
+    // Against the prediction's own final value: a step the friction model predicts to
+    // creep is judged by how it creeps, not by the reference.
     let final_tol = c.max_final_error_fraction * step.abs() + final_noise;
-    if (final_mean - step).abs() > final_tol {
+    let pred_final = if pred.final_value.is_finite() {
+        pred.final_value
+    } else {
+        step
+    };
+    if (final_mean - pred_final).abs() > final_tol {
         reasons.push(format!(
-            "did not settle: {final_mean:.4} rad/s against {step} rad/s (±{final_tol:.4})"
+            "did not settle: {final_mean:.4} rad/s against {pred_final:.4} rad/s predicted for \
+             a {step} rad/s step (±{final_tol:.4})"
         ));
     }
     reasons
@@ -1791,6 +1852,17 @@ pub fn measure_step(y: &[f64], step: f64, ts_s: f64) -> StepMetrics {
     }
 }
 
+/// Friction in the closed-loop step prediction, in volts of u.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepFriction {
+    /// Coulomb friction u_f (4.33): the axis sticks while |u| ≤ u_f at rest.
+    Coulomb { uf_volts: f64 },
+    /// Elasto-plastic (docs/MODEL.md §9.2): near rest the bristles are a spring, the axis a
+    /// mass on it with ωn² = σ0/J (identified from the probe and the scan point), up to the
+    /// deflection where the spring's force reaches u_f and the axis slides.
+    ElastoPlastic { uf_volts: f64, wn2_per_s2: f64 },
+}
+
 /// Closed-loop step of the identified model α/(s+β)·e^{−sL} with Coulomb friction `uf`
 /// (in volts of u, model (4.33)) under the discrete controller; writes y(n) into `out`.
 /// ZOH-exact first order; the delay L − Ts/2 split into whole and fractional samples as the
@@ -1803,6 +1875,44 @@ pub fn predict_with_friction(
     step_rad_s: f64,
     out: &mut [f64],
 ) -> Result<(), TuneError> {
+    predict_step(
+        model,
+        gains,
+        cfg,
+        StepFriction::Coulomb { uf_volts },
+        step_rad_s,
+        out,
+    )
+}
+
+/// The closed-loop step of [`predict_with_friction`] with either friction model.
+pub fn predict_step(
+    model: &FirstOrderDelay,
+    gains: &PidGains,
+    cfg: &PidConfig,
+    friction: StepFriction,
+    step_rad_s: f64,
+    out: &mut [f64],
+) -> Result<(), TuneError> {
+    let (uf_volts, wn2) = match friction {
+        StepFriction::Coulomb { uf_volts } => (uf_volts, 0.0),
+        StepFriction::ElastoPlastic {
+            uf_volts,
+            wn2_per_s2,
+        } => (uf_volts, wn2_per_s2.max(0.0)),
+    };
+    // The bristles' largest deflection, rad, and their force per rad of it, V.
+    let spring_v_per_rad = if wn2 > 0.0 && model.alpha > 0.0 {
+        wn2 / model.alpha
+    } else {
+        0.0
+    };
+    let z_max = if spring_v_per_rad > 0.0 {
+        uf_volts / spring_v_per_rad
+    } else {
+        0.0
+    };
+    let mut z = 0.0f64;
     let mut pid = Pid::new(*gains, *cfg).map_err(|e| TuneError::Design(e.to_string()))?;
     let ts = cfg.ts_s;
     let d = (model.delay_s - ts / 2.0).max(0.0) / ts;
@@ -1841,6 +1951,13 @@ pub fn predict_with_friction(
             }
             let ah = (-model.beta * h).exp();
             let drive = |f: f64| ah * y + gain_b(h) * (uc - f);
+            if spring_v_per_rad > 0.0 {
+                // Pre-sliding: the spring's force, saturating at u_f where the axis slides.
+                let next = drive((spring_v_per_rad * z).clamp(-uf_volts, uf_volts));
+                z = (z + 0.5 * (y + next) * h).clamp(-z_max, z_max);
+                y = next;
+                continue;
+            }
             if y == 0.0 && uc.abs() <= uf_volts {
                 continue; // stuck: friction holds
             }
@@ -1873,6 +1990,32 @@ fn w180_sampled(beta_rad_s: f64, delay_s: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// On the pre-sliding spring (ωn² = 400 1/s², u_f far away) a PI holds the axis in a
+    /// steady creep where the integrator's ramp K/Ti·(r − v) feeds the spring's s·v
+    /// (s = ωn²/α, in V per rad): v = r·(K/Ti)/(K/Ti + s) = 0.0880 of a 0.1 rad/s step (the
+    /// closed loop's poles: ζ 0.76 at 58 rad/s, settled after 0.25 s); with u_f = 0 the
+    /// bristles give at once and the step is the linear one.
+    #[test]
+    fn elasto_plastic_prediction_creeps_on_the_spring_at_the_analytic_rate() {
+        let m = FirstOrderDelay::new(1.47, 0.0, 3.0 / 512.0).unwrap();
+        let g = PidGains::pi(60.0, 0.03);
+        let cfg = PidConfig::default();
+        let mut y = vec![0.0; 128];
+        let ep = |uf_volts| StepFriction::ElastoPlastic {
+            uf_volts,
+            wn2_per_s2: 400.0,
+        };
+        predict_step(&m, &g, &cfg, ep(1e3), 0.1, &mut y).unwrap();
+        let kti = 60.0 / 0.03;
+        let v = 0.1 * kti / (kti + 400.0 / 1.47);
+        let end = y[127];
+        assert!((end / v - 1.0).abs() < 0.02, "{end} vs {v}");
+        let mut lin = vec![0.0; 128];
+        predict_with_friction(&m, &g, &cfg, 0.0, 0.1, &mut lin).unwrap();
+        predict_step(&m, &g, &cfg, ep(0.0), 0.1, &mut y).unwrap();
+        assert_eq!(y, lin);
+    }
 
     /// Without friction the friction-aware prediction equals `model::predict_step`.
     #[test]
