@@ -396,6 +396,11 @@ pub struct LoopResult {
     pub warnings: Vec<String>,
     #[serde(deserialize_with = "f64_or_nan")]
     pub plant_time_s: f64,
+    /// Rise time (10–90 %) of the chosen controller's linear step response on the true
+    /// model over the one on the identified model — how much slower the loop is than
+    /// designed (absent without a design).
+    #[serde(default)]
+    pub true_rise_ratio: Option<f64>,
 }
 
 /// One director.
@@ -576,6 +581,7 @@ fn failed_loop(axis: Axis, why: String) -> LoopResult {
         error: Some(why),
         warnings: Vec::new(),
         plant_time_s: 0.0,
+        true_rise_ratio: None,
     }
 }
 
@@ -632,7 +638,35 @@ fn judge(
         error,
         warnings: o.warnings.clone(),
         plant_time_s: o.plant_time_s,
+        true_rise_ratio: rise_ratio(model, &o.identified, &g),
     }
+}
+
+/// Samples of the step responses [`rise_ratio`] compares (0.5 s).
+const RISE_SAMPLES: usize = 256;
+
+/// Rise time of `gains`' linear step on the true `model` over that on the identified
+/// first-order model (the verification's own linear prediction).
+fn rise_ratio(
+    model: &SampledModel,
+    id: &tuner::outcome::Identified,
+    gains: &PidGains,
+) -> Option<f64> {
+    let cfg = PidConfig {
+        anti_windup: false,
+        u_max_volts: f64::MAX,
+        ..PidConfig::default()
+    };
+    let r = 0.1;
+    let mut pid = Pid::new(*gains, cfg).ok()?;
+    let mut y_true = Vec::with_capacity(RISE_SAMPLES);
+    model.simulate(RISE_SAMPLES, |yn| pid.update(r, yn), &mut y_true);
+    let fotd = tuner::model::FirstOrderDelay::new(id.alpha, id.beta.max(0.0), id.delay_s).ok()?;
+    let mut y_id = vec![0.0; RISE_SAMPLES];
+    tuner::procedure::predict_with_friction(&fotd, gains, &cfg, 0.0, r, &mut y_id).ok()?;
+    let t = tuner::procedure::measure_step(&y_true, r, TS_S).rise_time_s;
+    let d = tuner::procedure::measure_step(&y_id, r, TS_S).rise_time_s;
+    (t.is_finite() && d.is_finite() && d > 0.0).then(|| t / d)
 }
 
 /// Run draws `indices` of population `seed` on `jobs` threads (0: all cores).
@@ -725,6 +759,10 @@ pub struct Summary {
     pub resonant_handled: Count,
     /// Verification passed although the true GM < 4 dB or PM < 30°.
     pub passed_bad_margins: u64,
+    /// Verification passed although the loop is more than 1.5× slower on the true plant
+    /// than designed.
+    #[serde(default)]
+    pub passed_slow: u64,
     /// Failure reasons and how often each occurred (first 80 characters).
     pub failures: BTreeMap<String, u64>,
 }
@@ -802,6 +840,9 @@ pub fn summarize(draws: &[DrawResult]) -> Summary {
             }
             if l.verification_passed && !tm.as_ref().is_some_and(good_margins) {
                 s.passed_bad_margins += 1;
+            }
+            if l.verification_passed && l.true_rise_ratio.is_some_and(|x| x > 1.5) {
+                s.passed_slow += 1;
             }
         }
         s.designed.of = s.loops;

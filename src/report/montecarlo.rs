@@ -52,6 +52,11 @@ pub fn summary_text(
         "  {:<40} {}",
         "verification passed with bad true margins", s.passed_bad_margins
     );
+    let _ = writeln!(
+        t,
+        "  {:<40} {}",
+        "verification passed, > 1.5x slower than designed", s.passed_slow
+    );
     if !s.failures.is_empty() {
         let _ = writeln!(t, "failures:");
         for (why, n) in &s.failures {

@@ -945,6 +945,7 @@ mod tests {
                 measured_pm_deg: Some(48.2),
                 measured_ms: Some(1.53),
                 measured_coherence: Some(0.98),
+                measured_gain_at_fc_db: Some(-0.4),
             },
             warnings: vec!["relay and RLS α differ by 2.8 %".into()],
             plant_time_s: 4.25,

@@ -54,7 +54,52 @@ fn a_population_of_fifty_directors_is_tuned_safely() {
         saved * 100 >= 90 * of,
         "non-resonant loops with saved gains: {saved}/{of}"
     );
+    // Where the drive can slide the axis (Coulomb friction below 10 V): 99 % at N = 500.
+    let (saved, of) = count(s, "saved_drivable");
+    assert!(saved * 100 >= 97 * of, "drivable loops saved: {saved}/{of}");
+    // Resonant loops pass with true margins or fail naming the resonance: 97 % at N = 500.
+    let (handled, of) = count(s, "resonant_handled");
+    assert!(handled * 100 >= 90 * of, "resonant handled: {handled}/{of}");
     assert!(s["passed_bad_margins"].as_u64().unwrap() <= 1, "{s:#}");
+    assert!(s["passed_slow"].as_u64().unwrap() <= 4, "{s:#}");
+}
+
+/// N = 50 directors without resonances at Table 2.1 noise: the identification's 5 % targets
+/// and the calibration of its 95 % intervals (α 96.9 %, L 93.8 % at N = 500; here with
+/// room for 100 loops).
+#[test]
+fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
+    let dir = util::tempdir();
+    let dist = dir.path().join("clean.toml");
+    std::fs::write(&dist, "gyro_noise = [1.0, 1.0]\nresonance_probability = 0.0\n")
+        .expect("write");
+    let v = json(&[
+        "montecarlo",
+        "--n",
+        "50",
+        "--seed",
+        "1",
+        "--distribution",
+        dist.to_str().expect("utf-8"),
+        "--json",
+    ]);
+    let s = &v["summary"];
+    let (unstable, _) = count(s, "unstable");
+    assert_eq!(unstable, 0, "{s:#}");
+    for (key, pct) in [
+        ("alpha_5pct", 95),
+        ("delay_5pct", 95),
+        ("k180_5pct", 93),
+        ("alpha_ci95_covers", 90),
+        ("delay_ci95_covers", 88),
+        ("reported_within", 93),
+    ] {
+        let (n, of) = count(s, key);
+        assert!(n * 100 >= pct * of, "{key}: {n}/{of} (at least {pct} %)");
+    }
+    // Calibrated, not just wide: not every interval holds the truth.
+    let (n, of) = count(s, "delay_ci95_covers");
+    assert!(n < of, "delay intervals held the truth {n}/{of}: too wide to mean anything");
 }
 
 /// Director i depends only on (seed, i): two slices merged give exactly the whole run.

@@ -130,6 +130,9 @@ pub struct Verification {
     pub measured_ms: Option<f64>,
     #[serde(default)]
     pub measured_coherence: Option<f64>,
+    /// The loop's gain at the design's crossover on the axis, dB (0 as designed).
+    #[serde(default)]
+    pub measured_gain_at_fc_db: Option<f64>,
 }
 
 /// Time series kept for the report (decimated where long).

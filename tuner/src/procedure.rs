@@ -1510,6 +1510,7 @@ impl AxisTuning {
             measured_pm_deg: check.pm_deg,
             measured_ms: check.ms,
             measured_coherence: check.coherence,
+            measured_gain_at_fc_db: check.gain_at_fc_db,
         };
         self.finish(reasons)
     }
@@ -1656,6 +1657,13 @@ fn check_frequencies_hz(p: &LoopProps) -> Vec<f64> {
 struct MeasuredMargins {
     gm_db: Option<f64>,
     pm_deg: Option<f64>,
+    /// |L| at the design's gain crossover, dB (0 on a plant like the identified model), and
+    /// its standard error from the point's two half-window fits, dB.
+    gain_at_fc_db: Option<f64>,
+    gain_at_fc_se_db: f64,
+    /// How much weaker the plant measured at the design's phase crossover than the model,
+    /// dB (the measured GM over the design's).
+    deficit_at_f180_db: Option<f64>,
     ms: Option<f64>,
     coherence: Option<f64>,
 }
@@ -1696,11 +1704,21 @@ fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> Mea
     {
         let l = loop_at(p);
         m.pm_deg = Some(180.0 + l.arg().to_degrees());
+        m.gain_at_fc_db = Some(20.0 * l.norm().log10());
+        // |G₁ − G₂|/|G| of the halves is 2√2 standard errors per component.
+        let se = p.half_mismatch / (2.0 * std::f64::consts::SQRT_2);
+        m.gain_at_fc_se_db = if se.is_finite() {
+            20.0 / std::f64::consts::LN_10 * se
+        } else {
+            0.0
+        };
     }
     if props.w_gm_rad_s.is_finite()
         && let Some(p) = near(props.w_gm_rad_s)
     {
-        m.gm_db = Some(-20.0 * loop_at(p).norm().log10());
+        let gm = -20.0 * loop_at(p).norm().log10();
+        m.gm_db = Some(gm);
+        m.deficit_at_f180_db = props.gm_db.is_finite().then_some(gm - props.gm_db);
     }
     m
 }
@@ -1713,6 +1731,9 @@ const DELAY_MODEL_SD_MAX_S: f64 = 0.15 * TS_S;
 /// the first half is reported as one the drive could not follow.
 const VERIFY_SATURATED_FRACTION: f64 = 0.5;
 
+/// The loop gain at the design's crossover may fall this far below 0 dB, dB: 1.5× slower.
+const CHECK_MAX_SLOWDOWN_DB: f64 = 3.52;
+
 fn margin_reasons(m: &MeasuredMargins) -> Vec<String> {
     let mut r = Vec::new();
     if let Some(gm) = m.gm_db.filter(|g| *g < CHECK_MIN_GM_DB) {
@@ -1723,6 +1744,28 @@ fn margin_reasons(m: &MeasuredMargins) -> Vec<String> {
     if let Some(pm) = m.pm_deg.filter(|p| *p < CHECK_MIN_PM_DEG) {
         r.push(format!(
             "measured phase margin {pm:.1}° on the axis (at least {CHECK_MIN_PM_DEG}° required)"
+        ));
+    }
+    // Near its crossover the loop is an integrator, so its speed scales with |L(fc)|: a
+    // measured −3.5 dB there is a loop 1.5× slower than designed (the plant weaker at fc
+    // than the identified model: on resonant axes the first-order α read near f180 is the
+    // motor side's, up to twice the rigid body's).
+    // Beyond three of its own standard errors (at gyro noise ×7 a healthy elevation loop
+    // read −4.4 dB with a 1 dB error), and relative to the plant's deficit at f180: small
+    // Coulomb friction (0.3 V in elevation) dithered by the check's sine weakens the axis at
+    // every frequency alike (−5 dB at fc on healthy loops), a resonance above fc only below
+    // it — the α read near f180 is right there.
+    let deficit_f180 = m.deficit_at_f180_db.unwrap_or(0.0).max(0.0);
+    if let Some(g) = m
+        .gain_at_fc_db
+        .filter(|g| *g + deficit_f180 < -CHECK_MAX_SLOWDOWN_DB - 3.0 * m.gain_at_fc_se_db)
+    {
+        r.push(format!(
+            "the loop is {:.1}× slower than designed: its gain at the design's crossover \
+             measured {g:.1} dB on the axis (0 dB designed): the plant is weaker there than \
+             near f180, where it was identified — a mechanical resonance above the crossover? \
+             (`eodtune fra` measures it; a notch, or a design on a low-frequency α)",
+            10f64.powf(-g / 20.0)
         ));
     }
     r
