@@ -71,8 +71,11 @@ fn a_population_of_fifty_directors_is_tuned_safely() {
 fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
     let dir = util::tempdir();
     let dist = dir.path().join("clean.toml");
-    std::fs::write(&dist, "gyro_noise = [1.0, 1.0]\nresonance_probability = 0.0\n")
-        .expect("write");
+    std::fs::write(
+        &dist,
+        "gyro_noise = [1.0, 1.0]\nresonance_probability = 0.0\n",
+    )
+    .expect("write");
     let v = json(&[
         "montecarlo",
         "--n",
@@ -99,7 +102,10 @@ fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
     }
     // Calibrated, not just wide: not every interval holds the truth.
     let (n, of) = count(s, "delay_ci95_covers");
-    assert!(n < of, "delay intervals held the truth {n}/{of}: too wide to mean anything");
+    assert!(
+        n < of,
+        "delay intervals held the truth {n}/{of}: too wide to mean anything"
+    );
 }
 
 /// Director i depends only on (seed, i): two slices merged give exactly the whole run.
