@@ -271,6 +271,15 @@ struct ZohCoefficients {
 }
 
 impl ZohCoefficients {
+    /// The exact response from u(n) to y(n) at ω (rad/s):
+    /// (b1·z^(−d−1) + b2·z^(−d))/(z − a), z = e^(jωT).
+    fn response(&self, w_rad_s: f64, ts_s: f64) -> Complex<f64> {
+        let z = Complex::from_polar(1.0, w_rad_s * ts_s);
+        let zi = z.inv();
+        let num = (zi * self.b1 + self.b2) * zi.powi(self.d as i32);
+        num / (z - self.a)
+    }
+
     fn new(model: &FirstOrderDelay, ts_s: f64) -> Result<Self, ModelError> {
         model.validate()?;
         check("ts_s", ts_s, ts_s > 0.0, "must be > 0")?;
@@ -423,11 +432,7 @@ impl SampledFotd {
 
 impl FrequencyResponse for SampledFotd {
     fn freq_response(&self, w_rad_s: f64) -> Complex<f64> {
-        let c = &self.c;
-        let z = Complex::from_polar(1.0, w_rad_s * self.ts_s);
-        let zi = z.inv();
-        let num = (zi * c.b1 + c.b2) * zi.powi(c.d as i32);
-        num / (z - c.a)
+        self.c.response(w_rad_s, self.ts_s)
     }
 }
 
@@ -438,10 +443,7 @@ impl FrequencyResponse for SampledFotd {
 /// Fixed-size state, no allocation; inputs are clamped to ±`u_limit`.
 #[derive(Debug, Clone, Copy)]
 pub struct DiscreteFotd {
-    a: f64,
-    b1: f64,
-    b2: f64,
-    d: usize,
+    c: ZohCoefficients,
     x: f64,
     /// u(n−1), u(n−2), … ring buffer; `hist[head]` is the most recent input.
     hist: [f64; MAX_DELAY_SAMPLES + 2],
@@ -452,12 +454,8 @@ pub struct DiscreteFotd {
 impl DiscreteFotd {
     /// Sample `model` at `ts_s`. The delay must lie in [T/2, (MAX_DELAY_SAMPLES + 0.5)·T].
     pub fn new(model: &FirstOrderDelay, ts_s: f64) -> Result<Self, ModelError> {
-        let c = ZohCoefficients::new(model, ts_s)?;
         Ok(DiscreteFotd {
-            a: c.a,
-            b1: c.b1,
-            b2: c.b2,
-            d: c.d,
+            c: ZohCoefficients::new(model, ts_s)?,
             x: 0.0,
             hist: [0.0; MAX_DELAY_SAMPLES + 2],
             head: 0,
@@ -490,9 +488,10 @@ impl DiscreteFotd {
         let len = self.hist.len();
         self.head = (self.head + 1) % len;
         self.hist[self.head] = u;
-        let u_d = self.hist[(self.head + len - self.d) % len];
-        let u_d1 = self.hist[(self.head + len - self.d - 1) % len];
-        self.x = self.a * self.x + self.b1 * u_d1 + self.b2 * u_d;
+        let c = &self.c;
+        let u_d = self.hist[(self.head + len - c.d) % len];
+        let u_d1 = self.hist[(self.head + len - c.d - 1) % len];
+        self.x = c.a * self.x + c.b1 * u_d1 + c.b2 * u_d;
         self.x
     }
 
@@ -505,10 +504,7 @@ impl DiscreteFotd {
     /// The exact frequency response of the sampled system from u(n) to y(n) at ω (rad/s):
     /// (b1·z^(−d−1) + b2·z^(−d))/(z − a), z = e^(jωT).
     pub fn freq_response(&self, w_rad_s: f64, ts_s: f64) -> Complex<f64> {
-        let z = Complex::from_polar(1.0, w_rad_s * ts_s);
-        let zi = z.inv();
-        let num = (zi * self.b1 + self.b2) * zi.powi(self.d as i32);
-        num / (z - self.a)
+        self.c.response(w_rad_s, ts_s)
     }
 }
 
