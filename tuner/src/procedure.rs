@@ -876,12 +876,23 @@ impl AxisTuning {
                         );
                         let c = w2 * w2 / (w1 * w1 - w2 * w2);
                         let se2 = s.half_mismatch / (2.0 * std::f64::consts::SQRT_2);
-                        let se = if se2.is_finite() {
-                            ((1.0 + c).powi(2) * p.rel_se.powi(2) + (c * se2).powi(2)).sqrt()
+                        if se2.is_finite() {
+                            // The correction of 1/α relative to 1/g1, δ = c·(1 − g1/g2), is
+                            // measured with the variance c²·(se1² + se2²); where that is not
+                            // small against δ² (gyro noise ×3–10) the full correction costs
+                            // more than the bias it removes: shrunk by w = δ²/(δ² + var), and
+                            // what it leaves of δ is carried in the standard error.
+                            let delta = c * (1.0 - g1 / g2);
+                            let var = c * c * (p.rel_se.powi(2) + se2 * se2);
+                            let w = delta * delta / (delta * delta + var);
+                            let se = ((1.0 + w * c).powi(2) * p.rel_se.powi(2)
+                                + (w * c * se2).powi(2)
+                                + ((1.0 - w) * delta).powi(2))
+                            .sqrt();
+                            (g1 / (1.0 + w * delta), se, Some(wn2))
                         } else {
-                            f64::NAN
-                        };
-                        (1.0 / a_inv, se, Some(wn2))
+                            (1.0 / a_inv, f64::NAN, Some(wn2))
+                        }
                     } else {
                         (g1, p.rel_se, None)
                     }
