@@ -29,6 +29,7 @@
 use crate::events::EventQueue;
 use crate::model::{FirstOrderDelay, SampledFotd};
 use hal::{FS_HZ, TS_S};
+use nalgebra::Complex;
 use std::f64::consts::{FRAC_PI_2, PI};
 
 /// Periods after which a level whose SNR is below `min_snr` is ended (it is recorded but
@@ -950,12 +951,13 @@ pub struct DelayProbe {
     k: u32,
     periods_seen: u32,
     prev: Option<(f64, f64)>,
-    cur: ((f64, f64), (f64, f64)),
+    /// This period's bins of Δy and Δu.
+    cur: (Complex<f64>, Complex<f64>),
     /// The period under way started after a gap or during the settling: not used.
     skip: bool,
     /// ΣY_p and ΣU_p over the periods used.
-    sum_y: (f64, f64),
-    sum_u: (f64, f64),
+    sum_y: Complex<f64>,
+    sum_u: Complex<f64>,
     used: u32,
     last_tick: Option<u16>,
     phase: Phase,
@@ -963,8 +965,8 @@ pub struct DelayProbe {
     /// Batch means for the standard error: periods per batch, the batch under way
     /// (ΣY, ΣU, periods) and the batches' G = ΣY/ΣU (preallocated, `max_batches`).
     batch_periods: u32,
-    batch: ((f64, f64), (f64, f64), u32),
-    batches: Vec<(f64, f64)>,
+    batch: (Complex<f64>, Complex<f64>, u32),
+    batches: Vec<Complex<f64>>,
     /// Stop once the relative standard error of |G| is at most this (after `periods`)...
     target_rel_se: f64,
     /// ...or at this many periods.
@@ -1035,11 +1037,10 @@ pub fn student_t95(dof: f64) -> f64 {
         + (3.0 * z7 + 19.0 * z5 + 17.0 * z3 - 15.0 * z) / (384.0 * dof.powi(3))
 }
 
-/// a / b for complex numbers as (re, im); `None` if |b| is zero or the result not finite.
-fn complex_ratio(a: (f64, f64), b: (f64, f64)) -> Option<(f64, f64)> {
-    let d = b.0 * b.0 + b.1 * b.1;
-    let r = ((a.0 * b.0 + a.1 * b.1) / d, (a.1 * b.0 - a.0 * b.1) / d);
-    (d > 0.0 && r.0.is_finite() && r.1.is_finite()).then_some(r)
+/// a / b, `None` if b is zero or the result not finite.
+fn complex_ratio(a: Complex<f64>, b: Complex<f64>) -> Option<Complex<f64>> {
+    let r = a / b;
+    (b.norm_sqr() > 0.0 && r.re.is_finite() && r.im.is_finite()).then_some(r)
 }
 
 /// |G| at `w_rad_s` of 1/(s+β)·e^(−sL) sampled behind the D/A hold (α = 1).
@@ -1076,16 +1077,16 @@ impl DelayProbe {
             k: 0,
             periods_seen: 0,
             prev: None,
-            cur: ((0.0, 0.0), (0.0, 0.0)),
+            cur: (Complex::default(), Complex::default()),
             skip: true,
-            sum_y: (0.0, 0.0),
-            sum_u: (0.0, 0.0),
+            sum_y: Complex::default(),
+            sum_u: Complex::default(),
             used: 0,
             last_tick: None,
             phase: Phase::Running,
             error: None,
             batch_periods: PROBE_BATCH_SAMPLES.div_ceil(cfg.period_samples),
-            batch: ((0.0, 0.0), (0.0, 0.0), 0),
+            batch: (Complex::default(), Complex::default(), 0),
             batches: Vec::with_capacity(
                 cfg.periods
                     .div_ceil(PROBE_BATCH_SAMPLES.div_ceil(cfg.period_samples))
@@ -1122,17 +1123,10 @@ impl DelayProbe {
             return f64::NAN;
         }
         let nf = n as f64;
-        let (mr, mi) = self
-            .batches
-            .iter()
-            .fold((0.0, 0.0), |a, g| (a.0 + g.0 / nf, a.1 + g.1 / nf));
-        let ss: f64 = self
-            .batches
-            .iter()
-            .map(|g| (g.0 - mr).powi(2) + (g.1 - mi).powi(2))
-            .sum();
+        let mean = self.batches.iter().sum::<Complex<f64>>() / nf;
+        let ss: f64 = self.batches.iter().map(|g| (g - mean).norm_sqr()).sum();
         let var_component = ss / (2.0 * (nf - 1.0));
-        (var_component / nf).sqrt() / mr.hypot(mi)
+        (var_component / nf).sqrt() / mean.norm()
     }
 
     pub fn is_done(&self) -> bool {
@@ -1167,8 +1161,8 @@ impl DelayProbe {
         match self.prev {
             Some((y0, u0)) => {
                 let (dy, du) = (y - y0, u - u0);
-                let ((yr, yi), (ur, ui)) = self.cur;
-                self.cur = ((yr + dy * c, yi - dy * s), (ur + du * c, ui - du * s));
+                let e = Complex::new(c, -s);
+                self.cur = (self.cur.0 + e * dy, self.cur.1 + e * du);
             }
             None => self.skip = true,
         }
@@ -1178,13 +1172,13 @@ impl DelayProbe {
             self.k = 0;
             self.periods_seen += 1;
             if !self.skip && self.periods_seen > self.cfg.settle_periods {
-                let ((yr, yi), (ur, ui)) = self.cur;
-                self.sum_y = (self.sum_y.0 + yr, self.sum_y.1 + yi);
-                self.sum_u = (self.sum_u.0 + ur, self.sum_u.1 + ui);
+                let (y_p, u_p) = self.cur;
+                self.sum_y += y_p;
+                self.sum_u += u_p;
                 self.used += 1;
                 let b = &mut self.batch;
-                b.0 = (b.0.0 + yr, b.0.1 + yi);
-                b.1 = (b.1.0 + ur, b.1.1 + ui);
+                b.0 += y_p;
+                b.1 += u_p;
                 b.2 += 1;
                 if b.2 == self.batch_periods {
                     // Never grows in the loop: the store was sized for max_periods.
@@ -1193,10 +1187,10 @@ impl DelayProbe {
                     {
                         self.batches.push(g);
                     }
-                    self.batch = ((0.0, 0.0), (0.0, 0.0), 0);
+                    self.batch = (Complex::default(), Complex::default(), 0);
                 }
             }
-            self.cur = ((0.0, 0.0), (0.0, 0.0));
+            self.cur = (Complex::default(), Complex::default());
             self.skip = false;
             if self.used >= self.cfg.periods {
                 let se = self.rel_se();
@@ -1219,7 +1213,8 @@ impl DelayProbe {
         if self.used == 0 {
             return None;
         }
-        let (gr, gi) = complex_ratio(self.sum_y, self.sum_u)?;
+        let g = complex_ratio(self.sum_y, self.sum_u)?;
+        let (gr, gi) = (g.re, g.im);
         let phase_lag_rad = (-gi.atan2(gr)).rem_euclid(2.0 * PI);
         let gain = gr.hypot(gi);
         (phase_lag_rad.is_finite() && gain.is_finite()).then_some(ProbeResult {
