@@ -843,66 +843,13 @@ impl AxisTuning {
         // 58.9 Hz for 2.15 samples, which |G|·ω read as α).
         let alpha_rls = (rls.alpha.is_finite() && rls.alpha > 0.0).then_some(rls.alpha);
         let delay = relay.delay_s;
-        // The probe's α with its relative standard error (the probe's batch-means one, or
-        // propagated through the spring correction below).
-        let probe_alpha = self.probe_result.and_then(|p| {
-            let g1 = p.alpha(beta, delay);
-            // Near rest the friction is in pre-sliding: its bristle spring σ0 makes the axis
-            // a mass on a spring, α·ω²/(ω² − ωn²), which reads α high by ≈ 5 % at f180 in
-            // elevation (ωn ≈ 26–50 rad/s). The scan's point at 0.7·f180 sees twice that:
-            // the two points give α and ωn² (a = 1/α, b = ωn²/α, 1/g = a − b/ω²). The
-            // extrapolation amplifies both points' errors: 1/α = (1 + c)/g1 − c/g2 with
-            // c = ω2²/(ω1² − ω2²) (0.96 at 0.7·f180), so the relative standard error is
-            // √((1 + c)²·se1² + c²·se2²) ≈ 2.2·se1, se2 from the scan point's two halves
-            // (|G₁ − G₂|/(2√2·|G|) per component, like the probe's).
-            let low = self.low_scan_point(p.w_rad_s);
-            let a = match low {
-                Some(s) => {
-                    let w2 = 2.0 * std::f64::consts::PI * s.freq_hz;
-                    let g2 = crate::relay::unit_sampled_gain(beta, delay, w2)
-                        .map_or(f64::NAN, |u| s.response().norm() / u);
-                    let w1 = p.w_rad_s;
-                    let b = (1.0 / g1 - 1.0 / g2) / (1.0 / (w2 * w2) - 1.0 / (w1 * w1));
-                    // A spring below ω2/2 only (b ≥ 0, ωn < 0.5·ω2); else the points are not
-                    // explained by it (a resonance, noise) and the f180 point stands.
-                    let a_inv = 1.0 / g1 + b / (w1 * w1);
-                    let wn2 = b / a_inv;
-                    if b > 0.0 && a_inv > 0.0 && wn2 < 0.25 * w2 * w2 {
-                        tracing::debug!(
-                            wn = wn2.sqrt(),
-                            g1,
-                            g2,
-                            "pre-sliding spring from the probe and scan"
-                        );
-                        let c = w2 * w2 / (w1 * w1 - w2 * w2);
-                        let se2 = s.half_mismatch / (2.0 * std::f64::consts::SQRT_2);
-                        if se2.is_finite() {
-                            // The correction of 1/α relative to 1/g1, δ = c·(1 − g1/g2), is
-                            // measured with the variance c²·(se1² + se2²); where that is not
-                            // small against δ² (gyro noise ×3–10) the full correction costs
-                            // more than the bias it removes: shrunk by w = δ²/(δ² + var), and
-                            // what it leaves of δ is carried in the standard error.
-                            let delta = c * (1.0 - g1 / g2);
-                            let var = c * c * (p.rel_se.powi(2) + se2 * se2);
-                            let w = delta * delta / (delta * delta + var);
-                            let se = ((1.0 + w * c).powi(2) * p.rel_se.powi(2)
-                                + (w * c * se2).powi(2)
-                                + ((1.0 - w) * delta).powi(2))
-                            .sqrt();
-                            (g1 / (1.0 + w * delta), se, Some(wn2))
-                        } else {
-                            (1.0 / a_inv, f64::NAN, Some(wn2))
-                        }
-                    } else {
-                        (g1, p.rel_se, None)
-                    }
-                }
-                None => (g1, p.rel_se, None),
-            };
-            (a.0.is_finite() && a.0 > 0.0).then_some(a)
-        });
-        let alpha_probe = probe_alpha.map(|a| a.0);
-        self.presliding_wn2 = probe_alpha.and_then(|a| a.2);
+        // The probe's α with its relative standard error, corrected for the pre-sliding
+        // spring where the scan's point below f180 measures it (`spring_corrected_alpha`).
+        let probe_alpha = self
+            .probe_result
+            .and_then(|p| spring_corrected_alpha(&p, self.low_scan_point(p.w_rad_s), beta, delay));
+        let alpha_probe = probe_alpha.map(|a| a.alpha);
+        self.presliding_wn2 = probe_alpha.and_then(|a| a.wn2_per_s2);
         // A precise probe (its batch-means standard error at most PROBE_TRUSTED_REL_SE) is
         // taken over RLS: on the population without resonances at Table 2.1 noise it is
         // within 5 % of the true α on 98.5 % of the axes, RLS on 58 % (friction, unbalance).
@@ -926,8 +873,14 @@ impl AxisTuning {
         // Student's t on the batches' degrees of freedom.
         let t95 = self.probe_result.map_or(f64::NAN, |p| p.ci95_factor());
         self.identified.alpha_ci95 = probe_alpha
-            .filter(|a| a.0 == alpha && a.1.is_finite() && a.1 > 0.0 && t95.is_finite())
-            .map(|(_, se, _)| [alpha * (1.0 - t95 * se), alpha * (1.0 + t95 * se)]);
+            .filter(|a| a.alpha == alpha && a.rel_se.is_finite() && a.rel_se > 0.0)
+            .filter(|_| t95.is_finite())
+            .map(|a| {
+                [
+                    alpha * (1.0 - t95 * a.rel_se),
+                    alpha * (1.0 + t95 * a.rel_se),
+                ]
+            });
         self.identified.delay_ci95_s = probe_delay_se
             .filter(|d| d.1.is_finite() && d.1 > 0.0 && t95.is_finite() && d.0 == relay.delay_s)
             .map(|(l, sd)| [l - t95 * sd, l + t95 * sd]);
@@ -1732,6 +1685,83 @@ fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> Mea
         m.deficit_at_f180_db = props.gm_db.is_finite().then_some(gm - props.gm_db);
     }
     m
+}
+
+/// The probe's α, its relative standard error and the pre-sliding spring it corrected for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ProbeAlpha {
+    alpha: f64,
+    rel_se: f64,
+    /// ωn² = σ0/J of the bristle spring, 1/s², where the two points measured one.
+    wn2_per_s2: Option<f64>,
+}
+
+/// The α of the probe `p` (at β, L), corrected for the pre-sliding spring with the scan's
+/// point `low` below f180. Near rest the friction is in pre-sliding: its bristle spring σ0
+/// makes the axis a mass on a spring, α·ω²/(ω² − ωn²), which reads α high by ≈ 5 % at f180 in
+/// elevation (ωn ≈ 26–50 rad/s). The scan's point at 0.7·f180 sees twice that: the two
+/// points give α and ωn² (a = 1/α, b = ωn²/α, 1/g = a − b/ω²). The extrapolation amplifies
+/// both points' errors: 1/α = (1 + c)/g1 − c/g2 with c = ω2²/(ω1² − ω2²) (0.96 at 0.7·f180),
+/// se2 from the scan point's two halves (|G₁ − G₂|/(2√2·|G|) per component, like the
+/// probe's). The correction of 1/α relative to 1/g1, δ = c·(1 − g1/g2), is measured with the
+/// variance c²·(se1² + se2²); where that is not small against δ² (gyro noise ×3–10) the full
+/// correction costs more than the bias it removes, so it is shrunk by w = δ²/(δ² + var), and
+/// what it leaves of δ is carried in the standard error. A spring is accepted below ω2/2
+/// only (b ≥ 0, ωn < 0.5·ω2); otherwise the points are not explained by it (a resonance,
+/// noise) and the f180 point stands. `None` if α is not finite and positive.
+fn spring_corrected_alpha(
+    p: &crate::relay::ProbeResult,
+    low: Option<&FraPoint>,
+    beta: f64,
+    delay_s: f64,
+) -> Option<ProbeAlpha> {
+    let g1 = p.alpha(beta, delay_s);
+    let uncorrected = ProbeAlpha {
+        alpha: g1,
+        rel_se: p.rel_se,
+        wn2_per_s2: None,
+    };
+    let a = match low {
+        None => uncorrected,
+        Some(s) => {
+            let (w1, w2) = (p.w_rad_s, 2.0 * std::f64::consts::PI * s.freq_hz);
+            let g2 = crate::relay::unit_sampled_gain(beta, delay_s, w2)
+                .map_or(f64::NAN, |u| s.response().norm() / u);
+            let b = (1.0 / g1 - 1.0 / g2) / (1.0 / (w2 * w2) - 1.0 / (w1 * w1));
+            let a_inv = 1.0 / g1 + b / (w1 * w1);
+            let wn2 = b / a_inv;
+            let se2 = s.half_mismatch / (2.0 * std::f64::consts::SQRT_2);
+            if !(b > 0.0 && a_inv > 0.0 && wn2 < 0.25 * w2 * w2) {
+                uncorrected
+            } else if !se2.is_finite() {
+                ProbeAlpha {
+                    alpha: 1.0 / a_inv,
+                    rel_se: f64::NAN,
+                    wn2_per_s2: Some(wn2),
+                }
+            } else {
+                tracing::debug!(
+                    wn = wn2.sqrt(),
+                    g1,
+                    g2,
+                    "pre-sliding spring from the probe and scan"
+                );
+                let c = w2 * w2 / (w1 * w1 - w2 * w2);
+                let delta = c * (1.0 - g1 / g2);
+                let var = c * c * (p.rel_se.powi(2) + se2 * se2);
+                let w = delta * delta / (delta * delta + var);
+                ProbeAlpha {
+                    alpha: g1 / (1.0 + w * delta),
+                    rel_se: ((1.0 + w * c).powi(2) * p.rel_se.powi(2)
+                        + (w * c * se2).powi(2)
+                        + ((1.0 - w) * delta).powi(2))
+                    .sqrt(),
+                    wn2_per_s2: Some(wn2),
+                }
+            }
+        }
+    };
+    (a.alpha.is_finite() && a.alpha > 0.0).then_some(a)
 }
 
 /// The largest model-error term of the probe's delay taken from the scan point, s
