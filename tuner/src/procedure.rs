@@ -1389,54 +1389,32 @@ impl AxisTuning {
         let c = self.cfg.verify;
         let tail = &v.measured[v.measured.len() * 4 / 5..];
         let final_mean = tail.iter().sum::<f64>() / tail.len().max(1) as f64;
-        let mut best: Option<(usize, f64, Vec<String>)> = None;
         let candidates = [
-            Some(&v.predicted),
-            Some(&v.predicted_linear),
-            v.predicted_presliding.as_ref(),
+            Some(v.predicted.as_slice()),
+            Some(v.predicted_linear.as_slice()),
+            v.predicted_presliding.as_deref(),
         ];
-        for (i, p) in candidates.iter().enumerate() {
-            let Some(p) = p else { continue };
+        let mut best: Option<(&[f64], f64, Vec<String>, StepMetrics)> = None;
+        for p in candidates.into_iter().flatten() {
             let rms = rms_of(p);
-            let reasons = verify_reasons(
-                &c,
-                step,
-                &meas,
-                &measure_step(p, step, TS_S),
-                rms,
-                final_mean,
-                &v.noise,
-            );
-            let better = match &best {
-                None => true,
-                Some((_, r, why)) => {
-                    if reasons.is_empty() != why.is_empty() {
-                        reasons.is_empty()
-                    } else {
-                        rms < *r
-                    }
+            let metrics = measure_step(p, step, TS_S);
+            let reasons = verify_reasons(&c, step, &meas, &metrics, rms, final_mean, &v.noise);
+            let better = best.as_ref().is_none_or(|(_, r, why, _)| {
+                if reasons.is_empty() != why.is_empty() {
+                    reasons.is_empty()
+                } else {
+                    rms < *r
                 }
-            };
+            });
             if better {
-                best = Some((i, rms, reasons));
+                best = Some((p, rms, reasons, metrics));
             }
         }
-        let (chosen, rms, reasons) = best.ok_or(TuneError::Internal("no prediction"))?;
-        match chosen {
-            1 => std::mem::swap(&mut v.predicted, &mut v.predicted_linear),
-            2 => {
-                if let Some(p) = v.predicted_presliding.as_mut() {
-                    std::mem::swap(&mut v.predicted, p);
-                }
-            }
-            _ => {}
+        let (chosen, rms, reasons, pred) = best.ok_or(TuneError::Internal("no prediction"))?;
+        // The trace was written with the Coulomb prediction; show the one judged against.
+        for (t, p) in self.traces.verify_pred_rad_s.iter_mut().zip(chosen) {
+            *t = v.sign * *p;
         }
-        if chosen != 0 {
-            for (t, p) in self.traces.verify_pred_rad_s.iter_mut().zip(&v.predicted) {
-                *t = v.sign * *p;
-            }
-        }
-        let pred = measure_step(&v.predicted, step, TS_S);
         let gains = self.chosen.map(|(g, _)| g);
         let check = match (v.fra.as_ref(), gains) {
             (Some(f), Some(g)) => measured_margins(f.results(), &g, &v.props),
