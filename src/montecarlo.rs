@@ -26,11 +26,6 @@ use vcan_sim::direct::DirectIo;
 use vcan_sim::node::{IoNode, NodeConfig};
 use vcan_sim::{Plant, PlantConfig, SampledModel};
 
-/// JSON has no NaN or infinity (serde_json writes them as `null`): read `null` back as NaN.
-fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-}
-
 /// The population: every factor is drawn uniformly in its range (documented in
 /// docs/ROBUSTNESS.md, which quotes `Distribution::describe`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -253,42 +248,44 @@ pub fn draw(dist: &Distribution, seed: u64, index: u64) -> Draw {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Truth {
     /// α of (2.22)–(2.24) times the commutation factor cos ε: what the tuner can identify.
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub alpha: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub beta: f64,
     /// The effective delay L (thesis §3.2): the delay that puts the −180° point of the
     /// first-order model α/(s+β)·e^(−sL), sampled behind the D/A hold, at the exact sampled
     /// model's — the loop delay plus the lag of the fast dynamics there (the electrical
     /// pole of (2.18): +0.02 samples in azimuth, +0.08 in elevation). What the relay and the
     /// probe measure and what the design needs.
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub delay_s: f64,
     /// The configured loop delay alone (the emulator's dead time), s; NaN in files written
     /// before it was recorded.
-    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    #[serde(
+        default = "tuner::serde_float::nan",
+        deserialize_with = "tuner::serde_float::nan_if_null"
+    )]
     pub loop_delay_s: f64,
     /// The −180° point of the exact sampled model (what a relay test measures).
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub k180: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub f180_hz: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub uf_volts: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub us_volts: f64,
     /// Torque factor of the commutation error, cos ε.
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub commutation_gain: f64,
     pub resonance_hz: Option<f64>,
     /// Gyro noise of this director over the nominal (std ratio, both channels); NaN in
     /// files written before it was recorded.
-    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    #[serde(
+        default = "tuner::serde_float::nan",
+        deserialize_with = "tuner::serde_float::nan_if_null"
+    )]
     pub gyro_noise_factor: f64,
-}
-
-fn nan() -> f64 {
-    f64::NAN
 }
 
 /// Margins of a controller on a plant.
@@ -296,36 +293,36 @@ fn nan() -> f64 {
 pub struct Margins {
     /// `None`: the phase never crosses −180° below Nyquist (infinite gain margin).
     pub gm_db: Option<f64>,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub pm_deg: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub ms: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub fc_hz: f64,
 }
 
 /// What the tuner identified (the fields of `tune --json`'s `identified` that are judged).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Ident {
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub alpha: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub alpha_relay: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub alpha_rls: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub alpha_probe: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub beta: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub delay_s: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub k180: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub f180_hz: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub uf_volts: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub us_volts: f64,
     pub us_found: bool,
     pub measured_gm_db: Option<f64>,
@@ -360,13 +357,13 @@ impl From<&tuner::outcome::Identified> for Ident {
 /// The chosen controller.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Gains {
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub k: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub ti_s: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub td_s: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub n: f64,
 }
 
@@ -394,7 +391,7 @@ pub struct LoopResult {
     pub saved: bool,
     pub error: Option<String>,
     pub warnings: Vec<String>,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub plant_time_s: f64,
     /// Rise time (10–90 %) of the chosen controller's linear step response on the true
     /// model over the one on the identified model — how much slower the loop is than

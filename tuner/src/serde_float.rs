@@ -19,6 +19,12 @@ pub fn inf_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
 }
 
+/// NaN: the `#[serde(default = …)]` of a float a document may lack (written before the
+/// field existed).
+pub fn nan() -> f64 {
+    f64::NAN
+}
+
 /// A list of numbers whose `null`s are read as NaN (a trace's gaps).
 pub fn vec_nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
     Ok(Vec::<Option<f64>>::deserialize(d)?
