@@ -667,7 +667,10 @@ impl RlsExperiment {
                     rls_alpha: alpha,
                     rel_diff: rel,
                 };
-                tracing::warn!(
+                // The warning reaches the user as an event (the procedure words it in the
+                // outcome's warnings); a log line per tune would repeat it, and flood a
+                // population run's terminal.
+                tracing::debug!(
                     relay_alpha = ra,
                     rls_alpha = alpha,
                     "relay and RLS disagree on alpha"
