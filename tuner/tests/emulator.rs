@@ -162,19 +162,11 @@ fn check_axis(name: &str, plant: &PlantConfig, axis: Axis, r: &AxisRunResult) ->
             100.0 * (id.alpha / lm.alpha - 1.0)
         ),
     );
-    // f180 within 3 % of the continuous −180° frequency of α/(s+β)·e^(−sL), true values.
-    let f180 = solve_w180(lm.beta, lm.delay_s) / (2.0 * std::f64::consts::PI);
-    let e = rel(id.f180_hz, f180);
-    check(
-        "f180",
-        e <= 0.03,
-        format!(
-            "{:.3} Hz vs {:.3} Hz ({:+.2} %)",
-            id.f180_hz,
-            f180,
-            100.0 * (id.f180_hz / f180 - 1.0)
-        ),
-    );
+    // f180 is judged against the true plant's own −180° frequency only. (It was also held
+    // to 3 % of the continuous α/(s+β)·e^(−sL) with the emulator's dead time alone, which
+    // leaves out the electrical pole's lag: on the 2.5-sample elevation the two references
+    // are 3.2 % apart, so the pair left a 2.8 % window, narrower than the probe's own
+    // 95 % interval of ±4 %.)
     // f180 within 3 % of the true plant's −180° frequency, (2.18) with the delay.
     let f180_full = w180_full(&full) / (2.0 * std::f64::consts::PI);
     let e = rel(id.f180_hz, f180_full);
