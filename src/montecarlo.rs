@@ -331,6 +331,15 @@ pub struct Ident {
     pub alpha_ci95: Option<[f64; 2]>,
     #[serde(default)]
     pub delay_ci95_s: Option<[f64; 2]>,
+    /// Its intervals of K180, f180 and u_f, and its bounds on us.
+    #[serde(default)]
+    pub k180_ci95: Option<[f64; 2]>,
+    #[serde(default)]
+    pub f180_ci95_hz: Option<[f64; 2]>,
+    #[serde(default)]
+    pub uf_ci95_volts: Option<[f64; 2]>,
+    #[serde(default)]
+    pub us_bounds_volts: Option<[f64; 2]>,
 }
 
 impl From<&tuner::outcome::Identified> for Ident {
@@ -350,6 +359,10 @@ impl From<&tuner::outcome::Identified> for Ident {
             measured_gm_db: i.measured_gm_db,
             alpha_ci95: i.alpha_ci95,
             delay_ci95_s: i.delay_ci95_s,
+            k180_ci95: i.k180_ci95,
+            f180_ci95_hz: i.f180_ci95_hz,
+            uf_ci95_volts: i.uf_ci95_volts,
+            us_bounds_volts: i.us_bounds_volts,
         }
     }
 }
@@ -378,6 +391,10 @@ pub struct LoopResult {
     pub gains: Option<Gains>,
     /// The margins the tuner reported for it, on its identified model.
     pub reported: Option<Margins>,
+    /// Its worst margins over the identified model's 95 % interval box, as reported
+    /// (absent where the tuner gave no interval).
+    #[serde(default)]
+    pub worst_case: Option<Margins>,
     /// The margins measured on the axis by the verification's closed-loop check.
     pub measured: Option<Margins>,
     /// The margins of the same controller on the true sampled model.
@@ -569,6 +586,7 @@ fn failed_loop(axis: Axis, why: String) -> LoopResult {
         identified: None,
         gains: None,
         reported: None,
+        worst_case: None,
         measured: None,
         true_margins: None,
         true_stable: None,
@@ -607,6 +625,16 @@ fn judge(
         ms: d.ms,
         fc_hz: d.fc_hz,
     });
+    let worst_case = o
+        .designs
+        .get(&o.chosen)
+        .and_then(|d| d.worst_case)
+        .map(|w| Margins {
+            gm_db: w.gm_db,
+            pm_deg: w.pm_deg,
+            ms: w.ms,
+            fc_hz: f64::NAN,
+        });
     let v = &o.verification;
     let measured = v.measured_pm_deg.map(|pm| Margins {
         gm_db: v.measured_gm_db,
@@ -625,6 +653,7 @@ fn judge(
             n: o.gains.n,
         }),
         reported,
+        worst_case,
         measured,
         true_margins: true_margins(model, &g),
         true_stable: Some(true_stable(model, &g)),
@@ -737,6 +766,19 @@ pub struct Summary {
     pub alpha_ci95_covers: Count,
     #[serde(default)]
     pub delay_ci95_covers: Count,
+    /// The same for K180, f180 and u_f, and of us's bounds.
+    #[serde(default)]
+    pub k180_ci95_covers: Count,
+    #[serde(default)]
+    pub f180_ci95_covers: Count,
+    #[serde(default)]
+    pub uf_ci95_covers: Count,
+    #[serde(default)]
+    pub us_bounds_cover: Count,
+    /// Of the designed with a reported worst case: the true GM is at most 1 dB and the
+    /// true PM at most 3° below it.
+    #[serde(default)]
+    pub worst_case_holds: Count,
     /// Of the designed: reported GM within 1 dB and PM within 3° of the true plant's.
     pub reported_within: Count,
     /// Of the designed with a closed-loop check: measured PM within 3° of the true plant's
@@ -821,6 +863,18 @@ pub fn summarize(draws: &[DrawResult]) -> Summary {
                 s.delay_ci95_covers
                     .add((lo..=hi).contains(&l.truth.delay_s));
             }
+            if let Some([lo, hi]) = id.k180_ci95 {
+                s.k180_ci95_covers.add((lo..=hi).contains(&l.truth.k180));
+            }
+            if let Some([lo, hi]) = id.f180_ci95_hz {
+                s.f180_ci95_covers.add((lo..=hi).contains(&l.truth.f180_hz));
+            }
+            if let Some([lo, hi]) = id.uf_ci95_volts {
+                s.uf_ci95_covers.add((lo..=hi).contains(&l.truth.uf_volts));
+            }
+            if let Some([lo, hi]) = id.us_bounds_volts {
+                s.us_bounds_cover.add((lo..=hi).contains(&l.truth.us_volts));
+            }
         }
         let tm = l.true_margins;
         s.designed.add(l.gains.is_some());
@@ -832,6 +886,14 @@ pub fn summarize(draws: &[DrawResult]) -> Summary {
                 _ => false,
             };
             s.reported_within.add(within);
+            if let (Some(w), Some(t)) = (l.worst_case, tm) {
+                let gm = match (w.gm_db, t.gm_db) {
+                    (Some(w), Some(t)) => t >= w - 1.0,
+                    (Some(_), None) | (None, None) => true,
+                    (None, Some(t)) => t > 20.0,
+                };
+                s.worst_case_holds.add(gm && t.pm_deg >= w.pm_deg - 3.0);
+            }
             if let (Some(m), Some(t)) = (l.measured, tm) {
                 s.measured_within.add(margins_within(&m, &t, true));
             }

@@ -349,14 +349,38 @@ fn print_summary(axis: Axis, o: &AxisOutcome) {
             " (not reached: capped)"
         }
     );
+    let pct = |ci: Option<[f64; 2]>, v: f64| {
+        ci.map(|[lo, hi]| format!("±{:.1} %", 50.0 * (hi - lo) / v.abs()))
+    };
+    let intervals: Vec<String> = [
+        ("α", pct(id.alpha_ci95, id.alpha)),
+        ("L", pct(id.delay_ci95_s, id.delay_s)),
+        ("K180", pct(id.k180_ci95, id.k180)),
+        ("f180", pct(id.f180_ci95_hz, id.f180_hz)),
+        ("uf", pct(id.uf_ci95_volts, id.uf_volts)),
+    ]
+    .into_iter()
+    .filter_map(|(name, p)| p.map(|p| format!("{name} {p}")))
+    .collect();
+    if !intervals.is_empty() {
+        println!("  95 % intervals: {}", intervals.join(", "));
+    }
+    let gm_text = |g: Option<f64>| g.map_or("∞".to_string(), |g| format!("{g:.2}"));
     for (name, d) in &o.designs {
         let mark = if *name == o.chosen { " ← chosen" } else { "" };
+        let worst = d.worst_case.map_or(String::new(), |w| {
+            format!(
+                "  (worst case GM {} dB, PM {:.1}°)",
+                gm_text(w.gm_db),
+                w.pm_deg
+            )
+        });
         println!(
-            "  {name:<10} K {:8.3}  Ti {:9.4e}  Td {:9.3e}  GM {:>6} dB  PM {:5.1}°  fc {:5.2} Hz  Ms {:.2}{mark}",
+            "  {name:<10} K {:8.3}  Ti {:9.4e}  Td {:9.3e}  GM {:>6} dB  PM {:5.1}°  fc {:5.2} Hz  Ms {:.2}{worst}{mark}",
             d.k,
             d.ti_s,
             d.td_s,
-            d.gm_db.map_or("∞".to_string(), |g| format!("{g:.2}")),
+            gm_text(d.gm_db),
             d.pm_deg,
             d.fc_hz,
             d.ms

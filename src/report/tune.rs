@@ -193,19 +193,29 @@ fn axis_section(md: &mut String, axis: Axis, out: &AxisOutcome, plots: &[PlotRes
     let _ = writeln!(md, "### Identified model α/(s+β)·e^(−sL)\n");
     let _ = writeln!(md, "| Quantity | Value |");
     let _ = writeln!(md, "|---|---:|");
+    // A value with its 95 % interval where the identification gave one.
+    let with_ci = |v: f64, ci: Option<[f64; 2]>, scale: f64| match ci {
+        Some([lo, hi]) => format!(
+            "{} (95 %: {} – {})",
+            num(v * scale),
+            num(lo * scale),
+            num(hi * scale)
+        ),
+        None => num(v * scale),
+    };
     let rows: [(&str, String); 16] = [
-        ("α (rad/s² per V)", num(id.alpha)),
+        ("α (rad/s² per V)", with_ci(id.alpha, id.alpha_ci95, 1.0)),
         ("β (1/s)", num(id.beta)),
         (
             "L, loop delay",
             format!(
                 "{} ms ({} samples)",
-                num(id.delay_s * 1e3),
+                with_ci(id.delay_s, id.delay_ci95_s, 1e3),
                 num(id.delay_s * hal::FS_HZ)
             ),
         ),
-        ("K180 (rad/s per V)", num(id.k180)),
-        ("f180 (Hz)", num(id.f180_hz)),
+        ("K180 (rad/s per V)", with_ci(id.k180, id.k180_ci95, 1.0)),
+        ("f180 (Hz)", with_ci(id.f180_hz, id.f180_ci95_hz, 1.0)),
         (
             "α from the relay, K180·ω180 (rad/s² per V)",
             num(id.alpha_relay),
@@ -224,13 +234,26 @@ fn axis_section(md: &mut String, axis: Axis, out: &AxisOutcome, plots: &[PlotRes
             "pre-flight gain margin, measured points (dB)",
             id.measured_gm_db.map_or("–".to_string(), num),
         ),
-        ("u_f, Coulomb friction (V)", num(id.uf_volts)),
+        (
+            "u_f, Coulomb friction (V)",
+            with_ci(id.uf_volts, id.uf_ci95_volts, 1.0),
+        ),
         (
             "u_s, PWM saturation level (V)",
-            if id.us_found {
-                format!("{} (measured)", num(id.us_volts))
-            } else {
-                format!("{} (cap; the gain did not fall)", num(id.us_volts))
+            match (id.us_found, id.us_bounds_volts) {
+                (true, Some([lo, hi])) => format!(
+                    "{} (measured; the ramp brackets it in {} – {})",
+                    num(id.us_volts),
+                    num(lo),
+                    num(hi)
+                ),
+                (true, None) => format!("{} (measured)", num(id.us_volts)),
+                (false, Some([lo, _])) => format!(
+                    "{} (cap; the gain did not fall: at least {})",
+                    num(id.us_volts),
+                    num(lo)
+                ),
+                (false, None) => format!("{} (cap; the gain did not fall)", num(id.us_volts)),
             },
         ),
         (
@@ -254,9 +277,15 @@ fn axis_section(md: &mut String, axis: Axis, out: &AxisOutcome, plots: &[PlotRes
     } else {
         let _ = writeln!(
             md,
-            "| Design | K | Ti (s) | Td (s) | GM (dB) | PM (°) | fc (Hz) | Ms |"
+            "Margins on the identified model; the worst case is the smallest over the corners \
+             of the α × L 95 % intervals (the margin-targeted PI is designed to meet its targets \
+             there).\n"
         );
-        let _ = writeln!(md, "|---|---:|---:|---:|---:|---:|---:|---:|");
+        let _ = writeln!(
+            md,
+            "| Design | K | Ti (s) | Td (s) | GM (dB) | PM (°) | fc (Hz) | Ms | worst GM (dB) | worst PM (°) |"
+        );
+        let _ = writeln!(md, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
         for (name, d) in &out.designs {
             let name = if *name == out.chosen {
                 format!("**{}** ← chosen", cell(name))
@@ -370,8 +399,13 @@ fn axis_section(md: &mut String, axis: Axis, out: &AxisOutcome, plots: &[PlotRes
 }
 
 fn design_row(name: &str, d: &DesignOutcome) -> String {
+    let (wgm, wpm) = d
+        .worst_case
+        .map_or(("–".to_string(), "–".to_string()), |w| {
+            (gm(w.gm_db), num(w.pm_deg))
+        });
     format!(
-        "| {name} | {} | {} | {} | {} | {} | {} | {} |",
+        "| {name} | {} | {} | {} | {} | {} | {} | {} | {wgm} | {wpm} |",
         num(d.k),
         num(d.ti_s),
         num(d.td_s),
@@ -866,8 +900,8 @@ mod tests {
             beta_rls_std: 0.52,
             alpha_probe: 1.3281,
             measured_gm_db: Some(8.21),
-            alpha_ci95: None,
-            delay_ci95_s: None,
+            alpha_ci95: Some([1.338, 1.386]),
+            ..Identified::default()
         };
         let mut designs = BTreeMap::new();
         designs.insert(
@@ -880,6 +914,7 @@ mod tests {
                 pm_deg: 25.0,
                 fc_hz: 20.0,
                 ms: 2.71,
+                worst_case: None,
             },
         );
         designs.insert(
@@ -892,6 +927,7 @@ mod tests {
                 pm_deg: 58.0,
                 fc_hz: 10.0,
                 ms: 1.36,
+                worst_case: None,
             },
         );
         designs.insert(
@@ -904,6 +940,11 @@ mod tests {
                 pm_deg: 45.0,
                 fc_hz: 14.2,
                 ms: 1.71,
+                worst_case: Some(tuner::outcome::WorstCase {
+                    gm_db: Some(8.4),
+                    pm_deg: 43.1,
+                    ms: 1.83,
+                }),
             },
         );
         designs.insert(
@@ -916,6 +957,7 @@ mod tests {
                 pm_deg: f64::INFINITY,
                 fc_hz: 27.0,
                 ms: 3.2,
+                worst_case: None,
             },
         );
         let chosen = "margin_pi".to_string();
@@ -1049,7 +1091,6 @@ mod tests {
             "## Azimuth (`az`)",
             "## Elevation (`el`)",
             // identified model
-            "| α (rad/s² per V) | 1.362 |",
             "| β (1/s) | 0.2500 |",
             "5.859 ms (3.000 samples)",
             "| K180 (rad/s per V) | 0.005073 |",
@@ -1063,7 +1104,8 @@ mod tests {
             "1.500e-8",
             "2.400e-7",
             // designs
-            "| **margin_pi** ← chosen | 61.20 | 0.03900 | 0 | ∞ | 45.00 | 14.20 | 1.710 |",
+            "| **margin_pi** ← chosen | 61.20 | 0.03900 | 0 | ∞ | 45.00 | 14.20 | 1.710 | 8.400 | 43.10 |",
+            "| α (rad/s² per V) | 1.362 (95 %: 1.338 – 1.386) |",
             "| zn_pi | 88.70 | 0.01950 | 0 | 5.600 | 25.00 | 20.00 | 2.710 |",
             "| **amigo_pi** ← chosen | 43.90 |",
             "| zn_pid | 118.7 | 0.01170 | 0.002930 | — | — | 27.00 | 3.200 |",

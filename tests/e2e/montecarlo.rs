@@ -65,7 +65,7 @@ fn a_population_of_fifty_directors_is_tuned_safely() {
 }
 
 /// N = 50 directors without resonances at Table 2.1 noise: the identification's 5 % targets
-/// and the calibration of its 95 % intervals (α 96.9 %, L 93.8 % at N = 500; here with
+/// and the calibration of its 95 % intervals (α 95.8 %, L 93.9 % at N = 500; here with
 /// room for 100 loops).
 #[test]
 fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
@@ -95,6 +95,11 @@ fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
         ("k180_5pct", 93),
         ("alpha_ci95_covers", 90),
         ("delay_ci95_covers", 88),
+        // Derived from α's and L's: K180 97.4 %, f180 94.6 % at N = 500.
+        ("k180_ci95_covers", 90),
+        ("f180_ci95_covers", 88),
+        // The true margins are at least the worst case over the α × L box (96.5 %).
+        ("worst_case_holds", 90),
         ("reported_within", 93),
     ] {
         let (n, of) = count(s, key);

@@ -69,6 +69,21 @@ pub struct Identified {
     /// is the probe's.
     #[serde(default)]
     pub delay_ci95_s: Option<[f64; 2]>,
+    /// 95 % interval of K180, from α's and L's (their relative errors combined in
+    /// quadrature, the L part through the sampled model's gain at its own −180° point);
+    /// `None` without both.
+    #[serde(default)]
+    pub k180_ci95: Option<[f64; 2]>,
+    /// 95 % interval of f180, Hz, from L's (f180 falls as L grows).
+    #[serde(default)]
+    pub f180_ci95_hz: Option<[f64; 2]>,
+    /// 95 % interval of u_f, V, from the RLS (4.33) covariance (delta method on −θ2/θ1).
+    #[serde(default)]
+    pub uf_ci95_volts: Option<[f64; 2]>,
+    /// Bounds on us, V, from the relay ramp: the level whose gain held and the level whose
+    /// gain fell (§4.2.4), capped at the 10 V command limit.
+    #[serde(default)]
+    pub us_bounds_volts: Option<[f64; 2]>,
 }
 
 /// One controller design and its open-loop properties on the identified model.
@@ -94,6 +109,21 @@ pub struct DesignOutcome {
     #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub fc_hz: f64,
     /// Peak sensitivity max |1/(1+L)|.
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
+    pub ms: f64,
+    /// The same controller's worst margins over the identified model's 95 % interval box
+    /// (α × L, its four corners); `None` where the identification gave no interval.
+    #[serde(default)]
+    pub worst_case: Option<WorstCase>,
+}
+
+/// The smallest margins of one controller over a set of plant models.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WorstCase {
+    /// Gain margin, dB (`None`: infinite on every model).
+    pub gm_db: Option<f64>,
+    #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
+    pub pm_deg: f64,
     #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub ms: f64,
 }

@@ -232,6 +232,11 @@ const BETA_MAX_FRACTION_OF_W180: f64 = 0.1;
 const ALPHA_AGREE_FRACTION: f64 = 0.20;
 /// A measured point this far above the identified model is reported as a likely resonance.
 const RESONANCE_EXCESS_DB: f64 = 2.0;
+/// The command limit, V: us is reported at most this (the D/A's full scale).
+const US_CAP_VOLTS: f64 = 10.0;
+/// The two-sided 95 % point of the normal distribution (estimators over thousands of
+/// samples, where Student's t is the normal).
+const NORMAL_95: f64 = 1.96;
 /// A single measured point whose loop phase lies within this of −180° counts for the
 /// measured GM as it is (a relay level: −180° of the plant plus the PI's few degrees).
 const PREFLIGHT_PHASE_WINDOW_DEG: f64 = 10.0;
@@ -909,14 +914,41 @@ impl AxisTuning {
         self.identified.f180_hz = relay.f180_hz;
         self.identified.alpha_relay = relay.alpha_hat;
         self.identified.uf_volts = rls.uf_volts;
-        self.identified.us_volts = relay.us_volts.min(10.0);
+        self.identified.us_volts = relay.us_volts.min(US_CAP_VOLTS);
         self.identified.us_found = relay.us_found;
+        self.set_derived_intervals((rls.uf_volts, rls.uf_std_volts), &relay, beta);
         self.relay_result = Some(relay);
 
+        // The margin-targeted PI holds its targets across the interval box: it is designed
+        // on the box's corner with the most gain and the longest delay — on α/s·e^(−sL) a
+        // larger α and a longer L each lower both margins — and analysed on the nominal
+        // model like every design.
+        let corner = self.interval_corners().map(|c| c[3]);
         let form = ControllerForm::Discrete { ts_s: TS_S };
         let mut chosen = None;
         for rule in ALL_RULES {
-            let gains = match design::design_with(rule, &id, &self.cfg.margin) {
+            let designed = match (rule, corner) {
+                (Rule::MarginPi, Some(m)) => {
+                    let id_wc = design::Identified {
+                        alpha: m.alpha,
+                        delay_s: m.delay_s,
+                        ..id
+                    };
+                    design::design_with(rule, &id_wc, &self.cfg.margin).or_else(|e| {
+                        self.warnings.push(format!(
+                            "{}: no PI meets the targets at the worst corner of the 95 % \
+                             intervals (α {:.4}, L {:.2} samples: {e}); designed on the \
+                             nominal model",
+                            rule.name(),
+                            m.alpha,
+                            m.delay_s / TS_S
+                        ));
+                        design::design_with(rule, &id, &self.cfg.margin)
+                    })
+                }
+                _ => design::design_with(rule, &id, &self.cfg.margin),
+            };
+            let gains = match designed {
                 Ok(g) => PidGains {
                     n: self.cfg.pid_n,
                     ..g
@@ -932,8 +964,11 @@ impl AxisTuning {
             };
             let props = design::margins_on_model(&model, &gains)
                 .map_err(|e| TuneError::Design(format!("{} loop analysis: {e}", rule.name())))?;
-            self.designs
-                .insert(rule.name().to_string(), design_outcome(&gains, &props));
+            let outcome = DesignOutcome {
+                worst_case: self.worst_case(&gains),
+                ..design_outcome(&gains, &props)
+            };
+            self.designs.insert(rule.name().to_string(), outcome);
             if rule == self.cfg.rule {
                 chosen = Some((gains, props));
             }
@@ -953,6 +988,70 @@ impl AxisTuning {
         };
         self.start_verify(&model, gains, pid_cfg, props)?;
         Ok(())
+    }
+
+    /// The 95 % intervals that follow from the measured ones: K180 and f180 from α's and
+    /// L's (their relative errors in quadrature: |G| and arg G of one correlation bin, whose
+    /// errors are uncorrelated for circular noise), u_f (value, standard deviation) from the
+    /// RLS covariance, and the relay ramp's bounds on us.
+    fn set_derived_intervals(&mut self, uf: (f64, f64), relay: &RelayResult, beta: f64) {
+        use std::f64::consts::TAU;
+        let id = &mut self.identified;
+        let k180_of = |a: f64, l: f64| {
+            let w = w180_sampled(beta, l);
+            crate::relay::unit_sampled_gain(beta, l, w)
+                .map_or_else(|| a / (w * w + beta * beta).sqrt(), |u| a * u)
+        };
+        id.f180_ci95_hz = id
+            .delay_ci95_s
+            .map(|[lo, hi]| [w180_sampled(beta, hi) / TAU, w180_sampled(beta, lo) / TAU]);
+        id.k180_ci95 = id
+            .alpha_ci95
+            .zip(id.delay_ci95_s)
+            .and_then(|([alo, ahi], [llo, lhi])| {
+                let ra = (ahi - alo) / (2.0 * id.alpha);
+                let rl = (k180_of(id.alpha, lhi) - k180_of(id.alpha, llo)).abs() / (2.0 * id.k180);
+                let r = ra.hypot(rl);
+                r.is_finite()
+                    .then_some([id.k180 * (1.0 - r), id.k180 * (1.0 + r)])
+            });
+        let (uf_volts, uf_std_volts) = uf;
+        id.uf_ci95_volts = (uf_volts.is_finite() && uf_std_volts.is_finite() && uf_std_volts > 0.0)
+            .then_some([
+                uf_volts - NORMAL_95 * uf_std_volts,
+                uf_volts + NORMAL_95 * uf_std_volts,
+            ]);
+        id.us_bounds_volts = relay
+            .us_bounds_volts
+            .map(|[lo, hi]| [lo.min(US_CAP_VOLTS), hi.min(US_CAP_VOLTS)]);
+    }
+
+    /// The four corner models of the α × L interval box (β as designed), in the order
+    /// (α_lo, L_lo), (α_lo, L_hi), (α_hi, L_lo), (α_hi, L_hi); `None` without both intervals.
+    fn interval_corners(&self) -> Option<[FirstOrderDelay; 4]> {
+        let id = &self.identified;
+        let ([alo, ahi], [llo, lhi]) = id.alpha_ci95.zip(id.delay_ci95_s)?;
+        let m = |a: f64, l: f64| FirstOrderDelay::new(a, id.beta, l).ok();
+        Some([m(alo, llo)?, m(alo, lhi)?, m(ahi, llo)?, m(ahi, lhi)?])
+    }
+
+    /// The smallest margins of `gains` over the interval box's corners.
+    fn worst_case(&self, gains: &PidGains) -> Option<crate::outcome::WorstCase> {
+        let corners = self.interval_corners()?;
+        let mut wc = crate::outcome::WorstCase {
+            gm_db: None,
+            pm_deg: f64::INFINITY,
+            ms: 0.0,
+        };
+        for m in &corners {
+            let p = design::margins_on_model(m, gains).ok()?;
+            if p.gm_db.is_finite() {
+                wc.gm_db = Some(wc.gm_db.map_or(p.gm_db, |g| g.min(p.gm_db)));
+            }
+            wc.pm_deg = wc.pm_deg.min(p.pm_deg);
+            wc.ms = wc.ms.max(p.ms);
+        }
+        Some(wc)
     }
 
     /// The loop gain of `gains` at every point of the plant measured on the axis: each
@@ -1099,8 +1198,12 @@ impl AxisTuning {
             .into_iter()
             .chain(dprops.gm_db.is_finite().then_some(corrected))
             .reduce(f64::min);
+        let worst_case = self.worst_case(&detuned);
         if let Some(d) = self.designs.get_mut(self.cfg.rule.name()) {
-            *d = design_outcome(&detuned, &dprops);
+            *d = DesignOutcome {
+                worst_case,
+                ..design_outcome(&detuned, &dprops)
+            };
         }
         Ok((detuned, dprops))
     }
@@ -1864,6 +1967,7 @@ fn design_outcome(g: &PidGains, p: &LoopProps) -> DesignOutcome {
         pm_deg: p.pm_deg,
         fc_hz: p.fc_hz,
         ms: p.ms,
+        worst_case: None,
     }
 }
 

@@ -247,6 +247,11 @@ pub struct RelayResult {
     /// Control level at which the PWM saturates (d_max if not reached), V.
     pub us_volts: f64,
     pub us_found: bool,
+    /// Bounds on us from the ramp itself, V: a level whose gain held has
+    /// us ≥ (1 − drop fraction)·d, the level whose gain fell has us < d (for a clamp the
+    /// oscillation is that of d = us); without a drop, [(1 − drop fraction)·d_max, ∞).
+    /// `None` until the ramp ends.
+    pub us_bounds_volts: Option<[f64; 2]>,
     /// Every level run, in order.
     pub levels: Vec<RelayLevel>,
     /// Amplitude of the level the result comes from, rad/s.
@@ -319,6 +324,7 @@ impl RelayResult {
             delay_s,
             us_volts: 0.0,
             us_found: false,
+            us_bounds_volts: None,
             levels: Vec::new(),
             amplitude_rad_s: top.amplitude_rad_s,
             d_volts: top.d_volts,
@@ -337,6 +343,7 @@ impl RelayResult {
             Some(r) => RelayResult {
                 us_volts: self.us_volts,
                 us_found: self.us_found,
+                us_bounds_volts: self.us_bounds_volts,
                 levels: self.levels.clone(),
                 converged: self.converged,
                 ..r
@@ -868,10 +875,38 @@ impl RelayExperiment {
         };
         r.us_volts = us_volts;
         r.us_found = us_found;
+        r.us_bounds_volts = Some(self.us_bounds(us_volts, us_found));
         r.levels = std::mem::take(&mut self.levels);
         self.result = Some(r);
         self.phase = Phase::Done;
         self.events.push(RelayEvent::Converged);
+    }
+
+    /// The bracket of us the ramp measured (`RelayResult::us_bounds_volts`), widened to
+    /// hold the point estimate `us_volts`. With a drop, the last level is the one that fell
+    /// and the one before it held; the held level's allowance is the drop fraction (plus
+    /// the noise allowance of a level below the SNR floor).
+    fn us_bounds(&self, us_volts: f64, us_found: bool) -> [f64; 2] {
+        let held = |l: &RelayLevel| {
+            let allowance = if l.reliable {
+                self.cfg.drop_fraction
+            } else {
+                self.cfg.drop_fraction + DROP_NOISE_ALLOWANCE / l.snr.max(1e-9)
+            };
+            (1.0 - allowance.min(0.9)) * l.d_volts
+        };
+        if us_found {
+            let n = self.levels.len();
+            let hi = self.levels.last().map_or(self.d, |l| l.d_volts);
+            let lo = n
+                .checked_sub(2)
+                .and_then(|i| self.levels.get(i))
+                .map_or(0.0, held);
+            [lo.min(us_volts), hi.max(us_volts)]
+        } else {
+            let lo = self.levels.iter().map(held).fold(0.0, f64::max);
+            [lo.min(us_volts), f64::INFINITY]
+        }
     }
 
     fn fail(&mut self, e: RelayError) {

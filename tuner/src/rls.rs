@@ -325,6 +325,10 @@ pub struct RlsResult {
     pub beta_std: f64,
     /// Coulomb level from model (4.33), V.
     pub uf_volts: f64,
+    /// Standard deviation of that u_f, V: the delta method on u_f = −θ2/θ1 of (4.33) with
+    /// the prediction-error variance times the P matrix as θ's covariance (statistical
+    /// only: friction the gate lets through biases u_f beyond it).
+    pub uf_std_volts: f64,
     /// α and u_f from model (4.31).
     pub alpha_431: f64,
     pub uf_431_volts: f64,
@@ -833,11 +837,18 @@ impl RlsExperiment {
         let (alpha_431, beta, uf_431_volts) = self.params_431();
         let c = self.best;
         let beta_std = FS_HZ * (self.err_var[c] * self.m431[c].covariance()[(0, 0)].abs()).sqrt();
+        let uf_std_volts = {
+            let th = self.m433[c].theta();
+            let g = SVector::<f64, 2>::new(th[1] / (th[0] * th[0]), -1.0 / th[0]);
+            let var = self.err_var[c] * (g.transpose() * self.m433[c].covariance() * g)[(0, 0)];
+            var.abs().sqrt()
+        };
         RlsResult {
             alpha,
             beta,
             beta_std,
             uf_volts,
+            uf_std_volts,
             alpha_431,
             uf_431_volts,
             converged: self.converged,

@@ -254,6 +254,27 @@ fn check_axis(name: &str, plant: &PlantConfig, axis: Axis, r: &AxisRunResult) ->
             ),
         );
     }
+    // The margin-targeted PI is designed on the worst corner of the α × L 95 % intervals:
+    // its worst-case PM is the requested 45° (to the design's bisection), every corner at
+    // least that, the nominal model's above it — unless the pre-flight lowered K.
+    let detuned = r.outcome.warnings.iter().any(|w| w.contains("K lowered"));
+    if let Some(d) = r.outcome.designs.get("margin_pi")
+        && !detuned
+    {
+        let target = tuner::design::MarginOptions::default().pm_deg;
+        let ok = d
+            .worst_case
+            .is_some_and(|w| (w.pm_deg - target).abs() <= 0.5 && d.pm_deg >= w.pm_deg - 1e-9)
+            || (id.alpha_ci95.is_none() || id.delay_ci95_s.is_none());
+        check(
+            "margin_pi worst case",
+            ok,
+            format!(
+                "nominal PM {:.2}°, worst case {:?} (target {target}°)",
+                d.pm_deg, d.worst_case
+            ),
+        );
+    }
     let v = &r.outcome.verification;
     check(
         "verification",

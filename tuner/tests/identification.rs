@@ -93,6 +93,14 @@ fn relay_azimuth_nominal() {
     // No PWM saturation in the plant: the ramp reaches 10 V without a drop (docs/MODEL.md §4).
     assert!(!r.us_found);
     assert_eq!(r.us_volts, 10.0);
+    // Without a drop us is only bounded below, by the highest level whose gain held
+    // (within the 10 % drop fraction): the ramp's last full step, 8.39 V.
+    let [lo, hi] = r.us_bounds_volts.expect("bounds at the end of the ramp");
+    let top = r.levels.iter().map(|l| l.d_volts).fold(0.0, f64::max);
+    assert!(
+        hi.is_infinite() && (lo - 0.9 * top).abs() < 1e-9,
+        "[{lo}, {hi}], top {top}"
+    );
 }
 
 #[test]
@@ -178,6 +186,11 @@ fn relay_ramp_finds_input_saturation() {
     check_relay("el us=2V", plant, &r);
     assert!(r.us_found);
     assert!(rel(r.us_volts, 2.0) < 0.05, "us {}", r.us_volts);
+    // The ramp's own bracket: the level before the drop held (us ≥ 0.9·d), the last fell.
+    let [lo, hi] = r.us_bounds_volts.expect("bounds at the end of the ramp");
+    eprintln!("us {} in [{lo}, {hi}]", r.us_volts);
+    assert!(lo <= 2.0 && 2.0 <= hi, "us bounds [{lo}, {hi}]");
+    assert!(lo <= r.us_volts && r.us_volts <= hi);
     assert!(r.d_volts <= 2.0);
     let last = r.levels.last().expect("levels");
     assert!(last.d_volts > 2.0 && last.d_volts < 2.0 * 1.6 * 1.6);
@@ -416,6 +429,12 @@ fn rls_recovers_alpha_and_coulomb_level() {
             (r.uf_volts - uf).abs() <= (0.1 * uf).max(0.01),
             "{name}: uf {}",
             r.uf_volts
+        );
+        eprintln!(
+            "{name}: uf {:.4} ± {:.4} (z {:.2})",
+            r.uf_volts,
+            r.uf_std_volts,
+            (r.uf_volts - uf) / r.uf_std_volts
         );
         // The consistency warning fires exactly when relay and RLS α differ by > 15 %
         // (on the pure-Coulomb plants the relay α̂ is held back by friction: el −13 %).
