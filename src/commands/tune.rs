@@ -402,7 +402,12 @@ fn print_summary(axis: Axis, o: &AxisOutcome) {
         x.map_or("not measured".to_string(), |v| format!("{v:.1}{unit}"))
     };
     println!(
-        "  on the axis: gain margin {}, phase margin {} (pre-flight gain margin {})",
+        "  on the axis ({}): gain margin {}, phase margin {} (pre-flight gain margin {})",
+        if v.measured_sliding {
+            "sliding"
+        } else {
+            "at rest"
+        },
         opt(v.measured_gm_db, " dB"),
         opt(v.measured_pm_deg, "°"),
         opt(o.identified.measured_gm_db, " dB")

@@ -366,6 +366,15 @@ fn axis_section(md: &mut String, axis: Axis, out: &AxisOutcome, plots: &[PlotRes
         "| Lowest coherence of the margin check | {} | |",
         opt(v.measured_coherence)
     );
+    let _ = writeln!(
+        md,
+        "| Margin check run | {} | |",
+        if v.measured_sliding {
+            "sliding at the step's rate"
+        } else {
+            "at rest (reads the phase margin high)"
+        }
+    );
     let _ = writeln!(md, "| Result | {} | |\n", pass(v.passed));
 
     let _ = writeln!(md, "### Warnings\n");
@@ -988,6 +997,7 @@ mod tests {
                 measured_ms: Some(1.53),
                 measured_coherence: Some(0.98),
                 measured_gain_at_fc_db: Some(-0.4),
+                measured_sliding: true,
             },
             warnings: vec!["relay and RLS α differ by 2.8 %".into()],
             plant_time_s: 4.25,

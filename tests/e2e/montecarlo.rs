@@ -54,14 +54,21 @@ fn a_population_of_fifty_directors_is_tuned_safely() {
         saved * 100 >= 90 * of,
         "non-resonant loops with saved gains: {saved}/{of}"
     );
-    // Where the drive can slide the axis (Coulomb friction below 10 V): 99 % at N = 500.
+    // Where the drive can slide the axis (Coulomb friction below 10 V): 98.6 % at N = 500.
     let (saved, of) = count(s, "saved_drivable");
     assert!(saved * 100 >= 97 * of, "drivable loops saved: {saved}/{of}");
     // Resonant loops pass with true margins or fail naming the resonance: 97 % at N = 500.
     let (handled, of) = count(s, "resonant_handled");
     assert!(handled * 100 >= 90 * of, "resonant handled: {handled}/{of}");
     assert!(s["passed_bad_margins"].as_u64().unwrap() <= 1, "{s:#}");
-    assert!(s["passed_slow"].as_u64().unwrap() <= 4, "{s:#}");
+    // The closed-loop check runs on the sliding axis: 8 slow passes at N = 500 (29 with the
+    // check at rest), and its margins within 1 dB / 3° of the truth on 49 % (13 % at rest).
+    assert!(s["passed_slow"].as_u64().unwrap() <= 3, "{s:#}");
+    let (within, of) = count(s, "measured_within");
+    assert!(
+        within * 100 >= 40 * of,
+        "measured margins within 1 dB / 3°: {within}/{of}"
+    );
 }
 
 /// N = 50 directors without resonances at Table 2.1 noise: the identification's 5 % targets

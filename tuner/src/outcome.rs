@@ -163,6 +163,11 @@ pub struct Verification {
     /// The loop's gain at the design's crossover on the axis, dB (0 as designed).
     #[serde(default)]
     pub measured_gain_at_fc_db: Option<f64>,
+    /// The check ran with the axis sliding at the doublet's rate (the sliding axis' linear
+    /// model, as designed); `false`: at rest (no room in the soft band, or too little command
+    /// headroom over the friction), where pre-sliding reads the phase margin high.
+    #[serde(default)]
+    pub measured_sliding: bool,
 }
 
 /// Time series kept for the report (decimated where long).

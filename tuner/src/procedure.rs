@@ -303,8 +303,15 @@ struct VerifyState {
     sign: f64,
     /// The chosen design's loop on the identified model (where the closed-loop check looks).
     props: LoopProps,
-    /// After the doublet: the closed-loop margin check, and the command sent last tick.
+    /// Between the doublet's halves: the closed-loop margin check (run on the first half's
+    /// rate, so the axis slides through it), whether it has finished, and the command sent
+    /// last tick.
     fra: Option<Fra>,
+    check_done: bool,
+    /// The check's rate reference (the step, or 0 where the band has no room for it), rad/s.
+    check_bias_rad_s: f64,
+    /// The check as planned, unstarted: run again at rest where the biased one read nothing.
+    check_rerun: Option<Fra>,
     last_u: f64,
     /// Ticks of the doublet's first half with the command at its limit, and the limit, V.
     saturated_ticks: usize,
@@ -1349,6 +1356,9 @@ impl AxisTuning {
             sign: 1.0,
             props,
             fra: None,
+            check_done: false,
+            check_bias_rad_s: 0.0,
+            check_rerun: None,
             last_u: 0.0,
             saturated_ticks: 0,
             u_limit_volts: pid_cfg.us_volts,
@@ -1370,28 +1380,55 @@ impl AxisTuning {
         // With angle limits, the doublet starts towards the side with more room (its first
         // half moves the axis by step·hold: 1.4° at 0.1 rad/s for 0.25 s, which does not
         // fit 1° below the upper soft limit).
-        let room_sign = match (self.cfg.soft_limits, self.start_angle_rad) {
+        // The room to the soft band's edges, rad (below, above; infinite without limits).
+        let room = match (self.cfg.soft_limits, self.start_angle_rad) {
             (Some(lim), Some(start)) if s.resolver_rad.is_finite() => {
                 let (lo, hi) = lim.band(start)?;
                 let a = crate::limits::signed_angle(s.resolver_rad);
-                if hi - a >= a - lo { 1.0 } else { -1.0 }
+                (a - lo, hi - a)
             }
-            _ => 1.0,
+            _ => (f64::INFINITY, f64::INFINITY),
         };
+        let room_sign = if room.1 >= room.0 { 1.0 } else { -1.0 };
         let v = self
             .verify
             .as_mut()
             .ok_or(TuneError::Internal("verify missing"))?;
         let y = y - v.offset_rad_s;
-        if let Some(fra) = v.fra.as_mut() {
-            // The closed-loop margin check: r = 0, the sine added to the controller output.
-            let uc = v.pid.update(0.0, y);
+        if let Some(fra) = v.fra.as_mut().filter(|_| !v.check_done) {
+            // The closed-loop margin check, the sine added to the controller output, on the
+            // rate of the doublet's first half: the axis keeps sliding through it, so its
+            // friction is a constant (the sliding axis' small-signal model, as `eodtune fra`
+            // with a rate bias, docs/MODEL.md §7.6). At rest (r = 0, as it ran before) a
+            // low-friction elevation axis stayed in pre-sliding at the crossover, where the
+            // bristle damping σ1/J ≈ ω leads the phase: healthy loops with a true PM of
+            // 45–47° read 83–94° and −4 to −6 dB at fc, and failed as "slower than designed".
+            // Near the band's edge (a loop ringing in stick-slip travels faster than the
+            // bias) the bias stops and the rest of the check runs at rest.
+            let ahead = if v.sign > 0.0 { room.1 } else { room.0 };
+            if ahead < CHECK_EDGE_MARGIN_RAD {
+                v.check_bias_rad_s = 0.0;
+            }
+            let r = v.sign * v.check_bias_rad_s;
+            let uc = v.pid.update(r, y);
             let inj = fra.handle_sample(tick, y, v.last_u);
             let u = (uc + inj).clamp(-10.0, 10.0);
             v.last_u = u;
             if fra.is_done() {
-                self.finish_verify()?;
-                return Ok(Control::Done);
+                // Where the sliding axis gave no coherent point at the crossover (a resonant
+                // axis ringing in stick-slip under the bias), the check runs once more at
+                // rest: a check that measured nothing must not pass a loop unread (one such
+                // loop had a true GM of 1.3 dB).
+                let unread = measured_margins(fra.results(), v.pid.gains(), &v.props)
+                    .pm_deg
+                    .is_none();
+                match v.check_rerun.take() {
+                    Some(fresh) if unread && v.check_bias_rad_s != 0.0 => {
+                        v.check_bias_rad_s = 0.0;
+                        *fra = fresh;
+                    }
+                    _ => v.check_done = true,
+                }
             }
             return Ok(Control::Command { u_volts: u });
         }
@@ -1437,8 +1474,8 @@ impl AxisTuning {
         self.traces.verify_pred_rad_s.push(pred);
         self.traces.verify_u_volts.push(u);
         v.k += 1;
-        // The trailing zero segment only brings the axis to rest: a quarter of a hold.
-        if v.k >= 2 * n + n / 4 {
+        // After the first half, the axis sliding at its rate: the closed-loop check.
+        if v.k == n && v.fra.is_none() && !self.cfg.skip_margin_check {
             let freqs = check_frequencies_hz(&v.props);
             let us = self.identified.us_volts.min(SINE_US_CAP_VOLTS);
             let cfg = FraConfig {
@@ -1451,16 +1488,34 @@ impl AxisTuning {
                 measure_min_s: 0.1,
                 ..FraConfig::default()
             };
-            match Fra::with_frequencies(cfg, &freqs) {
-                Ok(f) if !freqs.is_empty() && !self.cfg.skip_margin_check => {
-                    v.fra = Some(f);
-                    v.last_u = u;
-                }
-                _ => {
-                    self.finish_verify()?;
-                    return Ok(Control::Done);
-                }
+            if let Ok(f) = Fra::with_frequencies(cfg, &freqs)
+                && !freqs.is_empty()
+            {
+                // The bias only where its travel fits before the band's edge margin, and
+                // where the drive has the headroom to slide the axis against its friction
+                // with the sine on top (|S| up to 1.5 near the crossover); else the check
+                // runs at rest, as it did before.
+                let travel = step * f.total_ticks() as f64 * TS_S;
+                let ahead = if v.sign > 0.0 { room.1 } else { room.0 };
+                let uf = self.identified.uf_volts;
+                let headroom =
+                    uf.is_finite() && uf.abs() + 1.5 * cfg.amplitude_volts <= 0.9 * v.u_limit_volts;
+                v.check_bias_rad_s = if ahead >= travel + CHECK_EDGE_MARGIN_RAD && headroom {
+                    step
+                } else {
+                    0.0
+                };
+                v.check_rerun = Some(f.clone());
+                v.fra = Some(f);
+                v.last_u = u;
             }
+        }
+        // The second half returns the first half's angle (the check's travel, ≈ 2° towards
+        // the side with more room, stays); the trailing zero segment only brings the axis to
+        // rest: a quarter of a hold.
+        if v.k >= 2 * n + n / 4 {
+            self.finish_verify()?;
+            return Ok(Control::Done);
         }
         Ok(Control::Command { u_volts: u })
     }
@@ -1556,6 +1611,7 @@ impl AxisTuning {
             measured_ms: check.ms,
             measured_coherence: check.coherence,
             measured_gain_at_fc_db: check.gain_at_fc_db,
+            measured_sliding: v.fra.is_some() && v.check_bias_rad_s != 0.0,
         };
         self.finish(reasons)
     }
@@ -1677,6 +1733,8 @@ fn measured_gm(pts: &[(f64, f64, f64)]) -> Option<(f64, f64)> {
 
 /// Amplitude of the closed-loop check's sine, as a fraction of min(us, 6 V).
 const CHECK_AMPLITUDE_FRACTION: f64 = 0.3;
+/// The closed-loop check's rate bias stops this far from the soft band's edge, rad (0.5°).
+const CHECK_EDGE_MARGIN_RAD: f64 = 0.008_726_646_259_971_648;
 /// Closed-loop check: pass limits (the margins a loop must have on the axis).
 const CHECK_MIN_GM_DB: f64 = 4.0;
 const CHECK_MIN_PM_DEG: f64 = 30.0;

@@ -275,6 +275,38 @@ fn check_axis(name: &str, plant: &PlantConfig, axis: Axis, r: &AxisRunResult) ->
             ),
         );
     }
+    // The closed-loop check measures the chosen loop on the axis while it slides at the
+    // doublet's rate: its phase margin within 3° of the same gains on the true plant (2.18)
+    // (at rest the pre-sliding and the Coulomb dither of a sine read 4–6° high here, and up
+    // to 45° high on low-friction elevation axes of the population).
+    if let Some(d) = r.outcome.designs.get(&r.outcome.chosen) {
+        let g = PidGains {
+            k: d.k,
+            ti_s: d.ti_s,
+            td_s: d.td_s,
+            n: r.outcome.gains.n,
+        };
+        let p = analysis::loop_props_with(&full, &g, form, &Default::default())
+            .expect("analysis on the true plant");
+        // Where the drive lacks the headroom to slide the axis with the sine on top (friction
+        // ×1.25 in azimuth: 6.3 V of 10) the check runs at rest: 6°.
+        let v = &r.outcome.verification;
+        let tol = if v.measured_sliding { 3.0 } else { 6.0 };
+        let pm = v.measured_pm_deg;
+        check(
+            "measured PM",
+            pm.is_some_and(|m| (m - p.pm_deg).abs() <= tol),
+            format!(
+                "{pm:?} on the axis ({}) vs {:.2}° on the true plant",
+                if v.measured_sliding {
+                    "sliding"
+                } else {
+                    "at rest"
+                },
+                p.pm_deg
+            ),
+        );
+    }
     let v = &r.outcome.verification;
     check(
         "verification",
