@@ -143,6 +143,14 @@ pub struct FraPoint {
     /// excluded from fits.
     #[serde(default)]
     pub saturated: bool,
+    /// Relative standard error of Y/U from the whole-window fit residuals: it shrinks as
+    /// the window grows, where [`coherence`](Self::coherence) (a share of variance) does not
+    /// (NaN in results written before it was recorded).
+    #[serde(
+        default = "crate::serde_float::nan",
+        deserialize_with = "crate::serde_float::nan_if_null"
+    )]
+    pub rel_se: f64,
 }
 
 impl FraPoint {
@@ -367,6 +375,8 @@ pub struct Fra {
     prev_k: Option<u64>,
     acc: Acc,
     last_tick: Option<u16>,
+    /// The last rate sample, for filling in one lost tick.
+    last_y: f64,
     restarts: u64,
 }
 
@@ -481,6 +491,7 @@ impl Fra {
             prev_k: None,
             acc: Acc::default(),
             last_tick: None,
+            last_y: f64::NAN,
             restarts: 0,
         })
     }
@@ -573,11 +584,26 @@ impl Fra {
         if self.is_done() {
             return 0.0;
         }
-        let gap = self.last_tick.is_some_and(|t| t.wrapping_add(1) != tick);
+        let step = self.last_tick.map_or(1, |t| tick.wrapping_sub(t));
         self.last_tick = Some(tick);
-        if gap || !(y.is_finite() && u_applied.is_finite()) {
+        let finite = y.is_finite() && u_applied.is_finite();
+        if finite && step == 2 && self.prev_k.is_some() && self.last_y.is_finite() {
+            // One lost tick (a dropped frame): the D/A held the command and the rate is
+            // filled in halfway, so a point survives it (its error is ~1/n of one sample)
+            // instead of restarting — a restart per lost frame never let a long window end.
+            self.take(0.5 * (self.last_y + y), u_applied, saturated);
+            if self.is_done() {
+                return 0.0;
+            }
+        } else if step != 1 || !finite {
             self.restart_point();
         }
+        self.last_y = y;
+        self.take(y, u_applied, saturated)
+    }
+
+    /// One sample into the current point (see [`handle_sample_flagged`]).
+    fn take(&mut self, y: f64, u_applied: f64, saturated: bool) -> f64 {
         let p = self.plan[self.idx];
         let win = p.settle..p.settle + p.n;
         let mid = p.settle + p.n / 2;
@@ -679,6 +705,9 @@ impl Fra {
             settled,
             saturated_ticks: a.saturated,
             saturated: a.saturated > 0,
+            // A half's relative standard deviation is `rel`; the whole window's is half of it
+            // (twice the samples), for Y and U in quadrature.
+            rel_se: 0.5 * rel_y.hypot(rel_u),
         });
         unwrap_phase(&mut self.results, None);
         self.idx += 1;
@@ -737,6 +766,40 @@ mod tests {
         assert!(Fra::with_frequencies(cfg, &[]).is_err());
     }
 
+    /// A single lost tick (one dropped frame) does not restart the point: the held command
+    /// and the rate filled in halfway keep a first-order plant's response within 0.5 % and
+    /// 0.5° of the gap-free measurement.
+    #[test]
+    fn one_lost_tick_is_filled_in() {
+        let cfg = FraConfig::default();
+        let run = |lose: &[u64]| {
+            let mut fra = Fra::with_frequencies(cfg, &[10.0, 40.0]).unwrap();
+            // y(n) = a·y(n−1) + b·u(n−1): a low-pass, so the response has a phase.
+            let (mut y, mut u, mut tick) = (0.0f64, 0.0f64, 0u16);
+            let mut n = 0u64;
+            while !fra.is_done() {
+                y = 0.9 * y + 0.1 * u;
+                if !lose.contains(&n) {
+                    u = fra.handle_sample(tick, y, u);
+                }
+                tick = tick.wrapping_add(1);
+                n += 1;
+            }
+            (fra.restarts(), fra.results().to_vec())
+        };
+        let (r0, clean) = run(&[]);
+        let (r1, lossy) = run(&[150, 400, 700]);
+        assert_eq!((r0, r1), (0, 0));
+        for (a, b) in clean.iter().zip(&lossy) {
+            let (ga, gb) = (a.response(), b.response());
+            assert!((gb.norm() / ga.norm() - 1.0).abs() < 0.005, "{a:?} {b:?}");
+            assert!(
+                (gb.arg() - ga.arg()).abs().to_degrees() < 0.5,
+                "{a:?} {b:?}"
+            );
+        }
+    }
+
     /// A pure gain y = 2·u (no controller) measures 6.02 dB, 0°, coherence 1.
     #[test]
     fn pure_gain() {
@@ -788,6 +851,7 @@ mod tests {
                 settled: true,
                 saturated_ticks: 0,
                 saturated: false,
+                rel_se: 0.0,
             }
         };
         let freqs = log_frequencies(1.0, 100.0, 4.0);

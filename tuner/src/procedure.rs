@@ -310,7 +310,8 @@ struct VerifyState {
     check_done: bool,
     /// The check's rate reference (the step, or 0 where the band has no room for it), rad/s.
     check_bias_rad_s: f64,
-    /// The check as planned, unstarted: run again at rest where the biased one read nothing.
+    /// The check with a window four times as long, unstarted: run at rest where the first
+    /// read nothing at the crossover.
     check_rerun: Option<Fra>,
     last_u: f64,
     /// Ticks of the doublet's first half with the command at its limit, and the limit, V.
@@ -1415,15 +1416,25 @@ impl AxisTuning {
             let u = (uc + inj).clamp(-10.0, 10.0);
             v.last_u = u;
             if fra.is_done() {
-                // Where the sliding axis gave no coherent point at the crossover (a resonant
-                // axis ringing in stick-slip under the bias), the check runs once more at
-                // rest: a check that measured nothing must not pass a loop unread (one such
-                // loop had a true GM of 1.3 dB).
+                // Where the check gave no coherent point at the crossover (a resonant axis
+                // ringing in stick-slip under the bias, or gyro noise ×7–10), it runs once
+                // more, at rest and with a window four times as long: a check that measured
+                // nothing must not pass a loop unread (one such loop had a true GM of 1.3 dB).
                 let unread = measured_margins(fra.results(), v.pid.gains(), &v.props)
                     .pm_deg
                     .is_none();
+                for p in fra.results() {
+                    tracing::debug!(
+                        f_hz = p.freq_hz,
+                        coherence = p.coherence,
+                        rel_se = p.rel_se,
+                        restarts = fra.restarts(),
+                        bias_rad_s = v.check_bias_rad_s,
+                        "closed-loop check point"
+                    );
+                }
                 match v.check_rerun.take() {
-                    Some(fresh) if unread && v.check_bias_rad_s != 0.0 => {
+                    Some(fresh) if unread => {
                         v.check_bias_rad_s = 0.0;
                         *fra = fresh;
                     }
@@ -1488,7 +1499,9 @@ impl AxisTuning {
                 measure_min_s: 0.1,
                 ..FraConfig::default()
             };
-            if let Ok(f) = Fra::with_frequencies(cfg, &freqs)
+            let planned = Fra::with_frequencies(cfg, &freqs);
+            tracing::debug!(planned = planned.is_ok(), ?freqs, "closed-loop check");
+            if let Ok(f) = planned
                 && !freqs.is_empty()
             {
                 // The bias only where its travel fits before the band's edge margin, and
@@ -1505,7 +1518,15 @@ impl AxisTuning {
                 } else {
                     0.0
                 };
-                v.check_rerun = Some(f.clone());
+                v.check_rerun = Fra::with_frequencies(
+                    FraConfig {
+                        measure_periods: 4 * cfg.measure_periods,
+                        measure_min_s: 4.0 * cfg.measure_min_s,
+                        ..cfg
+                    },
+                    &freqs,
+                )
+                .ok();
                 v.fra = Some(f);
                 v.last_u = u;
             }
@@ -1738,8 +1759,10 @@ const CHECK_EDGE_MARGIN_RAD: f64 = 0.008_726_646_259_971_648;
 /// Closed-loop check: pass limits (the margins a loop must have on the axis).
 const CHECK_MIN_GM_DB: f64 = 4.0;
 const CHECK_MIN_PM_DEG: f64 = 30.0;
-/// Points measured with less coherence than this are not trusted for the check.
+/// Points measured with less coherence than this are not trusted for the check...
 const CHECK_MIN_COHERENCE: f64 = 0.5;
+/// ...unless their relative standard error is at most this.
+const CHECK_MAX_REL_SE: f64 = 0.05;
 
 /// Where the closed-loop check measures: the design's gain crossover and phase crossover
 /// on the identified model (distinct, below 0.45·fs); the peak sensitivity lies between
@@ -1778,7 +1801,11 @@ fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> Mea
     let form = ControllerForm::Discrete { ts_s: TS_S };
     let mut m = MeasuredMargins::default();
     let mut ms: f64 = 0.0;
-    // The coherent point measured at (within 10 % of) a target frequency; none if that
+    // A point is read where the sine explains most of the signals' variance, or, in gyro
+    // noise that no window makes coherent, where its standard error is small enough for the
+    // margins (5 %: ±0.4 dB, ±3°).
+    let trusted = |p: &FraPoint| p.coherence >= CHECK_MIN_COHERENCE || p.rel_se <= CHECK_MAX_REL_SE;
+    // The trusted point measured at (within 10 % of) a target frequency; none if that
     // point drowned in noise — another point is no substitute.
     let near = |w_target: f64| {
         let d = |p: &FraPoint| {
@@ -1788,14 +1815,14 @@ fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> Mea
         };
         points
             .iter()
-            .filter(|p| p.coherence >= CHECK_MIN_COHERENCE && d(p) < 0.1)
+            .filter(|p| trusted(p) && d(p) < 0.1)
             .min_by(|a, b| d(a).total_cmp(&d(b)))
     };
     let loop_at = |p: &FraPoint| {
         analysis::controller_response(g, form, 2.0 * std::f64::consts::PI * p.freq_hz)
             * p.response()
     };
-    for p in points.iter().filter(|p| p.coherence >= CHECK_MIN_COHERENCE) {
+    for p in points.iter().filter(|p| trusted(p)) {
         ms = ms.max(1.0 / (loop_at(p) + 1.0).norm());
     }
     m.coherence = points.iter().map(|p| p.coherence).reduce(f64::min);

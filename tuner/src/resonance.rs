@@ -797,6 +797,7 @@ mod tests {
             settled: true,
             saturated_ticks: 0,
             saturated: false,
+            rel_se: 0.0,
         }
     }
 
