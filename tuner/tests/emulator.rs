@@ -231,17 +231,21 @@ fn check_axis(name: &str, plant: &PlantConfig, axis: Axis, r: &AxisRunResult) ->
     // printed: their crossover (≈ 32 Hz) lies so close to f180 that the unmodelled
     // electrical pole of (2.18) and the relay's L̂ error (≈ 0.05–0.15 samples, see the
     // report) move their phase margin by 2–4°.
-    let form = ControllerForm::Discrete { ts_s: TS_S };
-    for (rname, d) in &r.outcome.designs {
-        let asserted = rname.ends_with("_pi");
+    // A design's gains (discrete, as run) on the true plant (2.18).
+    let on_true_plant = |d: &tuner::outcome::DesignOutcome| {
         let g = PidGains {
             k: d.k,
             ti_s: d.ti_s,
             td_s: d.td_s,
             n: r.outcome.gains.n,
         };
-        let p = analysis::loop_props_with(&full, &g, form, &Default::default())
-            .expect("analysis on the true plant");
+        let form = ControllerForm::Discrete { ts_s: TS_S };
+        analysis::loop_props_with(&full, &g, form, &Default::default())
+            .expect("analysis on the true plant")
+    };
+    for (rname, d) in &r.outcome.designs {
+        let asserted = rname.ends_with("_pi");
+        let p = on_true_plant(d);
         let gm = d.gm_db.unwrap_or(f64::INFINITY);
         let dgm = gm - p.gm_db;
         let dpm = d.pm_deg - p.pm_deg;
@@ -280,14 +284,7 @@ fn check_axis(name: &str, plant: &PlantConfig, axis: Axis, r: &AxisRunResult) ->
     // (at rest the pre-sliding and the Coulomb dither of a sine read 4–6° high here, and up
     // to 45° high on low-friction elevation axes of the population).
     if let Some(d) = r.outcome.designs.get(&r.outcome.chosen) {
-        let g = PidGains {
-            k: d.k,
-            ti_s: d.ti_s,
-            td_s: d.td_s,
-            n: r.outcome.gains.n,
-        };
-        let p = analysis::loop_props_with(&full, &g, form, &Default::default())
-            .expect("analysis on the true plant");
+        let p = on_true_plant(d);
         // Where the drive lacks the headroom to slide the axis with the sine on top (friction
         // ×1.25 in azimuth: 6.3 V of 10) the check runs at rest: 6°.
         let v = &r.outcome.verification;
