@@ -96,6 +96,11 @@ fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
     let s = &v["summary"];
     let (unstable, _) = count(s, "unstable");
     assert_eq!(unstable, 0, "{s:#}");
+    // Every loop keeps its true margins and none passes without them (998/998 at N = 500,
+    // once a probe delay far shorter than the relay's widens L's interval to the relay's).
+    let (ok, of) = count(s, "margins_ok");
+    assert_eq!(ok, of, "true GM >= 4 dB and PM >= 30°: {ok}/{of}");
+    assert_eq!(s["passed_bad_margins"], 0, "{s:#}");
     for (key, pct) in [
         ("alpha_5pct", 95),
         ("delay_5pct", 95),

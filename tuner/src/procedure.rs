@@ -232,6 +232,9 @@ const BETA_MAX_FRACTION_OF_W180: f64 = 0.1;
 const ALPHA_AGREE_FRACTION: f64 = 0.20;
 /// A measured point this far above the identified model is reported as a likely resonance.
 const RESONANCE_EXCESS_DB: f64 = 2.0;
+/// A probe delay shorter than the relay's by more than this many samples is an outlier
+/// of the probe's (the two usually differ by 1.0–1.3; see `design`).
+const PROBE_RELAY_GROSS_DELAY_SAMPLES: f64 = 1.6;
 /// The command limit, V: us is reported at most this (the D/A's full scale).
 const US_CAP_VOLTS: f64 = 10.0;
 /// The two-sided 95 % point of the normal distribution (estimators over thousands of
@@ -897,6 +900,25 @@ impl AxisTuning {
         self.identified.delay_ci95_s = probe_delay_se
             .filter(|d| d.1.is_finite() && d.1 > 0.0 && t95.is_finite() && d.0 == relay.delay_s)
             .map(|(l, sd)| [l - t95 * sd, l + t95 * sd]);
+        // The relay reads the delay ≈ 1.1 samples long (its oscillation is the PWM-slewed,
+        // friction-shortened one: the median over 231 loops of the population where the two
+        // differ by more than a sample, the probe the closer in 223). A probe shorter by far
+        // more than that is an outlier of the probe's (5 of 2000 loops, all elevation, the
+        // probe 1.5–2.5 samples short, their true PM 28–33°): its interval then reaches the
+        // relay's delay, which the worst-case design holds its margins up to.
+        if let (Some(pl), Some([lo, hi])) = (probe_delay, self.identified.delay_ci95_s) {
+            let gap = relay0.delay_s - pl;
+            if gap > PROBE_RELAY_GROSS_DELAY_SAMPLES * TS_S && relay0.delay_s > hi {
+                self.warnings.push(format!(
+                    "the delay probe reads {:.2} samples, {:.2} shorter than the relay (usually \
+                     ≈ 1.1): the design holds its margins up to the relay's {:.2}",
+                    pl / TS_S,
+                    gap / TS_S,
+                    relay0.delay_s / TS_S
+                ));
+                self.identified.delay_ci95_s = Some([lo, relay0.delay_s]);
+            }
+        }
         self.identified.alpha_rls = alpha_rls.unwrap_or(0.0);
         self.identified.alpha_probe = alpha_probe.unwrap_or(0.0);
         // K180 of the identified model at its ω180, both as the sampled loop sees them (the
