@@ -1422,10 +1422,11 @@ impl AxisTuning {
             // The closed-loop margin check, the sine added to the controller output, on the
             // rate of the doublet's first half: the axis keeps sliding through it, so its
             // friction is a constant (the sliding axis' small-signal model, as `eodtune fra`
-            // with a rate bias, docs/MODEL.md §7.6). At rest (r = 0, as it ran before) a
-            // low-friction elevation axis stayed in pre-sliding at the crossover, where the
-            // bristle damping σ1/J ≈ ω leads the phase: healthy loops with a true PM of
-            // 45–47° read 83–94° and −4 to −6 dB at fc, and failed as "slower than designed".
+            // with a rate bias, docs/MODEL.md §7.6). At rest (r = 0, as it ran before) the
+            // sine reverses the axis every period and dithers its Coulomb friction and
+            // pre-sliding spring, an equivalent damping 4·u_f/(π·V) that leads the phase:
+            // healthy low-friction elevation loops with a true PM of 45–47° read 83–94° and
+            // −4 to −6 dB at fc, and failed as "slower than designed".
             // Near the band's edge (a loop ringing in stick-slip travels faster than the
             // bias) the bias stops and the rest of the check runs at rest.
             let ahead = if v.sign > 0.0 { room.1 } else { room.0 };
