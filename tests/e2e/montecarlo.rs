@@ -19,6 +19,17 @@ fn json(args: &[&str]) -> serde_json::Value {
     serde_json::from_str(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", out.stdout))
 }
 
+/// The clean population's distribution file in `dir`: Table 2.1 noise, no resonances.
+fn clean_distribution(dir: &std::path::Path) -> std::path::PathBuf {
+    let file = dir.join("clean.toml");
+    std::fs::write(
+        &file,
+        "gyro_noise = [1.0, 1.0]\nresonance_probability = 0.0\n",
+    )
+    .expect("write the distribution file");
+    file
+}
+
 fn count(s: &serde_json::Value, key: &str) -> (u64, u64) {
     let c = &s[key];
     (
@@ -77,12 +88,7 @@ fn a_population_of_fifty_directors_is_tuned_safely() {
 #[test]
 fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
     let dir = util::tempdir();
-    let dist = dir.path().join("clean.toml");
-    std::fs::write(
-        &dist,
-        "gyro_noise = [1.0, 1.0]\nresonance_probability = 0.0\n",
-    )
-    .expect("write");
+    let dist = clean_distribution(dir.path());
     let v = json(&[
         "montecarlo",
         "--n",
@@ -218,12 +224,7 @@ fn the_report_writes_reproducible_worst_cases() {
 #[test]
 fn a_distribution_file_sets_the_population() {
     let dir = util::tempdir();
-    let file = dir.path().join("clean.toml");
-    std::fs::write(
-        &file,
-        "gyro_noise = [1.0, 1.0]\nresonance_probability = 0.0\n",
-    )
-    .unwrap();
+    let file = clean_distribution(dir.path());
     let f = file.to_str().unwrap();
     let v = json(&[
         "montecarlo",

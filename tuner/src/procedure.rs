@@ -953,7 +953,8 @@ impl AxisTuning {
         // on the box's corner with the most gain and the longest delay — on α/s·e^(−sL) a
         // larger α and a longer L each lower both margins — and analysed on the nominal
         // model like every design.
-        let corner = self.interval_corners().map(|c| c[3]);
+        let corners = self.interval_corners();
+        let corner = corners.map(|c| c[3]);
         let form = ControllerForm::Discrete { ts_s: TS_S };
         let mut chosen = None;
         for rule in ALL_RULES {
@@ -995,7 +996,7 @@ impl AxisTuning {
             let props = design::margins_on_model(&model, &gains)
                 .map_err(|e| TuneError::Design(format!("{} loop analysis: {e}", rule.name())))?;
             let outcome = DesignOutcome {
-                worst_case: self.worst_case(&gains),
+                worst_case: corners.and_then(|c| worst_case(&c, &gains)),
                 ..design_outcome(&gains, &props)
             };
             self.designs.insert(rule.name().to_string(), outcome);
@@ -1063,25 +1064,6 @@ impl AxisTuning {
         let ([alo, ahi], [llo, lhi]) = id.alpha_ci95.zip(id.delay_ci95_s)?;
         let m = |a: f64, l: f64| FirstOrderDelay::new(a, id.beta, l).ok();
         Some([m(alo, llo)?, m(alo, lhi)?, m(ahi, llo)?, m(ahi, lhi)?])
-    }
-
-    /// The smallest margins of `gains` over the interval box's corners.
-    fn worst_case(&self, gains: &PidGains) -> Option<crate::outcome::WorstCase> {
-        let corners = self.interval_corners()?;
-        let mut wc = crate::outcome::WorstCase {
-            gm_db: None,
-            pm_deg: f64::INFINITY,
-            ms: 0.0,
-        };
-        for m in &corners {
-            let p = design::margins_on_model(m, gains).ok()?;
-            if p.gm_db.is_finite() {
-                wc.gm_db = Some(wc.gm_db.map_or(p.gm_db, |g| g.min(p.gm_db)));
-            }
-            wc.pm_deg = wc.pm_deg.min(p.pm_deg);
-            wc.ms = wc.ms.max(p.ms);
-        }
-        Some(wc)
     }
 
     /// The loop gain of `gains` at every point of the plant measured on the axis: each
@@ -1228,7 +1210,9 @@ impl AxisTuning {
             .into_iter()
             .chain(dprops.gm_db.is_finite().then_some(corrected))
             .reduce(f64::min);
-        let worst_case = self.worst_case(&detuned);
+        let worst_case = self
+            .interval_corners()
+            .and_then(|c| worst_case(&c, &detuned));
         if let Some(d) = self.designs.get_mut(self.cfg.rule.name()) {
             *d = DesignOutcome {
                 worst_case,
@@ -2064,6 +2048,24 @@ fn verify_reasons(
         ));
     }
     reasons
+}
+
+/// The smallest margins of `gains` over `corners` (the interval box's corner models).
+fn worst_case(corners: &[FirstOrderDelay], gains: &PidGains) -> Option<crate::outcome::WorstCase> {
+    let mut wc = crate::outcome::WorstCase {
+        gm_db: None,
+        pm_deg: f64::INFINITY,
+        ms: 0.0,
+    };
+    for m in corners {
+        let p = design::margins_on_model(m, gains).ok()?;
+        if p.gm_db.is_finite() {
+            wc.gm_db = Some(wc.gm_db.map_or(p.gm_db, |g| g.min(p.gm_db)));
+        }
+        wc.pm_deg = wc.pm_deg.min(p.pm_deg);
+        wc.ms = wc.ms.max(p.ms);
+    }
+    Some(wc)
 }
 
 fn design_outcome(g: &PidGains, p: &LoopProps) -> DesignOutcome {
