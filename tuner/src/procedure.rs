@@ -8,6 +8,15 @@
 //!
 //! One [`AxisSample`] in per tick, one command (`u_volts`) out; the driver commutates it and
 //! writes it. No I/O, no clock; the traces for the report are preallocated and bounded.
+//!
+//! The state is split in two. The phase (one enum) owns the experiment under way and what it
+//! hands on — the relay result travels from the relay through the probe, the scan and RLS
+//! to the design, which turns it into the verification's state with the chosen controller —
+//! so no phase can find its experiment or its input missing. What outlives a phase (the
+//! configuration, the clock, the sensor fusion, the probe's and the scan's measurements, the
+//! identified values, designs, warnings and traces) is the context; each phase's tick is a
+//! method of the context given that phase's state, and answers with the command and the
+//! phase to go on in.
 
 use std::collections::BTreeMap;
 
@@ -18,7 +27,7 @@ use crate::design::{self, MarginOptions, Rule};
 use crate::excitation::ExcitationConfig;
 use crate::experiment::{Control, Experiment, TuneError};
 use crate::fra::{Fra, FraConfig, FraPoint};
-use crate::fusion::{Fusion, NoiseEstimator, NoiseStats};
+use crate::fusion::{Fusion, NoiseEstimator};
 use crate::model::{FirstOrderDelay, FrequencyResponse as _, SampledFotd, StepMetrics};
 use crate::outcome::{AxisOutcome, ChosenGains, DesignOutcome, Identified, Traces, Verification};
 use crate::pid::{Pid, PidConfig, PidGains};
@@ -257,15 +266,71 @@ pub const ALL_RULES: [Rule; 5] = [
     Rule::AmigoPid,
 ];
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Where the tune is, with the state only that phase has: the experiment under way and
+/// what it hands on to the next one. What outlives a phase (the identified values, the
+/// designs, warnings and traces) is in [`Context`].
+#[derive(Debug, Clone)]
 enum Phase {
-    Rest,
-    Relay,
-    Probe,
-    Scan,
-    Rls,
-    Verify,
+    /// Noise, offset and sanity at rest.
+    Rest(NoiseEstimator),
+    Relay(Box<RelayExperiment>),
+    /// The delay probe, and the relay result (as measured) it refines.
+    Probe {
+        probe: Box<DelayProbe>,
+        relay: Box<RelayResult>,
+    },
+    Scan(Box<ScanState>),
+    /// RLS under P, and the relay result as measured (the design remaps it with β).
+    Rls {
+        rls: Box<RlsExperiment>,
+        relay: Box<RelayResult>,
+    },
+    Verify(Box<VerifyState>),
     Done,
+}
+
+impl Phase {
+    fn name(&self) -> &'static str {
+        match self {
+            Phase::Rest(_) => "rest",
+            Phase::Relay(_) => "relay",
+            Phase::Probe { .. } => "probe",
+            Phase::Scan(_) => "scan",
+            Phase::Rls { .. } => "rls",
+            Phase::Verify(_) => "verify",
+            Phase::Done => "done",
+        }
+    }
+}
+
+/// What one tick of a phase decided: the command, and the phase to go on in (`None`: stay).
+struct Tick {
+    control: Control,
+    next: Option<Phase>,
+}
+
+impl Tick {
+    fn stay(u_volts: f64) -> Self {
+        Tick {
+            control: Control::Command { u_volts },
+            next: None,
+        }
+    }
+
+    /// Zero command for this tick, then `next`.
+    fn enter(next: Phase) -> Self {
+        Tick {
+            control: Control::Command { u_volts: 0.0 },
+            next: Some(next),
+        }
+    }
+
+    fn done() -> Self {
+        Tick {
+            control: Control::Done,
+            next: Some(Phase::Done),
+        }
+    }
 }
 
 /// The resonance scan after the delay probe: the plant measured at a few frequencies around
@@ -277,8 +342,10 @@ struct ScanState {
     gain_v_per_rad_s: f64,
     u_limit_volts: f64,
     last_u: f64,
-    /// The relay result as the probe refined it, for the RLS that follows.
+    /// The relay result as measured, for the design.
     relay: RelayResult,
+    /// The relay result as the probe refined it, for the RLS that follows.
+    refined: RelayResult,
 }
 
 /// Where the scan measures, as multiples of the probe's f180 (a two-mass resonance at
@@ -307,21 +374,38 @@ struct VerifyState {
     /// The chosen design's loop on the identified model (where the closed-loop check looks).
     props: LoopProps,
     /// Between the doublet's halves: the closed-loop margin check (run on the first half's
-    /// rate, so the axis slides through it), whether it has finished, and the command sent
-    /// last tick.
-    fra: Option<Fra>,
-    check_done: bool,
+    /// rate, so the axis slides through it).
+    check: Check,
     /// The check's rate reference (the step, or 0 where the band has no room for it), rad/s.
     check_bias_rad_s: f64,
-    /// The check with a window four times as long, unstarted: run at rest where the first
-    /// read nothing at the crossover.
-    check_rerun: Option<Fra>,
+    /// The command sent last tick (the check's correlator needs u(n−1)).
     last_u: f64,
     /// Ticks of the doublet's first half with the command at its limit, and the limit, V.
     saturated_ticks: usize,
     u_limit_volts: f64,
     /// The sensor noise as the closed loop passes it to the measured step.
     noise: VerifyNoise,
+}
+
+/// The closed-loop margin check between the verification doublet's halves.
+#[derive(Debug, Clone)]
+enum Check {
+    /// Not (yet) started: the doublet's first half is under way, or no check is run.
+    Pending,
+    /// Under way, with the check of a window four times as long, unstarted, to run at rest
+    /// where this one reads nothing at the crossover.
+    Running { fra: Fra, rerun: Option<Box<Fra>> },
+    /// Finished: its points are read when the doublet ends.
+    Done(Fra),
+}
+
+impl Check {
+    fn fra(&self) -> Option<&Fra> {
+        match self {
+            Check::Pending => None,
+            Check::Running { fra, .. } | Check::Done(fra) => Some(fra),
+        }
+    }
 }
 
 /// Standard deviations of the gyro noise in the measured verification step: of one sample
@@ -337,33 +421,32 @@ pub struct VerifyNoise {
 /// One axis' whole tune. See the module docs.
 #[derive(Debug, Clone)]
 pub struct AxisTuning {
-    cfg: TuneConfig,
+    ctx: Context,
     phase: Phase,
+}
+
+/// What outlives a phase: the configuration, the clock, the sensor fusion, the
+/// measurements the design reads and the outcome as it is built.
+#[derive(Debug, Clone)]
+struct Context {
+    cfg: TuneConfig,
     ticks: u64,
     phase_ticks: u64,
     rest_ticks: u64,
-    /// Resolver angle at the first sample (signed), rad.
+    /// Resolver angle at the first finite sample (signed), rad; `None` while there is none.
     start_angle_rad: Option<f64>,
-    noise: NoiseEstimator,
-    stats: Option<NoiseStats>,
+    /// The gyro channels' fusion, from the noise at rest (coarse channel only before).
     fusion: Option<Fusion>,
-    relay: Option<RelayExperiment>,
-    relay_result: Option<RelayResult>,
-    probe: Option<DelayProbe>,
+    /// The delay probe's measurement, where the probe ran and gave a usable phase.
     probe_result: Option<ProbeResult>,
-    scan: Option<ScanState>,
     /// The resonance scan's measured plant points (coherent ones only).
     scan_points: Vec<FraPoint>,
     /// Set by the pre-flight when a measured point is well above the model.
     resonance_note: Option<String>,
-    /// ωn² of the pre-sliding spring from the probe and the scan point, 1/s².
+    /// ωn² of the pre-sliding spring from the probe and the scan point, 1/s², where measured.
     presliding_wn2: Option<f64>,
-    rls: Option<RlsExperiment>,
-    rls_result: Option<RlsResult>,
     identified: Identified,
     designs: BTreeMap<String, DesignOutcome>,
-    chosen: Option<(PidGains, PidConfig)>,
-    verify: Option<VerifyState>,
     verification: Verification,
     warnings: Vec<String>,
     traces: Traces,
@@ -406,61 +489,60 @@ impl AxisTuning {
             ..Traces::default()
         };
         Ok(AxisTuning {
-            rest_ticks: (cfg.rest_s / TS_S).ceil() as u64,
-            cfg,
-            phase: Phase::Rest,
-            ticks: 0,
-            phase_ticks: 0,
-            start_angle_rad: None,
-            noise: NoiseEstimator::new(),
-            stats: None,
-            fusion: None,
-            relay: None,
-            relay_result: None,
-            probe: None,
-            probe_result: None,
-            scan: None,
-            scan_points: Vec::new(),
-            resonance_note: None,
-            presliding_wn2: None,
-            rls: None,
-            rls_result: None,
-            identified: Identified::default(),
-            designs: BTreeMap::new(),
-            chosen: None,
-            verify: None,
-            verification: Verification::default(),
-            warnings: Vec::new(),
-            traces,
-            outcome: None,
+            ctx: Context {
+                rest_ticks: (cfg.rest_s / TS_S).ceil() as u64,
+                cfg,
+                ticks: 0,
+                phase_ticks: 0,
+                start_angle_rad: None,
+                fusion: None,
+                probe_result: None,
+                scan_points: Vec::new(),
+                resonance_note: None,
+                presliding_wn2: None,
+                identified: Identified::default(),
+                designs: BTreeMap::new(),
+                verification: Verification::default(),
+                warnings: Vec::new(),
+                traces,
+                outcome: None,
+            },
+            phase: Phase::Rest(NoiseEstimator::new()),
         })
     }
 
     /// The result, once [`Control::Done`] was returned.
     pub fn outcome(&self) -> Option<&AxisOutcome> {
-        self.outcome.as_ref()
+        self.ctx.outcome.as_ref()
     }
 
     /// Take the result out (leaves `None`).
     pub fn take_outcome(&mut self) -> Option<AxisOutcome> {
-        self.outcome.take()
+        self.ctx.outcome.take()
     }
 
     /// What has been identified so far: complete once the verification has started (the
     /// design runs on it), also when the run ends before an outcome exists (`eodtune analyze`
     /// replaying a log whose verification was run with other gains).
     pub fn identified(&self) -> &Identified {
-        &self.identified
-    }
-
-    fn t_s(&self) -> f64 {
-        self.ticks as f64 * TS_S
+        &self.ctx.identified
     }
 
     fn enter(&mut self, phase: Phase) {
-        tracing::debug!(from = ?self.phase, to = ?phase, ticks = self.ticks, "tune phase");
+        tracing::debug!(
+            from = self.phase.name(),
+            to = phase.name(),
+            ticks = self.ctx.ticks,
+            "tune phase"
+        );
         self.phase = phase;
-        self.phase_ticks = 0;
+        self.ctx.phase_ticks = 0;
+    }
+}
+
+impl Context {
+    fn t_s(&self) -> f64 {
+        self.ticks as f64 * TS_S
     }
 
     fn fused(&self, s: &AxisSample) -> f64 {
@@ -470,16 +552,15 @@ impl AxisTuning {
         }
     }
 
-    fn step_rest(&mut self, s: &AxisSample) -> Result<Control, TuneError> {
-        self.noise.handle_sample(s);
+    fn step_rest(&mut self, noise: &mut NoiseEstimator, s: &AxisSample) -> Result<Tick, TuneError> {
+        noise.handle_sample(s);
         if self.start_angle_rad.is_none() && s.resolver_rad.is_finite() {
             self.start_angle_rad = Some(crate::limits::signed_angle(s.resolver_rad));
         }
         if self.phase_ticks < self.rest_ticks {
-            return Ok(Control::Command { u_volts: 0.0 });
+            return Ok(Tick::stay(0.0));
         }
-        let stats = self
-            .noise
+        let stats = noise
             .finish()
             .map_err(|e| TuneError::Sensor(e.to_string()))?;
         if stats.mean_fine.abs().max(stats.mean_coarse.abs()) > self.cfg.max_gyro_offset_rad_s {
@@ -516,20 +597,18 @@ impl AxisTuning {
         };
         let mut relay = RelayExperiment::new(relay_cfg).map_err(TuneError::Relay)?;
         relay.set_angle_hold(true);
-        self.relay = Some(relay);
         self.fusion = Some(fusion);
-        self.stats = Some(stats);
-        self.enter(Phase::Relay);
-        Ok(Control::Command { u_volts: 0.0 })
+        Ok(Tick::enter(Phase::Relay(Box::new(relay))))
     }
 
-    fn step_relay(&mut self, tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+    fn step_relay(
+        &mut self,
+        relay: &mut RelayExperiment,
+        tick: u16,
+        s: &AxisSample,
+    ) -> Result<Tick, TuneError> {
         let y = self.fused(s);
         let t = self.t_s();
-        let relay = self
-            .relay
-            .as_mut()
-            .ok_or(TuneError::Internal("relay missing"))?;
         let u = relay.handle_sample(tick, y, s.resolver_rad);
         let (a, f) = relay.estimates();
         if self.traces.relay_t_s.len() < TRACE_CAP {
@@ -557,22 +636,15 @@ impl AxisTuning {
                 .result()
                 .cloned()
                 .ok_or(TuneError::Internal("relay done without result"))?;
-            self.relay_result = Some(result);
-            self.start_probe_or_rls()?;
-            return Ok(Control::Command { u_volts: 0.0 });
+            return Ok(Tick::enter(self.start_probe_or_rls(result)?));
         }
-        Ok(Control::Command { u_volts: u })
+        Ok(Tick::stay(u))
     }
 
     /// After the relay: the delay probe (if configured), else straight to RLS.
-    fn start_probe_or_rls(&mut self) -> Result<(), TuneError> {
-        let relay = self
-            .relay_result
-            .as_ref()
-            .ok_or(TuneError::Internal("no relay result"))?;
+    fn start_probe_or_rls(&mut self, relay: RelayResult) -> Result<Phase, TuneError> {
         if !(self.cfg.probe_fraction > 0.0 && self.cfg.probe_samples > 0) {
-            let relay = relay.clone();
-            return self.start_rls(&relay);
+            return self.start_rls(relay, None);
         }
         let us = relay.us_volts.min(10.0);
         let period = probe_period_for(relay.f180_hz);
@@ -592,23 +664,26 @@ impl AxisTuning {
             self.cfg.probe_target_rel_se,
             self.cfg.probe_max_samples.div_ceil(period),
         );
-        self.probe = Some(probe);
-        self.enter(Phase::Probe);
-        Ok(())
+        Ok(Phase::Probe {
+            probe: Box::new(probe),
+            relay: Box::new(relay),
+        })
     }
 
-    fn step_probe(&mut self, tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+    fn step_probe(
+        &mut self,
+        probe: &mut DelayProbe,
+        relay0: &RelayResult,
+        tick: u16,
+        s: &AxisSample,
+    ) -> Result<Tick, TuneError> {
         let y = self.fused(s);
-        let probe = self
-            .probe
-            .as_mut()
-            .ok_or(TuneError::Internal("probe missing"))?;
         let u = probe.handle_sample(tick, y);
         if let Some(e) = probe.error() {
             return Err(TuneError::Relay(e.clone()));
         }
         if !probe.is_done() {
-            return Ok(Control::Command { u_volts: u });
+            return Ok(Tick::stay(u));
         }
         let result = probe.result();
         if let Some(p) = &result {
@@ -621,10 +696,7 @@ impl AxisTuning {
                 "delay probe done"
             );
         }
-        let mut relay = self
-            .relay_result
-            .clone()
-            .ok_or(TuneError::Internal("no relay result"))?;
+        let mut relay = relay0.clone();
         match result.map(|p| (p, p.delay_s(relay.beta_rad_s))) {
             Some((p, l)) if (TS_S / 2.0..28.0 * TS_S).contains(&l) => {
                 if (l - relay.delay_s).abs() > TS_S {
@@ -643,13 +715,18 @@ impl AxisTuning {
                 .warnings
                 .push("the delay probe gave no usable phase; using the relay's delay".to_string()),
         }
-        self.start_scan_or_rls(relay)?;
-        Ok(Control::Command { u_volts: 0.0 })
+        Ok(Tick::enter(self.start_scan_or_rls(relay0.clone(), relay)?))
     }
 
-    fn start_scan_or_rls(&mut self, relay: RelayResult) -> Result<(), TuneError> {
+    /// After the probe: the resonance scan (if configured), else RLS. `relay` as measured,
+    /// `refined` with the probe's delay.
+    fn start_scan_or_rls(
+        &mut self,
+        relay: RelayResult,
+        refined: RelayResult,
+    ) -> Result<Phase, TuneError> {
         let Some(probe) = self.probe_result.filter(|_| self.cfg.resonance_scan) else {
-            return self.start_rls(&relay);
+            return self.start_rls(relay, Some(&refined));
         };
         let f180 = probe.w_rad_s / (2.0 * std::f64::consts::PI);
         let freqs: Vec<f64> = SCAN_F180_MULTIPLES
@@ -657,7 +734,7 @@ impl AxisTuning {
             .map(|m| m * f180)
             .filter(|f| *f < 0.45 * hal::FS_HZ)
             .collect();
-        let us = relay.us_volts.min(10.0);
+        let us = refined.us_volts.min(10.0);
         let cfg = FraConfig {
             amplitude_volts: probe.amplitude_volts,
             settle_periods: 2.0,
@@ -667,37 +744,31 @@ impl AxisTuning {
             ..FraConfig::default()
         };
         match Fra::with_frequencies(cfg, &freqs) {
-            Ok(fra) => {
-                self.scan = Some(ScanState {
-                    fra,
-                    gain_v_per_rad_s: 0.25 / relay.k180,
-                    u_limit_volts: us,
-                    last_u: 0.0,
-                    relay,
-                });
-                self.enter(Phase::Scan);
-                Ok(())
-            }
-            Err(_) => self.start_rls(&relay),
+            Ok(fra) => Ok(Phase::Scan(Box::new(ScanState {
+                fra,
+                gain_v_per_rad_s: 0.25 / refined.k180,
+                u_limit_volts: us,
+                last_u: 0.0,
+                relay,
+                refined,
+            }))),
+            Err(_) => self.start_rls(relay, Some(&refined)),
         }
     }
 
-    fn step_scan(&mut self, tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+    fn step_scan(
+        &mut self,
+        sc: &mut ScanState,
+        tick: u16,
+        s: &AxisSample,
+    ) -> Result<Tick, TuneError> {
         let y = self.fused(s);
-        let sc = self
-            .scan
-            .as_mut()
-            .ok_or(TuneError::Internal("scan missing"))?;
         let inj = sc.fra.handle_sample(tick, y, sc.last_u);
         let u = (-sc.gain_v_per_rad_s * y + inj).clamp(-sc.u_limit_volts, sc.u_limit_volts);
         sc.last_u = u;
         if !sc.fra.is_done() {
-            return Ok(Control::Command { u_volts: u });
+            return Ok(Tick::stay(u));
         }
-        let sc = self
-            .scan
-            .take()
-            .ok_or(TuneError::Internal("scan missing"))?;
         self.scan_points = sc
             .fra
             .results()
@@ -705,11 +776,19 @@ impl AxisTuning {
             .filter(|p| p.coherence >= CHECK_MIN_COHERENCE)
             .copied()
             .collect();
-        self.start_rls(&sc.relay)?;
-        Ok(Control::Command { u_volts: 0.0 })
+        Ok(Tick::enter(
+            self.start_rls(sc.relay.clone(), Some(&sc.refined))?,
+        ))
     }
 
-    fn start_rls(&mut self, relay: &RelayResult) -> Result<(), TuneError> {
+    /// RLS, configured from the relay result as the probe refined it (`refined`, else as
+    /// measured); `relay` as measured goes on to the design.
+    fn start_rls(
+        &mut self,
+        relay: RelayResult,
+        refined: Option<&RelayResult>,
+    ) -> Result<Phase, TuneError> {
+        let r = refined.unwrap_or(&relay);
         let budget = match (self.cfg.soft_limits, self.start_angle_rad) {
             (Some(lim), Some(start)) => {
                 let (lo, hi) = lim.band(start)?;
@@ -717,26 +796,28 @@ impl AxisTuning {
             }
             _ => None,
         };
-        let (exc, pole) =
-            excitation_for(self.cfg.excitation, budget, relay.alpha_hat, relay.us_volts);
+        let (exc, pole) = excitation_for(self.cfg.excitation, budget, r.alpha_hat, r.us_volts);
         tracing::debug!(rms = exc.rms_rad_s, pole, ?budget, "RLS excitation");
-        let mut cfg = RlsConfig::for_tuning(relay, exc);
+        let mut cfg = RlsConfig::for_tuning(r, exc);
         cfg.excitation_pole_rad_s = pole;
         let fused_var = self.fusion.map_or(0.0, |f| f.fused_variance());
         cfg.rate_deadband_rad_s = 3.0 * fused_var.sqrt();
         cfg.warn_fraction = self.cfg.alpha_warn_fraction;
-        self.rls = Some(RlsExperiment::new(cfg).map_err(TuneError::Rls)?);
-        self.enter(Phase::Rls);
-        Ok(())
+        Ok(Phase::Rls {
+            rls: Box::new(RlsExperiment::new(cfg).map_err(TuneError::Rls)?),
+            relay: Box::new(relay),
+        })
     }
 
-    fn step_rls(&mut self, tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+    fn step_rls(
+        &mut self,
+        rls: &mut RlsExperiment,
+        relay0: &RelayResult,
+        tick: u16,
+        s: &AxisSample,
+    ) -> Result<Tick, TuneError> {
         let y = self.fused(s);
         let t = self.t_s();
-        let rls = self
-            .rls
-            .as_mut()
-            .ok_or(TuneError::Internal("rls missing"))?;
         let u = rls.handle_sample(tick, y);
         if self.phase_ticks.is_multiple_of(16) && self.traces.rls_t_s.len() < 1024 {
             let (alpha, uf, beta) = rls.estimates();
@@ -769,27 +850,22 @@ impl AxisTuning {
                     result.ticks
                 ));
             }
-            self.rls_result = Some(result);
-            self.design()?;
+            let verify = self.design(relay0, &result)?;
             if self.cfg.skip_verification {
-                self.finish(Vec::new())?;
-                return Ok(Control::Done);
+                self.finish(&verify.pid, Vec::new())?;
+                return Ok(Tick::done());
             }
-            return Ok(Control::Command { u_volts: 0.0 });
+            return Ok(Tick::enter(Phase::Verify(verify)));
         }
-        Ok(Control::Command { u_volts: u })
+        Ok(Tick::stay(u))
     }
 
-    /// Identified model → every design, loop analysis, prediction; start verification.
-    fn design(&mut self) -> Result<(), TuneError> {
-        let relay0 = self
-            .relay_result
-            .as_ref()
-            .ok_or(TuneError::Internal("no relay result"))?;
-        let rls = self
-            .rls_result
-            .as_ref()
-            .ok_or(TuneError::Internal("no RLS result"))?;
+    /// Identified model → every design, loop analysis, prediction: the verification to run.
+    fn design(
+        &mut self,
+        relay0: &RelayResult,
+        rls: &RlsResult,
+    ) -> Result<Box<VerifyState>, TuneError> {
         // β (≈ 0.04 1/s in azimuth, 0.2 in elevation: time constants of 5–25 s) cannot be
         // identified from a few seconds of data, and (4.31)'s β absorbs whatever
         // velocity-dependent friction the gated samples still carry (1.3–4.7 1/s came out
@@ -947,7 +1023,6 @@ impl AxisTuning {
         self.identified.us_volts = relay.us_volts.min(US_CAP_VOLTS);
         self.identified.us_found = relay.us_found;
         self.set_derived_intervals((rls.uf_volts, rls.uf_std_volts), &relay, beta);
-        self.relay_result = Some(relay);
 
         // The margin-targeted PI holds its targets across the interval box: it is designed
         // on the box's corner with the most gain and the longest delay — on α/s·e^(−sL) a
@@ -1005,7 +1080,7 @@ impl AxisTuning {
             }
         }
         let (gains, props) = chosen.ok_or(TuneError::Internal("chosen rule not designed"))?;
-        let (gains, props) = self.preflight(&model, gains, props, form)?;
+        let (gains, props) = self.preflight(&relay, &model, gains, props, form)?;
         self.record_bode(&model, &gains, form);
         tracing::info!(
             k = gains.k,
@@ -1017,8 +1092,7 @@ impl AxisTuning {
             us_volts: self.identified.us_volts,
             ..PidConfig::default()
         };
-        self.start_verify(&model, gains, pid_cfg, props)?;
-        Ok(())
+        self.start_verify(&model, gains, pid_cfg, props)
     }
 
     /// The 95 % intervals that follow from the measured ones: K180 and f180 from α's and
@@ -1069,19 +1143,22 @@ impl AxisTuning {
     /// The loop gain of `gains` at every point of the plant measured on the axis: each
     /// relay level used (|G| = K180 at −180°, a model-free point, (3.9)) and the probe
     /// (|G| and phase). Returns (f Hz, |L|, arg L in degrees) per point.
-    fn measured_loop_points(&self, gains: &PidGains, form: ControllerForm) -> Vec<(f64, f64, f64)> {
+    fn measured_loop_points(
+        &self,
+        relay: &RelayResult,
+        gains: &PidGains,
+        form: ControllerForm,
+    ) -> Vec<(f64, f64, f64)> {
         use std::f64::consts::{PI, TAU};
         let mut pts = Vec::with_capacity(6);
-        if let Some(r) = &self.relay_result {
-            for l in r.levels.iter().filter(|l| l.used) {
-                let w = TAU * l.f_osc_hz;
-                let c = analysis::controller_response(gains, form, w);
-                pts.push((
-                    l.f_osc_hz,
-                    c.norm() * l.k180_osc,
-                    c.arg().to_degrees() - 180.0,
-                ));
-            }
+        for l in relay.levels.iter().filter(|l| l.used) {
+            let w = TAU * l.f_osc_hz;
+            let c = analysis::controller_response(gains, form, w);
+            pts.push((
+                l.f_osc_hz,
+                c.norm() * l.k180_osc,
+                c.arg().to_degrees() - 180.0,
+            ));
         }
         if let Some(p) = self.probe_result {
             let c = analysis::controller_response(gains, form, p.w_rad_s);
@@ -1105,7 +1182,7 @@ impl AxisTuning {
     /// How much stronger the plant measured than `model` says at the worst measured point
     /// (relay levels used, the probe, the scan), dB (negative if weaker everywhere), and
     /// that point's frequency, Hz.
-    fn model_excess(&self, model: &FirstOrderDelay) -> (f64, f64) {
+    fn model_excess(&self, relay: &RelayResult, model: &FirstOrderDelay) -> (f64, f64) {
         use crate::model::FrequencyResponse;
         use std::f64::consts::TAU;
         let mut worst = (f64::NEG_INFINITY, f64::NAN);
@@ -1118,10 +1195,8 @@ impl AxisTuning {
                 }
             }
         };
-        if let Some(r) = &self.relay_result {
-            for l in r.levels.iter().filter(|l| l.used) {
-                note(TAU * l.f_osc_hz, l.k180_osc);
-            }
+        for l in relay.levels.iter().filter(|l| l.used) {
+            note(TAU * l.f_osc_hz, l.k180_osc);
         }
         if let Some(p) = self.probe_result {
             note(p.w_rad_s, p.gain);
@@ -1142,16 +1217,17 @@ impl AxisTuning {
     /// fails with the reason.
     fn preflight(
         &mut self,
+        relay: &RelayResult,
         model: &FirstOrderDelay,
         gains: PidGains,
         props: LoopProps,
         form: ControllerForm,
     ) -> Result<(PidGains, LoopProps), TuneError> {
         let gm_of = |pts: &[(f64, f64, f64)]| measured_gm(pts);
-        let pts = self.measured_loop_points(&gains, form);
+        let pts = self.measured_loop_points(relay, &gains, form);
         // Where no measured point lies near −180° of the loop, the model's GM stands, scaled
         // by how much stronger the plant measured than the model at any measured point.
-        let (excess_db, excess_hz) = self.model_excess(model);
+        let (excess_db, excess_hz) = self.model_excess(relay, model);
         if excess_db > RESONANCE_EXCESS_DB {
             let note = format!(
                 "the plant measured {excess_db:.1} dB above the identified model at \
@@ -1203,7 +1279,7 @@ impl AxisTuning {
             "{why}; K lowered from {:.3} to {:.3} for a measured gain margin of {PREFLIGHT_TARGET_GM_DB} dB",
             gains.k, detuned.k
         ));
-        let pts = self.measured_loop_points(&detuned, form);
+        let pts = self.measured_loop_points(relay, &detuned, form);
         let corrected = dprops.gm_db - excess_db.max(0.0);
         self.identified.measured_gm_db = gm_of(&pts)
             .map(|(_, g)| g)
@@ -1294,7 +1370,7 @@ impl AxisTuning {
         gains: PidGains,
         pid_cfg: PidConfig,
         props: LoopProps,
-    ) -> Result<(), TuneError> {
+    ) -> Result<Box<VerifyState>, TuneError> {
         let n_hold = (self.cfg.verify_hold_s / TS_S).round() as usize;
         let mut predicted = vec![0.0; n_hold];
         predict_with_friction(
@@ -1349,8 +1425,7 @@ impl AxisTuning {
             }
             _ => VerifyNoise::default(),
         };
-        self.chosen = Some((gains, pid_cfg));
-        self.verify = Some(VerifyState {
+        let v = Box::new(VerifyState {
             pid,
             offset_rad_s: 0.0,
             n_hold,
@@ -1362,10 +1437,8 @@ impl AxisTuning {
             predicted_presliding,
             sign: 1.0,
             props,
-            fra: None,
-            check_done: false,
+            check: Check::Pending,
             check_bias_rad_s: 0.0,
-            check_rerun: None,
             last_u: 0.0,
             saturated_ticks: 0,
             u_limit_volts: pid_cfg.us_volts,
@@ -1377,11 +1450,15 @@ impl AxisTuning {
         self.traces.verify_y_rad_s = vec_cap(cap);
         self.traces.verify_pred_rad_s = vec_cap(cap);
         self.traces.verify_u_volts = vec_cap(cap);
-        self.enter(Phase::Verify);
-        Ok(())
+        Ok(v)
     }
 
-    fn step_verify(&mut self, tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+    fn step_verify(
+        &mut self,
+        v: &mut VerifyState,
+        tick: u16,
+        s: &AxisSample,
+    ) -> Result<Tick, TuneError> {
         let y = self.fused(s);
         let step = self.cfg.verify_step_rad_s;
         // With angle limits, the doublet starts towards the side with more room (its first
@@ -1397,12 +1474,8 @@ impl AxisTuning {
             _ => (f64::INFINITY, f64::INFINITY),
         };
         let room_sign = if room.1 >= room.0 { 1.0 } else { -1.0 };
-        let v = self
-            .verify
-            .as_mut()
-            .ok_or(TuneError::Internal("verify missing"))?;
         let y = y - v.offset_rad_s;
-        if let Some(fra) = v.fra.as_mut().filter(|_| !v.check_done) {
+        if let Check::Running { fra, rerun } = &mut v.check {
             // The closed-loop margin check, the sine added to the controller output, on the
             // rate of the doublet's first half: the axis keeps sliding through it, so its
             // friction is a constant (the sliding axis' small-signal model, as `eodtune fra`
@@ -1440,15 +1513,21 @@ impl AxisTuning {
                         "closed-loop check point"
                     );
                 }
-                match v.check_rerun.take() {
+                match rerun.take() {
                     Some(fresh) if unread => {
                         v.check_bias_rad_s = 0.0;
-                        *fra = fresh;
+                        *fra = *fresh;
                     }
-                    _ => v.check_done = true,
+                    _ => {
+                        if let Check::Running { fra, .. } =
+                            std::mem::replace(&mut v.check, Check::Pending)
+                        {
+                            v.check = Check::Done(fra);
+                        }
+                    }
                 }
             }
-            return Ok(Control::Command { u_volts: u });
+            return Ok(Tick::stay(u));
         }
         if v.k == 0 {
             // Settle: zero reference until the rate is well below the step (at most 1 s).
@@ -1461,9 +1540,7 @@ impl AxisTuning {
                         SETTLE_MAX_TICKS as f64 * TS_S
                     )));
                 }
-                return Ok(Control::Command {
-                    u_volts: v.pid.update(0.0, y),
-                });
+                return Ok(Tick::stay(v.pid.update(0.0, y)));
             }
             v.sign = room_sign;
         }
@@ -1493,7 +1570,7 @@ impl AxisTuning {
         self.traces.verify_u_volts.push(u);
         v.k += 1;
         // After the first half, the axis sliding at its rate: the closed-loop check.
-        if v.k == n && v.fra.is_none() && !self.cfg.skip_margin_check {
+        if v.k == n && matches!(v.check, Check::Pending) && !self.cfg.skip_margin_check {
             let freqs = check_frequencies_hz(&v.props);
             let us = self.identified.us_volts.min(SINE_US_CAP_VOLTS);
             let cfg = FraConfig {
@@ -1525,7 +1602,7 @@ impl AxisTuning {
                 } else {
                     0.0
                 };
-                v.check_rerun = Fra::with_frequencies(
+                let rerun = Fra::with_frequencies(
                     FraConfig {
                         measure_periods: 4 * cfg.measure_periods,
                         measure_min_s: 4.0 * cfg.measure_min_s,
@@ -1533,8 +1610,9 @@ impl AxisTuning {
                     },
                     &freqs,
                 )
-                .ok();
-                v.fra = Some(f);
+                .ok()
+                .map(Box::new);
+                v.check = Check::Running { fra: f, rerun };
                 v.last_u = u;
             }
         }
@@ -1542,17 +1620,13 @@ impl AxisTuning {
         // the side with more room, stays); the trailing zero segment only brings the axis to
         // rest: a quarter of a hold.
         if v.k >= 2 * n + n / 4 {
-            self.finish_verify()?;
-            return Ok(Control::Done);
+            self.finish_verify(v)?;
+            return Ok(Tick::done());
         }
-        Ok(Control::Command { u_volts: u })
+        Ok(Tick::stay(u))
     }
 
-    fn finish_verify(&mut self) -> Result<(), TuneError> {
-        let v = self
-            .verify
-            .as_mut()
-            .ok_or(TuneError::Internal("verify missing"))?;
+    fn finish_verify(&mut self, v: &VerifyState) -> Result<(), TuneError> {
         let step = self.cfg.verify_step_rad_s;
         let meas = measure_step(&v.measured, step, TS_S);
         let rms_of = |p: &[f64]| {
@@ -1601,10 +1675,9 @@ impl AxisTuning {
         for (t, p) in self.traces.verify_pred_rad_s.iter_mut().zip(chosen) {
             *t = v.sign * *p;
         }
-        let gains = self.chosen.map(|(g, _)| g);
-        let check = match (v.fra.as_ref(), gains) {
-            (Some(f), Some(g)) => measured_margins(f.results(), &g, &v.props),
-            _ => MeasuredMargins::default(),
+        let check = match v.check.fra() {
+            Some(f) => measured_margins(f.results(), v.pid.gains(), &v.props),
+            None => MeasuredMargins::default(),
         };
         let mut reasons = reasons;
         reasons.extend(margin_reasons(&check));
@@ -1639,14 +1712,15 @@ impl AxisTuning {
             measured_ms: check.ms,
             measured_coherence: check.coherence,
             measured_gain_at_fc_db: check.gain_at_fc_db,
-            measured_sliding: v.fra.is_some() && v.check_bias_rad_s != 0.0,
+            measured_sliding: v.check.fra().is_some() && v.check_bias_rad_s != 0.0,
         };
-        self.finish(reasons)
+        self.finish(&v.pid, reasons)
     }
 
-    /// Build the outcome; `reasons` non-empty means the verification failed.
-    fn finish(&mut self, reasons: Vec<String>) -> Result<(), TuneError> {
-        let (gains, pid_cfg) = self.chosen.ok_or(TuneError::Internal("no chosen gains"))?;
+    /// Build the outcome of the chosen controller `pid`; `reasons` non-empty means the
+    /// verification failed.
+    fn finish(&mut self, pid: &Pid, reasons: Vec<String>) -> Result<(), TuneError> {
+        let (gains, pid_cfg) = (pid.gains(), pid.config());
         let outcome = AxisOutcome {
             identified: self.identified,
             designs: std::mem::take(&mut self.designs),
@@ -1664,7 +1738,6 @@ impl AxisTuning {
             wall_time_s: 0.0,
             traces: std::mem::take(&mut self.traces),
         };
-        self.enter(Phase::Done);
         if !reasons.is_empty() {
             let mut why = reasons.join("; ");
             if let Some(n) = &self.resonance_note {
@@ -1682,26 +1755,43 @@ impl AxisTuning {
 
 impl Experiment for AxisTuning {
     fn handle_sample(&mut self, tick: u16, sample: &AxisSample) -> Result<Control, TuneError> {
-        let r = match self.phase {
-            Phase::Rest => self.step_rest(sample),
-            Phase::Relay => self.step_relay(tick, sample),
-            Phase::Probe => self.step_probe(tick, sample),
-            Phase::Scan => self.step_scan(tick, sample),
-            Phase::Rls => self.step_rls(tick, sample),
-            Phase::Verify => self.step_verify(tick, sample),
-            Phase::Done => Ok(Control::Done),
+        let ctx = &mut self.ctx;
+        let r = match &mut self.phase {
+            Phase::Rest(noise) => ctx.step_rest(noise, sample),
+            Phase::Relay(relay) => ctx.step_relay(relay, tick, sample),
+            Phase::Probe { probe, relay } => ctx.step_probe(probe, relay, tick, sample),
+            Phase::Scan(scan) => ctx.step_scan(scan, tick, sample),
+            Phase::Rls { rls, relay } => ctx.step_rls(rls, relay, tick, sample),
+            Phase::Verify(v) => ctx.step_verify(v, tick, sample),
+            Phase::Done => Ok(Tick {
+                control: Control::Done,
+                next: None,
+            }),
         };
-        self.ticks += 1;
-        self.phase_ticks += 1;
+        let r = match r {
+            Ok(Tick { control, next }) => {
+                if let Some(p) = next {
+                    self.enter(p);
+                }
+                Ok(control)
+            }
+            // A verification that failed has its outcome: the tune is over.
+            Err(e) => {
+                if self.ctx.outcome.is_some() {
+                    self.enter(Phase::Done);
+                }
+                Err(e)
+            }
+        };
+        self.ctx.ticks += 1;
+        self.ctx.phase_ticks += 1;
         r
     }
 
     fn reduce_excitation(&mut self) -> bool {
-        if let (Phase::Rls, Some(rls)) = (self.phase, self.rls.as_mut()) {
-            return rls.reduce_excitation();
-        }
-        match (self.phase, self.relay.as_mut()) {
-            (Phase::Relay, Some(relay)) => {
+        match &mut self.phase {
+            Phase::Rls { rls, .. } => rls.reduce_excitation(),
+            Phase::Relay(relay) => {
                 let d = relay.amplitude_volts();
                 if d <= 0.2 {
                     return false;
@@ -1714,15 +1804,7 @@ impl Experiment for AxisTuning {
     }
 
     fn phase_name(&self) -> &'static str {
-        match self.phase {
-            Phase::Rest => "rest",
-            Phase::Relay => "relay",
-            Phase::Probe => "probe",
-            Phase::Scan => "scan",
-            Phase::Rls => "rls",
-            Phase::Verify => "verify",
-            Phase::Done => "done",
-        }
+        self.phase.name()
     }
 }
 
