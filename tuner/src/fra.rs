@@ -7,8 +7,8 @@
 //! in place of y, −Y/X is the loop transfer function (4.2)).
 //!
 //! Each frequency is adjusted so that exactly `m` periods span exactly `n` samples; the
-//! correlation over those `n` samples then rejects DC and every other harmonic of the
-//! window exactly. The plan and the result vector are allocated in [`Fra::new`]; the per-tick
+//! correlation over those `n` samples ([`crate::correlator`], the delay probe's too) then
+//! rejects DC and every other harmonic of the window exactly. The plan and the result vector are allocated in [`Fra::new`]; the per-tick
 //! path allocates nothing.
 //!
 //! Tick protocol: at tick n call [`Fra::handle_sample`]`(tick, y(n), u(n−1))` where u(n−1) is
@@ -26,6 +26,8 @@
 use nalgebra::Complex;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
+
+use crate::correlator::{SineBins, SineReference};
 
 /// FRA settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -302,9 +304,9 @@ pub enum FraError {
 #[derive(Debug, Clone, Copy)]
 struct Plan {
     freq_hz: f64,
-    /// Periods in the window.
-    m: u64,
-    /// Samples in the window.
+    /// The window: whole periods in whole samples.
+    reference: SineReference,
+    /// Samples in the window (the reference's, kept at hand).
     n: u64,
     settle: u64,
     amp: f64,
@@ -349,12 +351,10 @@ impl HalfFit {
 
 #[derive(Debug, Clone, Copy, Default)]
 struct Acc {
-    ys: f64,
-    yc: f64,
+    /// The correlation (4.5)–(4.6) of y and u.
+    bins: SineBins,
     y1: f64,
     y2: f64,
-    us: f64,
-    uc: f64,
     u1: f64,
     u2: f64,
     ny: u64,
@@ -459,6 +459,10 @@ impl Fra {
             let min_s = cfg.measure_min_s.max(cfg.measure_s_per_hz * f);
             let m = (cfg.measure_periods.max(1) as f64).max((min_s * f).ceil()) as u64;
             let n = ((m as f64) * cfg.fs_hz / f).round().max(3.0) as u64;
+            let reference = SineReference::new(m, n).ok_or(FraError::InvalidConfig {
+                name: "freq_hz",
+                value: f,
+            })?;
             let freq_hz = m as f64 * cfg.fs_hz / n as f64;
             let settle = (cfg.settle_periods * cfg.fs_hz / freq_hz)
                 .max(cfg.settle_min_s * cfg.fs_hz)
@@ -476,7 +480,7 @@ impl Fra {
             }
             plan.push(Plan {
                 freq_hz,
-                m,
+                reference,
                 n,
                 settle,
                 amp,
@@ -555,10 +559,6 @@ impl Fra {
         self.restarts
     }
 
-    fn phase(&self, p: &Plan, k: u64) -> f64 {
-        2.0 * PI * ((p.m * (k % p.n)) % p.n) as f64 / p.n as f64
-    }
-
     fn restart_point(&mut self) {
         self.k = 0;
         self.prev_k = None;
@@ -610,10 +610,9 @@ impl Fra {
         // u(n−1) belongs to the previous index.
         if let Some(pk) = self.prev_k {
             if win.contains(&pk) {
-                let (s, c) = self.phase(&p, pk).sin_cos();
+                let (s, c) = p.reference.sin_cos(pk);
                 let a = &mut self.acc;
-                a.us += u_applied * s;
-                a.uc += u_applied * c;
+                a.bins.add_u(u_applied, (s, c));
                 a.u1 += u_applied;
                 a.u2 += u_applied * u_applied;
                 a.nu += 1;
@@ -633,11 +632,10 @@ impl Fra {
         }
         let p = self.plan[self.idx];
         let k = self.k;
-        let (s, c) = self.phase(&p, k).sin_cos();
+        let (s, c) = p.reference.sin_cos(k);
         if (p.settle..p.settle + p.n).contains(&k) {
             let a = &mut self.acc;
-            a.ys += y * s;
-            a.yc += y * c;
+            a.bins.add_y(y, (s, c));
             a.y1 += y;
             a.y2 += y * y;
             a.ny += 1;
@@ -656,9 +654,12 @@ impl Fra {
         // as a phasor X = 2/n·Σ x(k)·(sin + j·cos)(ωk), so Y/U carries gain and phase.
         let a = self.acc;
         let n = p.n as f64;
-        let yph = Complex::new(a.ys, a.yc) * (2.0 / n);
-        let uph = Complex::new(a.us, a.uc) * (2.0 / n);
-        let g = yph / uph;
+        let yph = a.bins.y() * (2.0 / n);
+        let uph = a.bins.u() * (2.0 / n);
+        let g = a
+            .bins
+            .response()
+            .unwrap_or(Complex::new(f64::NAN, f64::NAN));
         let coh = |ph: Complex<f64>, s1: f64, s2: f64| {
             let var = s2 / n - (s1 / n) * (s1 / n);
             if var > 0.0 {
@@ -722,7 +723,7 @@ mod tests {
     fn plan_has_whole_periods_below_nyquist() {
         let fra = Fra::new(FraConfig::default()).unwrap();
         for p in &fra.plan {
-            assert!((p.m as f64 * 512.0 / p.n as f64 - p.freq_hz).abs() < 1e-12);
+            assert!((p.reference.periods() as f64 * 512.0 / p.n as f64 - p.freq_hz).abs() < 1e-12);
             assert!(p.freq_hz < 256.0);
         }
         let f: Vec<f64> = fra.frequencies_hz().collect();

@@ -16,6 +16,7 @@
 
 pub mod analysis;
 pub mod commutation;
+pub mod correlator;
 pub mod design;
 pub mod driver;
 mod events;

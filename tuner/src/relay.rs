@@ -26,6 +26,7 @@
 //! against the drift: an integral (angle) loop of bandwidth k_φ around the limit cycle. A
 //! rate offset ε then leaves a bounded angle error ε/k_φ instead of ε·t.
 
+use crate::correlator::{SineBins, SineReference};
 use crate::events::EventQueue;
 use crate::model::{FirstOrderDelay, SampledFotd};
 use hal::{FS_HZ, TS_S};
@@ -971,8 +972,8 @@ pub fn probe_period_for(f180_hz: f64) -> u32 {
 ///
 /// Both rate and command are differenced (Δy, Δu: the same factor 1 − z⁻¹, so the ratio is
 /// unchanged; it removes the slow drift of the rate from the bin), and G is the ratio of the
-/// bins summed over whole periods, ΣY_p / ΣU_p: over whole periods every other harmonic of
-/// the probe cancels. The command includes the P controller's reaction, so the ratio is the
+/// bins summed over whole periods, ΣY_p / ΣU_p ([`crate::correlator`], the FRA's correlator):
+/// over whole periods every other harmonic of the probe cancels. The command includes the P controller's reaction, so the ratio is the
 /// plant's, open loop. Summing the bins — correlating both with the periodic reference
 /// rather than y with u — is what makes it unbiased in closed loop: with U = (A − K·N)/(1 + KG)
 /// and Y = G·U + N, the cross-spectrum ΣY_p·conj(U_p)/Σ|U_p|² carries the noise's own power
@@ -982,25 +983,25 @@ pub fn probe_period_for(f180_hz: f64) -> u32 {
 #[derive(Debug, Clone)]
 pub struct DelayProbe {
     cfg: ProbeConfig,
-    w: f64,
+    /// One period of the probe sine.
+    reference: SineReference,
     k: u32,
     periods_seen: u32,
     prev: Option<(f64, f64)>,
     /// This period's bins of Δy and Δu.
-    cur: (Complex<f64>, Complex<f64>),
+    cur: SineBins,
     /// The period under way started after a gap or during the settling: not used.
     skip: bool,
     /// ΣY_p and ΣU_p over the periods used.
-    sum_y: Complex<f64>,
-    sum_u: Complex<f64>,
+    sum: SineBins,
     used: u32,
     last_tick: Option<u16>,
     phase: Phase,
     error: Option<RelayError>,
     /// Batch means for the standard error: periods per batch, the batch under way
-    /// (ΣY, ΣU, periods) and the batches' G = ΣY/ΣU (preallocated, `max_batches`).
+    /// (ΣY and ΣU, periods) and the batches' G = ΣY/ΣU (preallocated, `max_batches`).
     batch_periods: u32,
-    batch: (Complex<f64>, Complex<f64>, u32),
+    batch: (SineBins, u32),
     batches: Vec<Complex<f64>>,
     /// Stop once the relative standard error of |G| is at most this (after `periods`)...
     target_rel_se: f64,
@@ -1072,12 +1073,6 @@ pub fn student_t95(dof: f64) -> f64 {
         + (3.0 * z7 + 19.0 * z5 + 17.0 * z3 - 15.0 * z) / (384.0 * dof.powi(3))
 }
 
-/// a / b, `None` if b is zero or the result not finite.
-fn complex_ratio(a: Complex<f64>, b: Complex<f64>) -> Option<Complex<f64>> {
-    let r = a / b;
-    (b.norm_sqr() > 0.0 && r.re.is_finite() && r.im.is_finite()).then_some(r)
-}
-
 /// |G| at `w_rad_s` of 1/(s+β)·e^(−sL) sampled behind the D/A hold (α = 1).
 pub fn unit_sampled_gain(beta_rad_s: f64, delay_s: f64, w_rad_s: f64) -> Option<f64> {
     let m = FirstOrderDelay {
@@ -1101,27 +1096,26 @@ impl DelayProbe {
                 "probe gain must be finite and ≥ 0",
             ));
         }
-        if cfg.period_samples < 4 || cfg.periods == 0 || !cfg.offset_rad_s.is_finite() {
-            return Err(RelayError::InvalidConfig(
+        let reference = SineReference::period(cfg.period_samples)
+            .filter(|_| cfg.period_samples >= 4 && cfg.periods > 0 && cfg.offset_rad_s.is_finite())
+            .ok_or(RelayError::InvalidConfig(
                 "probe period ≥ 4 samples, at least one period, finite offset",
-            ));
-        }
+            ))?;
         Ok(DelayProbe {
             cfg,
-            w: 2.0 * PI / cfg.period_samples as f64,
+            reference,
             k: 0,
             periods_seen: 0,
             prev: None,
-            cur: (Complex::default(), Complex::default()),
+            cur: SineBins::default(),
             skip: true,
-            sum_y: Complex::default(),
-            sum_u: Complex::default(),
+            sum: SineBins::default(),
             used: 0,
             last_tick: None,
             phase: Phase::Running,
             error: None,
             batch_periods: PROBE_BATCH_SAMPLES.div_ceil(cfg.period_samples),
-            batch: (Complex::default(), Complex::default(), 0),
+            batch: (SineBins::default(), 0),
             batches: Vec::with_capacity(
                 cfg.periods
                     .div_ceil(PROBE_BATCH_SAMPLES.div_ceil(cfg.period_samples))
@@ -1190,14 +1184,13 @@ impl DelayProbe {
         }
         self.last_tick = Some(tick);
         let y = rate_rad_s - self.cfg.offset_rad_s;
-        let (s, c) = (self.w * self.k as f64).sin_cos();
+        let (s, c) = self.reference.sin_cos(u64::from(self.k));
         let lim = self.cfg.u_limit_volts;
         let u = (-self.cfg.gain_v_per_rad_s * y + self.cfg.amplitude_volts * s).clamp(-lim, lim);
         match self.prev {
             Some((y0, u0)) => {
-                let (dy, du) = (y - y0, u - u0);
-                let e = Complex::new(c, -s);
-                self.cur = (self.cur.0 + e * dy, self.cur.1 + e * du);
+                self.cur.add_y(y - y0, (s, c));
+                self.cur.add_u(u - u0, (s, c));
             }
             None => self.skip = true,
         }
@@ -1207,25 +1200,22 @@ impl DelayProbe {
             self.k = 0;
             self.periods_seen += 1;
             if !self.skip && self.periods_seen > self.cfg.settle_periods {
-                let (y_p, u_p) = self.cur;
-                self.sum_y += y_p;
-                self.sum_u += u_p;
+                self.sum += self.cur;
                 self.used += 1;
                 let b = &mut self.batch;
-                b.0 += y_p;
-                b.1 += u_p;
-                b.2 += 1;
-                if b.2 == self.batch_periods {
+                b.0 += self.cur;
+                b.1 += 1;
+                if b.1 == self.batch_periods {
                     // Never grows in the loop: the store was sized for max_periods.
-                    if let Some(g) = complex_ratio(b.0, b.1)
+                    if let Some(g) = b.0.response()
                         && self.batches.len() < self.batches.capacity()
                     {
                         self.batches.push(g);
                     }
-                    self.batch = (Complex::default(), Complex::default(), 0);
+                    self.batch = (SineBins::default(), 0);
                 }
             }
-            self.cur = (Complex::default(), Complex::default());
+            self.cur = SineBins::default();
             self.skip = false;
             if self.used >= self.cfg.periods {
                 let se = self.rel_se();
@@ -1248,12 +1238,12 @@ impl DelayProbe {
         if self.used == 0 {
             return None;
         }
-        let g = complex_ratio(self.sum_y, self.sum_u)?;
+        let g = self.sum.response()?;
         let (gr, gi) = (g.re, g.im);
         let phase_lag_rad = (-gi.atan2(gr)).rem_euclid(2.0 * PI);
         let gain = gr.hypot(gi);
         (phase_lag_rad.is_finite() && gain.is_finite()).then_some(ProbeResult {
-            w_rad_s: self.w * FS_HZ,
+            w_rad_s: self.reference.w_rad_per_sample() * FS_HZ,
             phase_lag_rad,
             gain,
             periods: self.used,
