@@ -5,9 +5,11 @@
 //!   L is the *effective* loop delay and already contains the D/A hold (docs/MODEL.md §3).
 //! * [`SecondOrderDelay`] is the full linear model (2.18) built from motor parameters, the
 //!   "true plant" designs are checked on.
-//! * [`DiscreteFotd`] samples the identified model exactly (ZOH, fractional input delay), and
-//!   [`predict_step`] closes it with the discrete [`Pid`] to predict the
-//!   verification step the driver then measures on the real axis.
+//! * [`DiscreteFotd`] is the one simulator of the identified model: exact sampling (ZOH,
+//!   fractional input delay), with Coulomb or elasto-plastic [`Friction`] if asked;
+//!   [`predict_step`] closes it with the discrete [`Pid`] to predict the verification step
+//!   the driver then measures on the real axis, and the tests' plant
+//!   ([`crate::testplant`]) adds noise to it.
 
 use nalgebra::Complex;
 use serde::{Deserialize, Serialize};
@@ -268,6 +270,8 @@ struct ZohCoefficients {
     b1: f64,
     b2: f64,
     d: usize,
+    /// The fraction φ of the step delay D = (d + φ)·T.
+    phi: f64,
 }
 
 impl ZohCoefficients {
@@ -316,6 +320,7 @@ impl ZohCoefficients {
             b1,
             b2,
             d,
+            phi,
         })
     }
 }
@@ -436,15 +441,77 @@ impl FrequencyResponse for SampledFotd {
     }
 }
 
-/// Exact sampling of α/(s+β)·e^(−sL) with a zero-order hold: the input u(n) computed from
-/// y(n) acts on the plant from n·T + D to (n+1)·T + D with D = L − T/2 (the hold supplies the
-/// remaining half sample, docs/MODEL.md §3), so D = (d + φ)·T and
-/// `x(n+1) = a·x(n) + b1·u(n−d−1) + b2·u(n−d)`, a = e^(−βT).
-/// Fixed-size state, no allocation; inputs are clamped to ±`u_limit`.
+/// Friction of the simulated axis, in volts of u (what the model (4.33) and the
+/// verification's prediction assume).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Friction {
+    #[default]
+    None,
+    /// Coulomb friction u_f (4.33): `dω/dt = −β·ω + α·(u − u_f·sgn ω)`, the axis sticking at
+    /// ω = 0 while |u| ≤ u_f. Integrated exactly: a segment that decelerates through zero
+    /// stops there and goes on, stuck or reversed, for the rest of the segment.
+    Coulomb { uf_volts: f64 },
+    /// Elasto-plastic (docs/MODEL.md §9.2): near rest the bristles are a spring, the axis a
+    /// mass on it with ωn² = σ0/J (identified from the probe and the scan point), up to the
+    /// deflection where the spring's force reaches u_f and the axis slides (the spring's force
+    /// held over a segment, its deflection advanced by the trapezoid). Without a spring
+    /// (ωn² ≤ 0) it is Coulomb.
+    ElastoPlastic { uf_volts: f64, wn2_per_s2: f64 },
+}
+
+/// What a constant input does over τ: `ω(τ) = decay·ω0 + α·h·u`, `φ(τ) = φ0 + h·ω0 + α·q·u`,
+/// with decay = e^(−βτ), h = ∫0^τ e^(−βs) ds, q = ∫0^τ h(s) ds (continuous at β = 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Segment {
+    tau: f64,
+    decay: f64,
+    h: f64,
+    q: f64,
+}
+
+impl Segment {
+    fn new(beta: f64, tau: f64) -> Self {
+        let x = beta * tau;
+        let (h, q) = if x.abs() < 1e-6 {
+            // Series to x²: h = τ(1 − x/2 + x²/6), q = τ²(1/2 − x/6 + x²/24).
+            (
+                tau * (1.0 - x / 2.0 + x * x / 6.0),
+                tau * tau * (0.5 - x / 6.0 + x * x / 24.0),
+            )
+        } else {
+            let h = -(-x).exp_m1() / beta;
+            (h, (tau - h) / beta)
+        };
+        Segment {
+            tau,
+            decay: (-x).exp(),
+            h,
+            q,
+        }
+    }
+}
+
+/// The one simulator of α/(s+β)·e^(−sL) sampled behind a zero-order hold, with or without
+/// friction: the verification's prediction, the model's step metrics and the tests' plant
+/// ([`crate::testplant`]) all run it. The input u(n) computed from y(n) acts on the plant
+/// from n·T + D to (n+1)·T + D with D = L − T/2 (the hold supplies the remaining half sample,
+/// docs/MODEL.md §3), so with D = (d + φ)·T each tick is two segments of constant input:
+/// u(n−d−1) for φ·T, then u(n−d) for (1 − φ)·T, each integrated exactly — without friction
+/// that is `x(n+1) = a·x(n) + b1·u(n−d−1) + b2·u(n−d)`, a = e^(−βT), the ZOH sampling whose
+/// response [`SampledFotd`] gives. The angle is integrated with it. Fixed-size state, no
+/// allocation; inputs are clamped to ±`u_limit`.
 #[derive(Debug, Clone, Copy)]
 pub struct DiscreteFotd {
     c: ZohCoefficients,
-    x: f64,
+    alpha: f64,
+    beta: f64,
+    /// The tick's two segments: φ·T and (1 − φ)·T.
+    seg: [Segment; 2],
+    rate: f64,
+    angle: f64,
+    /// Deflection of the bristles (elasto-plastic friction), rad.
+    z: f64,
+    friction: Friction,
     /// u(n−1), u(n−2), … ring buffer; `hist[head]` is the most recent input.
     hist: [f64; MAX_DELAY_SAMPLES + 2],
     head: usize,
@@ -454,13 +521,55 @@ pub struct DiscreteFotd {
 impl DiscreteFotd {
     /// Sample `model` at `ts_s`. The delay must lie in [T/2, (MAX_DELAY_SAMPLES + 0.5)·T].
     pub fn new(model: &FirstOrderDelay, ts_s: f64) -> Result<Self, ModelError> {
-        Ok(DiscreteFotd {
-            c: ZohCoefficients::new(model, ts_s)?,
-            x: 0.0,
+        let c = ZohCoefficients::new(model, ts_s)?;
+        Ok(Self::with_coefficients(c, model.alpha, model.beta, ts_s))
+    }
+
+    /// The delay clamped into the supported range first (the tests' plant, which accepts any).
+    /// `None` for a non-positive α, a negative β or a non-positive sample time.
+    pub fn new_clamped(model: &FirstOrderDelay, ts_s: f64) -> Option<Self> {
+        let lo = 0.5 * ts_s;
+        let hi = (MAX_DELAY_SAMPLES as f64 + 0.5) * ts_s;
+        let m = FirstOrderDelay {
+            delay_s: if model.delay_s.is_finite() {
+                model.delay_s.clamp(lo, hi)
+            } else {
+                lo
+            },
+            ..*model
+        };
+        Self::new(&m, ts_s).ok()
+    }
+
+    /// A plant that never moves (α = 0), sampled at `ts_s`.
+    pub fn still(ts_s: f64) -> Self {
+        let c = ZohCoefficients {
+            a: 1.0,
+            b1: 0.0,
+            b2: 0.0,
+            d: 0,
+            phi: 0.0,
+        };
+        Self::with_coefficients(c, 0.0, 0.0, ts_s)
+    }
+
+    fn with_coefficients(c: ZohCoefficients, alpha: f64, beta: f64, ts_s: f64) -> Self {
+        DiscreteFotd {
+            seg: [
+                Segment::new(beta, c.phi * ts_s),
+                Segment::new(beta, (1.0 - c.phi) * ts_s),
+            ],
+            c,
+            alpha,
+            beta,
+            rate: 0.0,
+            angle: 0.0,
+            z: 0.0,
+            friction: Friction::None,
             hist: [0.0; MAX_DELAY_SAMPLES + 2],
             head: 0,
             u_limit: f64::INFINITY,
-        })
+        }
     }
 
     /// Clamp the plant input to ±`u_limit` (the D/A range and the PWM level us, (5.8)).
@@ -473,9 +582,20 @@ impl DiscreteFotd {
         self
     }
 
+    /// Simulate `friction` (none by default).
+    pub fn with_friction(mut self, friction: Friction) -> Self {
+        self.friction = friction;
+        self
+    }
+
     /// y(n), the sample the controller reads at this tick.
     pub fn output(&self) -> f64 {
-        self.x
+        self.rate
+    }
+
+    /// The angle since the start, rad (not wrapped).
+    pub fn angle_rad(&self) -> f64 {
+        self.angle
     }
 
     /// Apply u(n) and move to tick n+1; returns y(n+1). A non-finite input counts as 0.
@@ -488,16 +608,96 @@ impl DiscreteFotd {
         let len = self.hist.len();
         self.head = (self.head + 1) % len;
         self.hist[self.head] = u;
-        let c = &self.c;
-        let u_d = self.hist[(self.head + len - c.d) % len];
-        let u_d1 = self.hist[(self.head + len - c.d - 1) % len];
-        self.x = c.a * self.x + c.b1 * u_d1 + c.b2 * u_d;
-        self.x
+        let d = self.c.d;
+        let u_d = self.hist[(self.head + len - d) % len];
+        let u_d1 = self.hist[(self.head + len - d - 1) % len];
+        let [s1, s2] = self.seg;
+        self.segment(u_d1, s1);
+        self.segment(u_d, s2);
+        self.rate
+    }
+
+    /// Constant input over `seg` with no friction event inside.
+    fn free(&mut self, u_net: f64, seg: &Segment) {
+        let w0 = self.rate;
+        self.angle += seg.h * w0 + self.alpha * seg.q * u_net;
+        self.rate = seg.decay * w0 + self.alpha * seg.h * u_net;
+    }
+
+    fn segment(&mut self, u: f64, seg: Segment) {
+        if seg.tau <= 0.0 {
+            return;
+        }
+        let (uf, wn2) = match self.friction {
+            Friction::None => return self.free(u, &seg),
+            Friction::Coulomb { uf_volts } => (uf_volts.max(0.0), 0.0),
+            Friction::ElastoPlastic {
+                uf_volts,
+                wn2_per_s2,
+            } => (uf_volts.max(0.0), wn2_per_s2),
+        };
+        if wn2 > 0.0 && self.alpha > 0.0 {
+            // Pre-sliding: the spring's force, saturating at u_f where the axis slides.
+            let spring_v_per_rad = wn2 / self.alpha;
+            let z_max = uf / spring_v_per_rad;
+            let w0 = self.rate;
+            self.free(u - (spring_v_per_rad * self.z).clamp(-uf, uf), &seg);
+            self.z = (self.z + 0.5 * (w0 + self.rate) * seg.tau).clamp(-z_max, z_max);
+            return;
+        }
+        self.coulomb(u, uf, seg);
+    }
+
+    /// Exact Coulomb friction over `seg`: at most a stop at ω = 0 and the rest of the segment
+    /// stuck or moving off in the direction of u.
+    fn coulomb(&mut self, u: f64, uf: f64, seg: Segment) {
+        let (alpha, beta) = (self.alpha, self.beta);
+        let mut left = seg.tau;
+        let mut whole = true;
+        for _ in 0..3 {
+            if left <= 0.0 {
+                return;
+            }
+            let w0 = self.rate;
+            let dir = if w0 != 0.0 {
+                w0.signum()
+            } else if u.abs() > uf {
+                u.signum()
+            } else {
+                return; // stuck: static friction holds the axis
+            };
+            let ue = u - uf * dir;
+            // Time to reach ω = 0, if the motion decelerates through zero within the segment.
+            let t_zero = if w0 == 0.0 || ue * w0 >= 0.0 {
+                f64::INFINITY
+            } else if beta > 0.0 {
+                let w_inf = alpha * ue / beta;
+                let ratio = -w_inf / (w0 - w_inf);
+                if ratio > 0.0 && ratio < 1.0 {
+                    -ratio.ln() / beta
+                } else {
+                    f64::INFINITY
+                }
+            } else {
+                -w0 / (alpha * ue)
+            };
+            if t_zero >= left {
+                let s = if whole { seg } else { Segment::new(beta, left) };
+                self.free(ue, &s);
+                return;
+            }
+            self.free(ue, &Segment::new(beta, t_zero));
+            self.rate = 0.0;
+            left -= t_zero;
+            whole = false;
+        }
     }
 
     /// Back to rest.
     pub fn reset(&mut self) {
-        self.x = 0.0;
+        self.rate = 0.0;
+        self.angle = 0.0;
+        self.z = 0.0;
         self.hist = [0.0; MAX_DELAY_SAMPLES + 2];
     }
 

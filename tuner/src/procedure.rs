@@ -28,7 +28,9 @@ use crate::excitation::ExcitationConfig;
 use crate::experiment::{Control, Experiment, TuneError};
 use crate::fra::{Fra, FraConfig, FraPoint};
 use crate::fusion::{Fusion, NoiseEstimator};
-use crate::model::{FirstOrderDelay, FrequencyResponse as _, SampledFotd, StepMetrics};
+use crate::model::{
+    DiscreteFotd, FirstOrderDelay, FrequencyResponse as _, Friction, SampledFotd, StepMetrics,
+};
 use crate::outcome::{AxisOutcome, ChosenGains, DesignOutcome, Identified, Traces, Verification};
 use crate::pid::{Pid, PidConfig, PidGains};
 use crate::relay::{
@@ -1397,7 +1399,7 @@ impl Context {
                     model,
                     &gains,
                     &pid_cfg,
-                    StepFriction::ElastoPlastic {
+                    Friction::ElastoPlastic {
                         uf_volts: self.identified.uf_volts,
                         wn2_per_s2: wn2,
                     },
@@ -2210,21 +2212,8 @@ pub fn measure_step(y: &[f64], step: f64, ts_s: f64) -> StepMetrics {
     }
 }
 
-/// Friction in the closed-loop step prediction, in volts of u.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum StepFriction {
-    /// Coulomb friction u_f (4.33): the axis sticks while |u| ≤ u_f at rest.
-    Coulomb { uf_volts: f64 },
-    /// Elasto-plastic (docs/MODEL.md §9.2): near rest the bristles are a spring, the axis a
-    /// mass on it with ωn² = σ0/J (identified from the probe and the scan point), up to the
-    /// deflection where the spring's force reaches u_f and the axis slides.
-    ElastoPlastic { uf_volts: f64, wn2_per_s2: f64 },
-}
-
 /// Closed-loop step of the identified model α/(s+β)·e^{−sL} with Coulomb friction `uf`
 /// (in volts of u, model (4.33)) under the discrete controller; writes y(n) into `out`.
-/// ZOH-exact first order; the delay L − Ts/2 split into whole and fractional samples as the
-/// emulator and (docs/MODEL.md §3) the real loop do.
 pub fn predict_with_friction(
     model: &FirstOrderDelay,
     gains: &PidGains,
@@ -2237,100 +2226,44 @@ pub fn predict_with_friction(
         model,
         gains,
         cfg,
-        StepFriction::Coulomb { uf_volts },
+        Friction::Coulomb { uf_volts },
         step_rad_s,
         out,
     )
 }
 
-/// The closed-loop step of [`predict_with_friction`] with either friction model.
+/// The closed-loop step of [`predict_with_friction`] with any friction model: the model's
+/// one simulator ([`DiscreteFotd`]: exact ZOH first order, the delay L − Ts/2 split into
+/// whole and fractional samples as the emulator and (docs/MODEL.md §3) the real loop do),
+/// the command clamped to ±min(u_max, us).
 pub fn predict_step(
     model: &FirstOrderDelay,
     gains: &PidGains,
     cfg: &PidConfig,
-    friction: StepFriction,
+    friction: Friction,
     step_rad_s: f64,
     out: &mut [f64],
 ) -> Result<(), TuneError> {
-    let (uf_volts, wn2) = match friction {
-        StepFriction::Coulomb { uf_volts } => (uf_volts, 0.0),
-        StepFriction::ElastoPlastic {
-            uf_volts,
-            wn2_per_s2,
-        } => (uf_volts, wn2_per_s2.max(0.0)),
-    };
-    // The bristles' largest deflection, rad, and their force per rad of it, V.
-    let spring_v_per_rad = if wn2 > 0.0 && model.alpha > 0.0 {
-        wn2 / model.alpha
-    } else {
-        0.0
-    };
-    let z_max = if spring_v_per_rad > 0.0 {
-        uf_volts / spring_v_per_rad
-    } else {
-        0.0
-    };
-    let mut z = 0.0f64;
     let mut pid = Pid::new(*gains, *cfg).map_err(|e| TuneError::Design(e.to_string()))?;
-    let ts = cfg.ts_s;
-    let d = (model.delay_s - ts / 2.0).max(0.0) / ts;
-    let (m, frac) = (d.floor() as usize, d - d.floor());
-    const H: usize = 64;
-    if m + 2 >= H {
+    if model.delay_s > (crate::model::MAX_DELAY_SAMPLES as f64 + 0.5) * cfg.ts_s {
         return Err(TuneError::Design(format!(
             "delay {} s too long to predict",
             model.delay_s
         )));
     }
-    let gain_b = |h: f64| {
-        if model.beta > 0.0 {
-            model.alpha / model.beta * (1.0 - (-model.beta * h).exp())
-        } else {
-            model.alpha * h
-        }
-    };
     let limit = cfg.u_max_volts.min(if cfg.us_volts.is_finite() {
         cfg.us_volts
     } else {
         10.0
     });
-    let mut hist = [0.0f64; H];
-    let mut y = 0.0f64;
-    for (n, slot) in out.iter_mut().enumerate() {
+    let mut plant = DiscreteFotd::new_clamped(model, cfg.ts_s)
+        .ok_or_else(|| TuneError::Design(format!("cannot simulate the model {model:?}")))?
+        .with_input_limit(limit)
+        .with_friction(friction);
+    for slot in out.iter_mut() {
+        let y = plant.output();
         *slot = y;
-        let u = pid.update(step_rad_s, y).clamp(-limit, limit);
-        hist[n % H] = u;
-        let at = |k: usize| if n >= k { hist[(n - k) % H] } else { 0.0 };
-        // Within [t_n, t_n+Ts): c_{n−m−1} for frac·Ts, then c_{n−m}.
-        let segs = [(at(m + 1), frac * ts), (at(m), (1.0 - frac) * ts)];
-        for (uc, h) in segs {
-            if h <= 0.0 {
-                continue;
-            }
-            let ah = (-model.beta * h).exp();
-            let drive = |f: f64| ah * y + gain_b(h) * (uc - f);
-            if spring_v_per_rad > 0.0 {
-                // Pre-sliding: the spring's force, saturating at u_f where the axis slides.
-                let next = drive((spring_v_per_rad * z).clamp(-uf_volts, uf_volts));
-                z = (z + 0.5 * (y + next) * h).clamp(-z_max, z_max);
-                y = next;
-                continue;
-            }
-            if y == 0.0 && uc.abs() <= uf_volts {
-                continue; // stuck: friction holds
-            }
-            let sgn = if y != 0.0 { y.signum() } else { uc.signum() };
-            let next = drive(uf_volts * sgn);
-            // Friction cannot reverse the motion by itself: stop at zero.
-            y = if y != 0.0
-                && next.signum() != y.signum()
-                && (uc - uf_volts * sgn).signum() != y.signum()
-            {
-                0.0
-            } else {
-                next
-            };
-        }
+        plant.advance(pid.update(step_rad_s, y));
     }
     Ok(())
 }
@@ -2360,7 +2293,7 @@ mod tests {
         let g = PidGains::pi(60.0, 0.03);
         let cfg = PidConfig::default();
         let mut y = vec![0.0; 128];
-        let ep = |uf_volts| StepFriction::ElastoPlastic {
+        let ep = |uf_volts| Friction::ElastoPlastic {
             uf_volts,
             wn2_per_s2: 400.0,
         };

@@ -18,8 +18,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-/// Longest delay the plant's command ring supports, in samples.
-const RING: usize = 64;
+use crate::model::{DiscreteFotd, FirstOrderDelay, Friction};
 
 /// Parameters of the test plant.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,35 +66,38 @@ impl TestPlantConfig {
     }
 }
 
-/// The simulated axis.
+/// The simulated axis: the model's one simulator ([`DiscreteFotd`]) with the friction and
+/// the input limit of the configuration, and the gyro's noise and offset on its rate.
 #[derive(Debug, Clone)]
 pub struct TestPlant {
     cfg: TestPlantConfig,
-    /// Whole samples of the step delay D.
-    delay_whole: usize,
-    /// Fractional part of D, in samples.
-    delay_frac: f64,
-    ring: [f64; RING],
-    /// Index of the next command slot (command n is stored at n % RING).
-    n: usize,
-    rate_rad_s: f64,
-    angle_rad: f64,
+    sim: DiscreteFotd,
     rng: ChaCha8Rng,
 }
 
 impl TestPlant {
-    /// A plant at rest. The delay is clamped to [Ts/2, (RING−2)·Ts].
+    /// A plant at rest. The delay is clamped to [Ts/2, (MAX_DELAY_SAMPLES + 0.5)·Ts]; a
+    /// non-physical α or β (≤ 0, < 0, not finite) gives a plant that never moves.
     pub fn new(cfg: TestPlantConfig) -> Self {
-        let d_samples = ((cfg.delay_s - TS_S / 2.0) / TS_S).clamp(0.0, (RING - 2) as f64);
-        let delay_whole = d_samples.floor() as usize;
+        let model = FirstOrderDelay {
+            alpha: cfg.alpha,
+            beta: cfg.beta,
+            delay_s: cfg.delay_s,
+        };
+        let friction = if cfg.coulomb_volts > 0.0 {
+            Friction::Coulomb {
+                uf_volts: cfg.coulomb_volts,
+            }
+        } else {
+            Friction::None
+        };
+        let sim = DiscreteFotd::new_clamped(&model, TS_S)
+            .unwrap_or_else(|| DiscreteFotd::still(TS_S))
+            .with_input_limit(cfg.input_limit_volts)
+            .with_friction(friction);
         TestPlant {
             cfg,
-            delay_whole,
-            delay_frac: d_samples - delay_whole as f64,
-            ring: [0.0; RING],
-            n: 0,
-            rate_rad_s: 0.0,
-            angle_rad: 0.0,
+            sim,
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
         }
     }
@@ -103,89 +105,22 @@ impl TestPlant {
     /// The measured rate of the current tick (true rate + offset + white noise), rad/s.
     pub fn measure_rad_s(&mut self) -> f64 {
         let w: f64 = StandardNormal.sample(&mut self.rng);
-        self.rate_rad_s + self.cfg.rate_offset_rad_s + self.cfg.noise_std_rad_s * w
+        self.sim.output() + self.cfg.rate_offset_rad_s + self.cfg.noise_std_rad_s * w
     }
 
     /// The true (noise-free) rate, rad/s.
     pub fn rate_rad_s(&self) -> f64 {
-        self.rate_rad_s
+        self.sim.output()
     }
 
     /// The true angle since start, rad (not wrapped).
     pub fn angle_rad(&self) -> f64 {
-        self.angle_rad
+        self.sim.angle_rad()
     }
 
     /// Apply the command computed for the current tick and advance one period.
     pub fn step(&mut self, u_volts: f64) {
-        let n = self.n;
-        self.ring[n % RING] = u_volts;
-        // Interval [n·Ts, (n+1)·Ts): command n−m−1 for the first f·Ts, then command n−m.
-        let m = self.delay_whole;
-        let first = if n > m {
-            self.ring[(n - m - 1) % RING]
-        } else {
-            0.0
-        };
-        let second = if n >= m {
-            self.ring[(n - m) % RING]
-        } else {
-            0.0
-        };
-        self.advance(first, self.delay_frac * TS_S);
-        self.advance(second, (1.0 - self.delay_frac) * TS_S);
-        self.n += 1;
-    }
-
-    /// Exact solution of `dω/dt = −βω + α(u − uf·sgn ω)` over `tau` with constant `u`.
-    fn advance(&mut self, u_volts: f64, mut tau: f64) {
-        let u = u_volts.clamp(-self.cfg.input_limit_volts, self.cfg.input_limit_volts);
-        let (alpha, beta, uf) = (self.cfg.alpha, self.cfg.beta, self.cfg.coulomb_volts);
-        // At most: move to zero, then continue in the direction of u (no further event).
-        for _ in 0..3 {
-            if tau <= 0.0 {
-                return;
-            }
-            let w0 = self.rate_rad_s;
-            let dir = if w0 != 0.0 {
-                w0.signum()
-            } else if u.abs() > uf {
-                u.signum()
-            } else {
-                return; // stuck: static friction holds the axis
-            };
-            let ue = u - uf * dir;
-            // Time to reach ω = 0, if the motion decelerates through zero within tau.
-            let t_zero = if w0 == 0.0 {
-                f64::INFINITY
-            } else if beta > 0.0 {
-                let w_inf = alpha * ue / beta;
-                let ratio = -w_inf / (w0 - w_inf);
-                if ratio > 0.0 && ratio < 1.0 {
-                    -ratio.ln() / beta
-                } else {
-                    f64::INFINITY
-                }
-            } else if ue * w0 < 0.0 {
-                -w0 / (alpha * ue)
-            } else {
-                f64::INFINITY
-            };
-            let t = t_zero.min(tau);
-            let (w1, dphi) = if beta > 0.0 {
-                let w_inf = alpha * ue / beta;
-                let e = (-beta * t).exp();
-                (
-                    w_inf + (w0 - w_inf) * e,
-                    w_inf * t + (w0 - w_inf) * (1.0 - e) / beta,
-                )
-            } else {
-                (w0 + alpha * ue * t, w0 * t + 0.5 * alpha * ue * t * t)
-            };
-            self.angle_rad += dphi;
-            self.rate_rad_s = if t_zero <= tau { 0.0 } else { w1 };
-            tau -= t;
-        }
+        self.sim.advance(u_volts);
     }
 }
 
