@@ -927,6 +927,50 @@ mod tests {
         assert!(FirstOrderDelay::new(f64::NAN, 0.0, 0.01).is_err());
     }
 
+    /// Coulomb friction is integrated through its stop: an axis coasting with u = 0 against
+    /// u_f decelerates as ω(t) = w∞ + (ω0 − w∞)·e^(−βt), w∞ = −α·u_f/β, stops at
+    /// t0 = ln((ω0 − w∞)/(−w∞))/β, mid-tick, and stays stuck; the angle where it stops is
+    /// w∞·t0 + (ω0 − w∞)(1 − e^(−βt0))/β past the angle where u went to zero (analytic).
+    #[test]
+    fn coulomb_friction_stops_exactly_and_sticks() {
+        let ts = 1.0 / 512.0;
+        let (alpha, beta, uf) = (2.0, 0.5, 1.0);
+        let m = FirstOrderDelay::new(alpha, beta, ts / 2.0).unwrap();
+        let mut p = DiscreteFotd::new(&m, ts)
+            .unwrap()
+            .with_friction(Friction::Coulomb { uf_volts: uf });
+        // Below u_f from rest: stuck.
+        for _ in 0..10 {
+            p.advance(0.9);
+        }
+        assert_eq!((p.output(), p.angle_rad()), (0.0, 0.0));
+        for _ in 0..100 {
+            p.advance(3.0);
+        }
+        let (w0, phi0) = (p.output(), p.angle_rad());
+        // Sliding from rest: ω = α(u − u_f)/β·(1 − e^(−βt)).
+        let t = 100.0 * ts;
+        assert!((w0 - alpha * 2.0 / beta * (1.0 - (-beta * t).exp())).abs() < 1e-12);
+        let w_inf = -alpha * uf / beta;
+        let t0 = ((w0 - w_inf) / -w_inf).ln() / beta;
+        let k = (t0 / ts).floor() as usize;
+        for i in 0..k + 40 {
+            p.advance(0.0);
+            if i + 1 == k {
+                let tk = k as f64 * ts;
+                let w = w_inf + (w0 - w_inf) * (-beta * tk).exp();
+                assert!((p.output() - w).abs() < 1e-12, "{} vs {w}", p.output());
+            }
+        }
+        assert_eq!(p.output(), 0.0);
+        let stop = phi0 + w_inf * t0 + (w0 - w_inf) * (1.0 - (-beta * t0).exp()) / beta;
+        assert!(
+            (p.angle_rad() - stop).abs() < 1e-12,
+            "{} vs {stop}",
+            p.angle_rad()
+        );
+    }
+
     /// The sampled model's phase is exactly −90° − ωL for β = 0 and φ = 1/2 (analytic).
     #[test]
     fn discrete_model_matches_analytic_integrator() {
