@@ -54,7 +54,8 @@ impl SineReference {
     /// (sin, cos) of the reference at sample `k` (counted from any multiple of `n`): the
     /// phase is reduced in integers, so it does not drift over a long window.
     pub fn sin_cos(&self, k: u64) -> (f64, f64) {
-        let i = (self.m % self.n) * (k % self.n) % self.n;
+        // m < n (the constructor), so m·(k mod n) fits and one reduction is enough.
+        let i = self.m * (k % self.n) % self.n;
         (2.0 * PI * i as f64 / self.n as f64).sin_cos()
     }
 }
