@@ -382,6 +382,8 @@ struct VerifyState {
     check_bias_rad_s: f64,
     /// The command sent last tick (the check's correlator needs u(n−1)).
     last_u: f64,
+    /// The angle the check holds while it runs at rest, rad (signed; set when it starts).
+    check_hold_rad: Option<f64>,
     /// Ticks of the doublet's first half with the command at its limit, and the limit, V.
     saturated_ticks: usize,
     u_limit_volts: f64,
@@ -394,9 +396,14 @@ struct VerifyState {
 enum Check {
     /// Not (yet) started: the doublet's first half is under way, or no check is run.
     Pending,
-    /// Under way, with the check of a window four times as long, unstarted, to run at rest
-    /// where this one reads nothing at the crossover.
-    Running { fra: Fra, rerun: Option<Box<Fra>> },
+    /// Under way: the check, its configuration and frequencies, and whether it may still run
+    /// once more with a window sized for the noise (where it read nothing at the crossover,
+    /// or a margin within three standard errors of its limit).
+    Running {
+        fra: Fra,
+        cfg: Box<FraConfig>,
+        rerun: bool,
+    },
     /// Finished: its points are read when the doublet ends.
     Done(Fra),
 }
@@ -1442,6 +1449,7 @@ impl Context {
             check: Check::Pending,
             check_bias_rad_s: 0.0,
             last_u: 0.0,
+            check_hold_rad: None,
             saturated_ticks: 0,
             u_limit_volts: pid_cfg.us_volts,
             noise,
@@ -1477,7 +1485,7 @@ impl Context {
         };
         let room_sign = if room.1 >= room.0 { 1.0 } else { -1.0 };
         let y = y - v.offset_rad_s;
-        if let Check::Running { fra, rerun } = &mut v.check {
+        if let Check::Running { fra, cfg, rerun } = &mut v.check {
             // The closed-loop margin check, the sine added to the controller output, on the
             // rate of the doublet's first half: the axis keeps sliding through it, so its
             // friction is a constant (the sliding axis' small-signal model, as `eodtune fra`
@@ -1492,7 +1500,24 @@ impl Context {
             if ahead < CHECK_EDGE_MARGIN_RAD {
                 v.check_bias_rad_s = 0.0;
             }
-            let r = v.sign * v.check_bias_rad_s;
+            // At rest the check holds the angle where it stopped (a slow outer loop, far
+            // below the crossover: the check measures the plant, Y/U, whatever the
+            // reference does), so a long window does not let the axis drift to the band's
+            // edge on the gyro's noise and offset.
+            let angle = s
+                .resolver_rad
+                .is_finite()
+                .then(|| crate::limits::signed_angle(s.resolver_rad));
+            let r = match angle {
+                Some(a) if v.check_bias_rad_s == 0.0 => {
+                    let hold = *v.check_hold_rad.get_or_insert(a);
+                    (-(a - hold) / CHECK_HOLD_TAU_S).clamp(-0.5 * step, 0.5 * step)
+                }
+                _ => {
+                    v.check_hold_rad = None;
+                    v.sign * v.check_bias_rad_s
+                }
+            };
             let uc = v.pid.update(r, y);
             let inj = fra.handle_sample(tick, y, v.last_u);
             let u = (uc + inj).clamp(-10.0, 10.0);
@@ -1500,11 +1525,17 @@ impl Context {
             if fra.is_done() {
                 // Where the check gave no coherent point at the crossover (a resonant axis
                 // ringing in stick-slip under the bias, or gyro noise ×7–10), it runs once
-                // more, at rest and with a window four times as long: a check that measured
-                // nothing must not pass a loop unread (one such loop had a true GM of 1.3 dB).
-                let unread = measured_margins(fra.results(), v.pid.gains(), &v.props)
-                    .pm_deg
-                    .is_none();
+                // more, at rest: a check that measured nothing must not pass a loop unread
+                // (one such loop had a true GM of 1.3 dB). Where it read a margin within
+                // three of its standard errors of the limit (healthy azimuths at noise ×6–10
+                // with a true PM of 41° read 29–30°), it runs once more as it ran. Either
+                // way with a window long enough for the noise it measured
+                // ([`check_rerun_factor`]).
+                let first = measured_margins(fra.results(), v.pid.gains(), &v.props);
+                let unread = first.pm_deg.is_none();
+                // The gain margin unread where the design has a phase crossover to read it at
+                // (a resonant elevation at noise ×10 passed with a true GM of 3 dB).
+                let gm_unread = first.gm_db.is_none() && v.props.w_gm_rad_s.is_finite();
                 for p in fra.results() {
                     tracing::debug!(
                         f_hz = p.freq_hz,
@@ -1515,12 +1546,37 @@ impl Context {
                         "closed-loop check point"
                     );
                 }
-                match rerun.take() {
-                    Some(fresh) if unread => {
-                        v.check_bias_rad_s = 0.0;
-                        *fra = *fresh;
+                let factor = check_rerun_factor(first.worst_rel_se);
+                let again = (*rerun && (unread || gm_unread || first.borderline()))
+                    .then(|| {
+                        let periods = (f64::from(cfg.measure_periods) * factor).ceil() as u32;
+                        let rcfg = FraConfig {
+                            measure_periods: periods,
+                            measure_min_s: factor * cfg.measure_min_s,
+                            ..**cfg
+                        };
+                        let freqs: Vec<f64> = fra.frequencies_hz().collect();
+                        Fra::with_frequencies(rcfg, &freqs).ok()
+                    })
+                    .flatten();
+                tracing::debug!(
+                    unread,
+                    gm_unread,
+                    borderline = first.borderline(),
+                    factor,
+                    again = again.is_some(),
+                    "closed-loop check read"
+                );
+                match again {
+                    Some(fresh) => {
+                        let travel = step * fresh.total_ticks() as f64 * TS_S;
+                        if unread || ahead < travel + CHECK_EDGE_MARGIN_RAD {
+                            v.check_bias_rad_s = 0.0;
+                        }
+                        *rerun = false;
+                        *fra = fresh;
                     }
-                    _ => {
+                    None => {
                         if let Check::Running { fra, .. } =
                             std::mem::replace(&mut v.check, Check::Pending)
                         {
@@ -1604,17 +1660,11 @@ impl Context {
                 } else {
                     0.0
                 };
-                let rerun = Fra::with_frequencies(
-                    FraConfig {
-                        measure_periods: 4 * cfg.measure_periods,
-                        measure_min_s: 4.0 * cfg.measure_min_s,
-                        ..cfg
-                    },
-                    &freqs,
-                )
-                .ok()
-                .map(Box::new);
-                v.check = Check::Running { fra: f, rerun };
+                v.check = Check::Running {
+                    fra: f,
+                    cfg: Box::new(cfg),
+                    rerun: true,
+                };
                 v.last_u = u;
             }
         }
@@ -1682,7 +1732,8 @@ impl Context {
             None => MeasuredMargins::default(),
         };
         let mut reasons = reasons;
-        reasons.extend(margin_reasons(&check));
+        let sliding = v.check.fra().is_some() && v.check_bias_rad_s != 0.0;
+        reasons.extend(margin_reasons(&check, sliding));
         // A step the drive could not follow: name the cause, not only its symptoms.
         let saturated = v.saturated_ticks as f64 / v.n_hold.max(1) as f64;
         if !reasons.is_empty() && saturated >= VERIFY_SATURATED_FRACTION {
@@ -1714,7 +1765,7 @@ impl Context {
             measured_ms: check.ms,
             measured_coherence: check.coherence,
             measured_gain_at_fc_db: check.gain_at_fc_db,
-            measured_sliding: v.check.fra().is_some() && v.check_bias_rad_s != 0.0,
+            measured_sliding: sliding,
         };
         self.finish(&v.pid, reasons)
     }
@@ -1845,6 +1896,24 @@ fn measured_gm(pts: &[(f64, f64, f64)]) -> Option<(f64, f64)> {
 
 /// Amplitude of the closed-loop check's sine, as a fraction of min(us, 6 V).
 const CHECK_AMPLITUDE_FRACTION: f64 = 0.3;
+/// Time constant of the angle hold of the closed-loop check at rest, s.
+const CHECK_HOLD_TAU_S: f64 = 0.5;
+
+/// The relative standard error a rerun of the closed-loop check is sized for: ±1.4° of phase,
+/// ±0.2 dB of gain.
+const CHECK_TARGET_REL_SE: f64 = 0.025;
+/// A rerun's window is at least 4 and at most 16 times the first's.
+const CHECK_RERUN_FACTOR: [f64; 2] = [4.0, 16.0];
+
+/// How much longer a rerun of the closed-loop check measures than the first run: the
+/// standard error falls as 1/√window, so (rel_se / target)², within [`CHECK_RERUN_FACTOR`]
+/// (the longest where nothing was read).
+fn check_rerun_factor(worst_rel_se: f64) -> f64 {
+    let [lo, hi] = CHECK_RERUN_FACTOR;
+    let f = (worst_rel_se / CHECK_TARGET_REL_SE).powi(2);
+    if f.is_finite() { f.clamp(lo, hi) } else { hi }
+}
+
 /// The closed-loop check's rate bias stops this far from the soft band's edge, rad (0.5°).
 const CHECK_EDGE_MARGIN_RAD: f64 = 0.008_726_646_259_971_648;
 /// Closed-loop check: pass limits (the margins a loop must have on the axis).
@@ -1883,6 +1952,26 @@ struct MeasuredMargins {
     deficit_at_f180_db: Option<f64>,
     ms: Option<f64>,
     coherence: Option<f64>,
+    /// Standard errors of the phase margin, degrees, and of the gain margin, dB, from the
+    /// points' relative standard errors (a relative error ε of L is ε rad of phase and
+    /// 8.7·ε dB of gain).
+    pm_se_deg: f64,
+    gm_se_db: f64,
+    /// The largest relative standard error of the points at the crossover and at the phase
+    /// crossover, read or not (NaN without them).
+    worst_rel_se: f64,
+}
+
+impl MeasuredMargins {
+    /// A margin read within three of its standard errors of its pass limit: the verdict is
+    /// the noise's, not the loop's.
+    fn borderline(&self) -> bool {
+        let near = |v: Option<f64>, se: f64, limit: f64| {
+            v.is_some_and(|v| se.is_finite() && (v - limit).abs() < 3.0 * se)
+        };
+        near(self.pm_deg, self.pm_se_deg, CHECK_MIN_PM_DEG)
+            || near(self.gm_db, self.gm_se_db, CHECK_MIN_GM_DB)
+    }
 }
 
 /// Margins of the loop from the measured plant points: L = C·G at each; the point nearest
@@ -1913,6 +2002,33 @@ fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> Mea
         analysis::controller_response(g, form, 2.0 * std::f64::consts::PI * p.freq_hz)
             * p.response()
     };
+    // The nearest point to a target frequency, trusted or not (for the window a rerun needs).
+    let nearest_rel_se = |w_target: f64| {
+        points
+            .iter()
+            .filter(|p| {
+                (2.0 * std::f64::consts::PI * p.freq_hz / w_target)
+                    .ln()
+                    .abs()
+                    < 0.1
+            })
+            .map(|p| {
+                if p.rel_se.is_finite() {
+                    p.rel_se
+                } else {
+                    f64::INFINITY
+                }
+            })
+            .reduce(f64::min)
+    };
+    m.worst_rel_se = [props.w_c_rad_s, props.w_gm_rad_s]
+        .into_iter()
+        .filter(|w| w.is_finite())
+        .filter_map(nearest_rel_se)
+        .reduce(f64::max)
+        .unwrap_or(f64::NAN);
+    m.pm_se_deg = f64::NAN;
+    m.gm_se_db = f64::NAN;
     for p in points.iter().filter(|p| trusted(p)) {
         ms = ms.max(1.0 / (loop_at(p) + 1.0).norm());
     }
@@ -1925,6 +2041,7 @@ fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> Mea
     {
         let l = loop_at(p);
         m.pm_deg = Some(180.0 + l.arg().to_degrees());
+        m.pm_se_deg = p.rel_se.to_degrees();
         m.gain_at_fc_db = Some(20.0 * l.norm().log10());
         // |G₁ − G₂|/|G| of the halves is 2√2 standard errors per component.
         let se = p.half_mismatch / (2.0 * std::f64::consts::SQRT_2);
@@ -1939,6 +2056,7 @@ fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> Mea
     {
         let gm = -20.0 * loop_at(p).norm().log10();
         m.gm_db = Some(gm);
+        m.gm_se_db = 20.0 / std::f64::consts::LN_10 * p.rel_se;
         m.deficit_at_f180_db = props.gm_db.is_finite().then_some(gm - props.gm_db);
     }
     m
@@ -2032,7 +2150,7 @@ const VERIFY_SATURATED_FRACTION: f64 = 0.5;
 /// The loop gain at the design's crossover may fall this far below 0 dB, dB: 1.5× slower.
 const CHECK_MAX_SLOWDOWN_DB: f64 = 3.52;
 
-fn margin_reasons(m: &MeasuredMargins) -> Vec<String> {
+fn margin_reasons(m: &MeasuredMargins, sliding: bool) -> Vec<String> {
     let mut r = Vec::new();
     if let Some(gm) = m.gm_db.filter(|g| *g < CHECK_MIN_GM_DB) {
         r.push(format!(
@@ -2053,16 +2171,36 @@ fn margin_reasons(m: &MeasuredMargins) -> Vec<String> {
     // Coulomb friction (0.3 V in elevation) dithered by the check's sine weakens the axis at
     // every frequency alike (−5 dB at fc on healthy loops), a resonance above fc only below
     // it — the α read near f180 is right there.
-    let deficit_f180 = m.deficit_at_f180_db.unwrap_or(0.0).max(0.0);
+    // A check that slid the axis through its friction (the sine on a rate bias) has no
+    // dither to allow for: a plant weaker at every frequency alike is then a plant weaker
+    // than identified (an α read high, e.g. on the bristles at rest), and the loop is slow.
+    let deficit_f180 = if sliding {
+        0.0
+    } else {
+        m.deficit_at_f180_db.unwrap_or(0.0).max(0.0)
+    };
     if let Some(g) = m
         .gain_at_fc_db
         .filter(|g| *g + deficit_f180 < -CHECK_MAX_SLOWDOWN_DB - 3.0 * m.gain_at_fc_se_db)
     {
+        let raw_deficit = m.deficit_at_f180_db.unwrap_or(0.0);
+        let why = if sliding && raw_deficit >= CHECK_MAX_SLOWDOWN_DB {
+            format!(
+                "the sliding axis is weaker than the identified model near f180 too ({:.1} dB \
+                 in gain margin): α was read high — on the friction's bristles at rest, or on \
+                 a resonance near f180 (`eodtune fra` with a rate bias measures the sliding \
+                 axis)",
+                raw_deficit
+            )
+        } else {
+            "the plant is weaker there than near f180, where it was identified — a mechanical \
+             resonance above the crossover? (`eodtune fra` measures it; a notch, or a design \
+             on a low-frequency α)"
+                .to_string()
+        };
         r.push(format!(
             "the loop is {:.1}× slower than designed: its gain at the design's crossover \
-             measured {g:.1} dB on the axis (0 dB designed): the plant is weaker there than \
-             near f180, where it was identified — a mechanical resonance above the crossover? \
-             (`eodtune fra` measures it; a notch, or a design on a low-frequency α)",
+             measured {g:.1} dB on the axis (0 dB designed): {why}",
             10f64.powf(-g / 20.0)
         ));
     }
