@@ -553,6 +553,9 @@ pub fn run_draw(d: &Draw, rule: Rule) -> DrawResult {
         DirectIo::new(node, None),
         GatewayConfig { require_arm: false },
     );
+    // As `eodtune tune` opens the emulator (`connect::open`): the same gateway, so a draw's
+    // plant file and noise seed replay its tune exactly.
+    hal.set_sensor_check(true);
     if let Err(e) = hal.arm() {
         for axis in Axis::ALL {
             loops.push(failed_loop(axis, format!("arming: {e}")));

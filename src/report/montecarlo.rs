@@ -110,7 +110,7 @@ fn write_report(
             .with_context(|| format!("writing {}", dir.join(&file).display()))?;
         let _ = writeln!(
             md,
-            "| {i} | {a} | {why} | `eodtune tune --axis {a} --plant {file} --seed {}` |",
+            "| {i} | {a} | {why} | `eodtune tune --plant {file} --seed {}` |",
             d.noise_seed
         );
     }

@@ -199,17 +199,58 @@ fn the_report_writes_reproducible_worst_cases() {
     );
     let md = std::fs::read_to_string(rep.join("montecarlo.md")).unwrap();
     assert!(md.contains("## Every loop"), "{md}");
-    for line in md.lines().filter(|l| l.contains("eodtune tune --axis")) {
-        let file = line
-            .split("--plant ")
-            .nth(1)
-            .unwrap()
-            .split(' ')
-            .next()
-            .unwrap();
+    let outcome: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(rep.join("outcome.json")).unwrap()).unwrap();
+    let mut replayed = 0;
+    for line in md.lines().filter(|l| l.contains("eodtune tune --plant")) {
+        let args = line.split("--plant ").nth(1).unwrap();
+        let mut words = args.split(' ');
+        let file = words.next().unwrap();
+        let seed = words.nth(1).unwrap().trim_end_matches(['`', ' ', '|']);
         let text = std::fs::read_to_string(rep.join(file)).unwrap();
         vcan_sim::PlantConfig::from_toml_str(&text).expect("a valid plant file");
+        if replayed > 0 {
+            continue;
+        }
+        // The command replays the director's tune exactly: both axes, the same gains.
+        let index: u64 = file
+            .trim_start_matches("draw-")
+            .trim_end_matches(".toml")
+            .parse()
+            .unwrap();
+        let draw = outcome["draws"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|d| d["index"].as_u64() == Some(index))
+            .unwrap();
+        let path = rep.join(file);
+        let out = util::run(
+            &[
+                "tune",
+                "--plant",
+                path.to_str().unwrap(),
+                "--seed",
+                seed,
+                "--json",
+            ],
+            T,
+        );
+        let tuned: serde_json::Value = serde_json::from_str(&out.stdout)
+            .unwrap_or_else(|e| panic!("{e}: {} / {}", out.stdout, out.stderr));
+        for l in draw["loops"].as_array().unwrap() {
+            let axis = l["axis"].as_str().unwrap();
+            if let Some(k) = l["gains"]["k"].as_f64() {
+                assert_eq!(
+                    tuned["axes"][axis]["gains"]["k"].as_f64(),
+                    Some(k),
+                    "{line}: {axis}"
+                );
+            }
+        }
+        replayed += 1;
     }
+    assert_eq!(replayed, 1, "{md}");
     let bad = util::run(&["montecarlo", "--n", "0"], T);
     assert_eq!(bad.code, Some(2), "{}", bad.stderr);
     let bad = util::run(&["montecarlo", "--shard", "3/2"], T);
