@@ -51,8 +51,15 @@ pub const CONFIRM_TICKS: u32 = 3;
 pub const FINE_IN_RANGE_RAD_S: f64 = 0.6;
 /// …within this, rad/s: ≈ 25σ of the channel noise and 600 coarse counts, far above any gain
 /// or offset mismatch of a working gyro, far below what a hex digit hit in the top nibbles of
-/// either channel does (≥ 0.3 rad/s coarse, ≥ 0.08 rad/s fine).
+/// either channel does (≥ 0.3 rad/s coarse, ≥ 0.08 rad/s fine)…
 pub const FINE_COARSE_TOLERANCE_RAD_S: f64 = 0.05;
+/// …or, on a noisier gyro, this many standard deviations of the channels' difference as the
+/// frames accepted so far measure it: at ten times the nominal noise 0.05 rad/s is 2.8σ and
+/// refused ≈ 1 % of true frames.
+pub const FINE_COARSE_TOLERANCE_SIGMAS: f64 = 8.0;
+/// Weight of one accepted frame in the running mean square of the channels' difference
+/// (≈ one second of frames).
+const FINE_COARSE_EWMA: f64 = 1.0 / 512.0;
 /// The resolver may move at most this fast between two frames of an axis, rad/s: the gyro's
 /// ±2.6 rad/s range plus ship motion, with room (a hit in its top nibbles moves it ≥ 1.4°).
 pub const MAX_RESOLVER_RATE_RAD_S: f64 = 4.0;
@@ -122,6 +129,9 @@ pub struct Gateway<F: FrameIo> {
     /// Per axis: last accepted resolver angle and its tick, and jumps refused since.
     last_resolver: [Option<(u16, f64)>; 2],
     resolver_rejects: [u32; 2],
+    /// Running mean square of the fine − coarse difference of the frames accepted, per
+    /// axis, (rad/s)² (see [`FINE_COARSE_TOLERANCE_SIGMAS`]).
+    fine_coarse_ms: [f64; 2],
     /// Why the last implausible frame was refused (for the timeout error).
     last_implausible: Option<String>,
 }
@@ -166,6 +176,7 @@ impl<F: FrameIo> Gateway<F> {
             sensor_check: false,
             last_resolver: [None; 2],
             resolver_rejects: [0; 2],
+            fine_coarse_ms: [0.0; 2],
             last_implausible: None,
         }
     }
@@ -279,17 +290,29 @@ impl<F: FrameIo> Gateway<F> {
         let v = s.to_sample();
         let i = s.axis.index();
         let (fine, coarse) = (v.gyro_fine_rad_s, v.gyro_coarse_rad_s);
-        let channels_agree = if fine.abs() < FINE_IN_RANGE_RAD_S {
-            (fine - coarse).abs() <= FINE_COARSE_TOLERANCE_RAD_S
+        // tol² = max(floor², (kσ)²), σ² the running mean square of accepted differences
+        // (no square root: `hal-core` has no float library).
+        let tol2 = (FINE_COARSE_TOLERANCE_RAD_S * FINE_COARSE_TOLERANCE_RAD_S).max(
+            FINE_COARSE_TOLERANCE_SIGMAS * FINE_COARSE_TOLERANCE_SIGMAS * self.fine_coarse_ms[i],
+        );
+        let d = fine - coarse;
+        let in_range = fine.abs() < FINE_IN_RANGE_RAD_S;
+        let channels_agree = if in_range {
+            d * d <= tol2
         } else {
             coarse * fine > 0.0 && coarse.abs() >= FINE_IN_RANGE_RAD_S - FINE_COARSE_TOLERANCE_RAD_S
         };
         if !channels_agree {
             return Some(format!(
                 "{} tick {}: fine gyro {fine:+.4} rad/s and coarse {coarse:+.4} rad/s disagree \
-                 (by more than {FINE_COARSE_TOLERANCE_RAD_S} rad/s)",
+                 (by more than {FINE_COARSE_TOLERANCE_RAD_S} rad/s or {FINE_COARSE_TOLERANCE_SIGMAS} \
+                 standard deviations of their difference)",
                 s.axis, s.tick
             ));
+        }
+        if in_range && d.is_finite() {
+            let ms = &mut self.fine_coarse_ms[i];
+            *ms += FINE_COARSE_EWMA * (d * d - *ms);
         }
         if let Some((t0, a0)) = self.last_resolver[i] {
             let ticks = f64::from(tick_diff(s.tick, t0).unsigned_abs()).max(1.0);

@@ -301,6 +301,49 @@ fn implausible_sensor_values_are_dropped_and_counted() {
     assert_eq!(gw.stats().implausible_frames, 3 + 6);
 }
 
+/// On a gyro ten times noisier than Table 2.1 (σ ≈ 0.013 rad/s per channel, 0.018 of their
+/// difference, where the 0.05 rad/s floor is 2.8σ) the tolerance follows the measured spread
+/// of the difference: true frames pass (≈ 1 % were refused), a hit in the coarse channel's
+/// top nibble (0.32 rad/s off, 18σ) still does not.
+#[test]
+fn a_noisy_gyro_is_not_refused_but_a_hit_still_is() {
+    let (mut gw, mut peer) = setup(false);
+    gw.set_sensor_check(true);
+    // A small deterministic Gaussian source (LCG + Box–Muller).
+    let mut state: u64 = 0x2545_F491_4F6C_DD1D;
+    let mut uniform = move || {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    };
+    let mut gauss = move || {
+        let (u1, u2) = (uniform(), uniform());
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    };
+    let (mut delivered, mut refused_late) = (0, 0);
+    for tick in 1..=3000u16 {
+        for axis in Axis::ALL {
+            let (f, c) = (0.0131 * gauss(), 0.0123 * gauss());
+            send_values(&mut peer, axis, tick, 0.02 + f, 0.02 + c, 1.0);
+        }
+        let before = gw.stats().implausible_frames;
+        if gw.read_tick(Duration::from_millis(2)).is_ok() {
+            delivered += 1;
+        }
+        if tick > 256 && gw.stats().implausible_frames > before {
+            refused_late += 1;
+        }
+    }
+    assert!(gw.stats().implausible_frames <= 3, "{:?}", gw.stats());
+    assert_eq!(refused_late, 0);
+    assert!(delivered >= 2997, "{delivered}");
+    send_values(&mut peer, Axis::Az, 3001, 0.01, 0.33, 1.0);
+    send_values(&mut peer, Axis::El, 3001, 0.01, 0.011, 1.0);
+    assert!(gw.read_tick(Duration::from_millis(5)).is_err());
+    assert!(gw.stats().implausible_frames >= 1);
+}
+
 /// Frames refused for their values, and nothing else: the timeout says why instead of
 /// reading as link loss.
 #[test]
