@@ -1541,6 +1541,8 @@ impl Context {
                         f_hz = p.freq_hz,
                         coherence = p.coherence,
                         rel_se = p.rel_se,
+                        half_mismatch = p.half_mismatch,
+                        settled = p.settled,
                         restarts = fra.restarts(),
                         bias_rad_s = v.check_bias_rad_s,
                         "closed-loop check point"
@@ -1732,6 +1734,7 @@ impl Context {
             None => MeasuredMargins::default(),
         };
         let mut reasons = reasons;
+        tracing::debug!(?check, "closed-loop check margins");
         let sliding = v.check.fra().is_some() && v.check_bias_rad_s != 0.0;
         reasons.extend(margin_reasons(&check, sliding));
         // A step the drive could not follow: name the cause, not only its symptoms.
@@ -1960,6 +1963,10 @@ struct MeasuredMargins {
     /// The largest relative standard error of the points at the crossover and at the phase
     /// crossover, read or not (NaN without them).
     worst_rel_se: f64,
+    /// The phase margin, degrees, and the gain margin, dB, with their standard errors, from
+    /// points too noisy to be read (see [`margin_reasons`]).
+    pm_untrusted: Option<(f64, f64)>,
+    gm_untrusted: Option<(f64, f64)>,
 }
 
 impl MeasuredMargins {
@@ -2029,6 +2036,35 @@ fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> Mea
         .unwrap_or(f64::NAN);
     m.pm_se_deg = f64::NAN;
     m.gm_se_db = f64::NAN;
+    // The margins read off the untrusted points too, with their standard errors: not a
+    // reading to pass a loop on, but a failure far beyond the noise is still a failure.
+    let loose = |w_target: f64| {
+        points
+            .iter()
+            // Settled: its two halves agree within the noise (a point on the gyro's 49 Hz
+            // tone, a coherent interference, does not: a healthy elevation read 1.4 ± 0.5 dB).
+            .filter(|p| p.rel_se.is_finite() && !trusted(p) && p.settled)
+            .filter(|p| {
+                (2.0 * std::f64::consts::PI * p.freq_hz / w_target)
+                    .ln()
+                    .abs()
+                    < 0.1
+            })
+            .min_by(|a, b| a.rel_se.total_cmp(&b.rel_se))
+    };
+    if props.w_c_rad_s.is_finite()
+        && let Some(p) = loose(props.w_c_rad_s)
+    {
+        m.pm_untrusted = Some((180.0 + loop_at(p).arg().to_degrees(), p.rel_se.to_degrees()));
+    }
+    if props.w_gm_rad_s.is_finite()
+        && let Some(p) = loose(props.w_gm_rad_s)
+    {
+        m.gm_untrusted = Some((
+            -20.0 * loop_at(p).norm().log10(),
+            20.0 / std::f64::consts::LN_10 * p.rel_se,
+        ));
+    }
     for p in points.iter().filter(|p| trusted(p)) {
         ms = ms.max(1.0 / (loop_at(p) + 1.0).norm());
     }
@@ -2152,6 +2188,29 @@ const CHECK_MAX_SLOWDOWN_DB: f64 = 3.52;
 
 fn margin_reasons(m: &MeasuredMargins, sliding: bool) -> Vec<String> {
     let mut r = Vec::new();
+    // A margin from a point too noisy to pass a loop on fails it where it lies more than
+    // two of its standard errors below the limit (a resonant azimuth at noise ×3.7 read
+    // 2.8 ± 0.5 dB on its sized rerun, untrusted, and passed with a true GM of 1.3 dB). A
+    // healthy loop's margins (GM 9–10 dB, PM 45–48°) are 6 dB and 15° above the limits: an
+    // error that large is many standard errors.
+    if let Some((gm, se)) = m
+        .gm_untrusted
+        .filter(|(g, se)| m.gm_db.is_none() && *g + 2.0 * se < CHECK_MIN_GM_DB)
+    {
+        r.push(format!(
+            "measured gain margin {gm:.1} ± {se:.1} dB on the axis in the gyro noise (at least \
+             {CHECK_MIN_GM_DB} dB required)"
+        ));
+    }
+    if let Some((pm, se)) = m
+        .pm_untrusted
+        .filter(|(p, se)| m.pm_deg.is_none() && *p + 2.0 * se < CHECK_MIN_PM_DEG)
+    {
+        r.push(format!(
+            "measured phase margin {pm:.1} ± {se:.1}° on the axis in the gyro noise (at least \
+             {CHECK_MIN_PM_DEG}° required)"
+        ));
+    }
     if let Some(gm) = m.gm_db.filter(|g| *g < CHECK_MIN_GM_DB) {
         r.push(format!(
             "measured gain margin {gm:.1} dB on the axis (at least {CHECK_MIN_GM_DB} dB required)"
