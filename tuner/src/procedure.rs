@@ -2505,6 +2505,93 @@ mod tests {
         assert_eq!(y, lin);
     }
 
+    /// The rerun's window: (rel_se / 2.5 %)² of the first, within 4–16×, the longest where
+    /// the noise was not measured.
+    #[test]
+    fn check_rerun_is_sized_for_the_noise_measured() {
+        assert_eq!(check_rerun_factor(0.02), 4.0);
+        assert!((check_rerun_factor(0.06) - 5.76).abs() < 1e-12);
+        assert_eq!(check_rerun_factor(0.3), 16.0);
+        assert_eq!(check_rerun_factor(f64::NAN), 16.0);
+        assert_eq!(check_rerun_factor(f64::INFINITY), 16.0);
+    }
+
+    /// A margin within three standard errors of its limit is the noise's verdict; one
+    /// beyond is the loop's.
+    #[test]
+    fn borderline_margins_are_within_three_standard_errors_of_the_limit() {
+        let m = |pm: f64, pm_se: f64, gm: f64, gm_se: f64| MeasuredMargins {
+            pm_deg: Some(pm),
+            pm_se_deg: pm_se,
+            gm_db: Some(gm),
+            gm_se_db: gm_se,
+            ..MeasuredMargins::default()
+        };
+        assert!(m(31.0, 1.0, 10.0, 0.3).borderline());
+        assert!(m(28.0, 1.0, 10.0, 0.3).borderline());
+        assert!(!m(34.0, 1.0, 10.0, 0.3).borderline());
+        assert!(m(45.0, 1.0, 4.5, 0.3).borderline());
+        assert!(!m(45.0, 1.0, 5.0, 0.3).borderline());
+        assert!(!MeasuredMargins::default().borderline());
+    }
+
+    /// An untrusted margin fails a loop only two standard errors below the limit, and only
+    /// where no trusted one was read.
+    #[test]
+    fn untrusted_margins_fail_only_far_below_the_limit() {
+        let m = |gm: Option<f64>, loose: (f64, f64)| MeasuredMargins {
+            gm_db: gm,
+            gm_untrusted: Some(loose),
+            ..MeasuredMargins::default()
+        };
+        let fails = |m: &MeasuredMargins| !margin_reasons(m, true).is_empty();
+        assert!(fails(&m(None, (2.8, 0.5))));
+        assert!(!fails(&m(None, (3.2, 0.5))));
+        assert!(!fails(&m(Some(9.0), (2.8, 0.5))));
+        let pm = MeasuredMargins {
+            pm_untrusted: Some((20.0, 4.0)),
+            ..MeasuredMargins::default()
+        };
+        assert!(fails(&pm));
+        let pm = MeasuredMargins {
+            pm_untrusted: Some((25.0, 4.0)),
+            ..MeasuredMargins::default()
+        };
+        assert!(!fails(&pm));
+    }
+
+    /// A plant weaker at the crossover by as much as at f180 is excused (Coulomb friction
+    /// dithered by the sine) only where the check ran at rest; on the sliding axis it is a
+    /// loop slower than designed, and the message names an α read high.
+    #[test]
+    fn a_uniform_deficit_is_excused_only_at_rest() {
+        let m = MeasuredMargins {
+            gain_at_fc_db: Some(-6.0),
+            gain_at_fc_se_db: 0.3,
+            deficit_at_f180_db: Some(6.0),
+            ..MeasuredMargins::default()
+        };
+        assert!(margin_reasons(&m, false).is_empty());
+        let r = margin_reasons(&m, true);
+        assert_eq!(r.len(), 1, "{r:?}");
+        assert!(
+            r[0].contains("2.0× slower") && r[0].contains("α was read high"),
+            "{r:?}"
+        );
+        // Weaker at the crossover only: a resonance above it, sliding or not.
+        let res = MeasuredMargins {
+            deficit_at_f180_db: Some(0.0),
+            ..m
+        };
+        for sliding in [false, true] {
+            let r = margin_reasons(&res, sliding);
+            assert!(
+                r.len() == 1 && r[0].contains("resonance above the crossover"),
+                "{r:?}"
+            );
+        }
+    }
+
     /// Without friction the friction-aware prediction equals `model::predict_step`.
     #[test]
     fn prediction_matches_model_predict_step_without_friction() {
