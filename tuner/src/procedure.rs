@@ -396,7 +396,7 @@ struct VerifyState {
 enum Check {
     /// Not (yet) started: the doublet's first half is under way, or no check is run.
     Pending,
-    /// Under way: the check, its configuration and frequencies, and whether it may still run
+    /// Under way: the check, its configuration, and whether it may still run
     /// once more with a window sized for the noise (where it read nothing at the crossover,
     /// or a margin within three standard errors of its limit).
     Running {
