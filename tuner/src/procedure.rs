@@ -389,6 +389,17 @@ struct VerifyState {
     u_limit_volts: f64,
     /// The sensor noise as the closed loop passes it to the measured step.
     noise: VerifyNoise,
+    /// What a redesign needs, while one may still be made (see [`Context::redesign`]).
+    redesign: Option<Box<RedesignInputs>>,
+}
+
+/// The design's inputs, kept for one redesign on the gain the check measured at the
+/// crossover: the identified model as designed on, and the relay result whose levels the
+/// pre-flight checks the new gains against.
+#[derive(Debug, Clone)]
+struct RedesignInputs {
+    id: design::Identified,
+    relay: RelayResult,
 }
 
 /// The closed-loop margin check between the verification doublet's halves.
@@ -1101,7 +1112,9 @@ impl Context {
             us_volts: self.identified.us_volts,
             ..PidConfig::default()
         };
-        self.start_verify(&model, gains, pid_cfg, props)
+        let mut v = self.start_verify(&model, gains, pid_cfg, props)?;
+        v.redesign = Some(Box::new(RedesignInputs { id, relay }));
+        Ok(v)
     }
 
     /// The 95 % intervals that follow from the measured ones: K180 and f180 from α's and
@@ -1453,6 +1466,7 @@ impl Context {
             saturated_ticks: 0,
             u_limit_volts: pid_cfg.us_volts,
             noise,
+            redesign: None,
         });
         let cap = 3 * n_hold + 8;
         self.traces.verify_t_s = vec_cap(cap);
@@ -1549,16 +1563,27 @@ impl Context {
                     );
                 }
                 let factor = check_rerun_factor(first.worst_rel_se);
+                let freqs: Vec<f64> = fra.frequencies_hz().collect();
+                let plan = |factor: f64| {
+                    let periods = (f64::from(cfg.measure_periods) * factor).ceil() as u32;
+                    let rcfg = FraConfig {
+                        measure_periods: periods.max(1),
+                        measure_min_s: factor * cfg.measure_min_s,
+                        ..**cfg
+                    };
+                    Fra::with_frequencies(rcfg, &freqs).ok()
+                };
+                // At most CHECK_RERUN_MAX_S: a low crossover's periods are long (32 periods
+                // at 2 Hz took one azimuth 16 s; 3 s cost the population a few reads).
                 let again = (*rerun && (unread || gm_unread || first.borderline()))
                     .then(|| {
-                        let periods = (f64::from(cfg.measure_periods) * factor).ceil() as u32;
-                        let rcfg = FraConfig {
-                            measure_periods: periods,
-                            measure_min_s: factor * cfg.measure_min_s,
-                            ..**cfg
-                        };
-                        let freqs: Vec<f64> = fra.frequencies_hz().collect();
-                        Fra::with_frequencies(rcfg, &freqs).ok()
+                        let f = plan(factor)?;
+                        let t_s = f.total_ticks() as f64 * TS_S;
+                        if t_s <= CHECK_RERUN_MAX_S {
+                            Some(f)
+                        } else {
+                            plan((factor * CHECK_RERUN_MAX_S / t_s).max(1.0))
+                        }
                     })
                     .flatten();
                 tracing::debug!(
@@ -1674,13 +1699,19 @@ impl Context {
         // the side with more room, stays); the trailing zero segment only brings the axis to
         // rest: a quarter of a hold.
         if v.k >= 2 * n + n / 4 {
-            self.finish_verify(v)?;
-            return Ok(Tick::done());
+            return Ok(match self.finish_verify(v)? {
+                Some(again) => Tick::enter(Phase::Verify(again)),
+                None => Tick::done(),
+            });
         }
         Ok(Tick::stay(u))
     }
 
-    fn finish_verify(&mut self, v: &VerifyState) -> Result<(), TuneError> {
+    /// Judge the verification; `Some` is a redesign to verify in its place.
+    fn finish_verify(
+        &mut self,
+        v: &mut VerifyState,
+    ) -> Result<Option<Box<VerifyState>>, TuneError> {
         let step = self.cfg.verify_step_rad_s;
         let meas = measure_step(&v.measured, step, TS_S);
         let rms_of = |p: &[f64]| {
@@ -1736,7 +1767,16 @@ impl Context {
         let mut reasons = reasons;
         tracing::debug!(?check, "closed-loop check margins");
         let sliding = v.check.fra().is_some() && v.check_bias_rad_s != 0.0;
-        reasons.extend(margin_reasons(&check, sliding));
+        let margins = margin_reasons(&check, sliding);
+        // Slower than designed and nothing else wrong with the margins: the check measured
+        // the missing gain at the crossover; design once more on it.
+        if let Some(g) = slow_at_fc(&check, sliding).filter(|_| margins.len() == 1)
+            && let Some(r) = v.redesign.take()
+            && let Some(again) = self.redesign(&r, v, &check, g)?
+        {
+            return Ok(Some(again));
+        }
+        reasons.extend(margins);
         // A step the drive could not follow: name the cause, not only its symptoms.
         let saturated = v.saturated_ticks as f64 / v.n_hold.max(1) as f64;
         if !reasons.is_empty() && saturated >= VERIFY_SATURATED_FRACTION {
@@ -1770,7 +1810,81 @@ impl Context {
             measured_gain_at_fc_db: check.gain_at_fc_db,
             measured_sliding: sliding,
         };
-        self.finish(&v.pid, reasons)
+        self.finish(&v.pid, reasons).map(|()| None)
+    }
+
+    /// One redesign where the check measured the loop `g_fc_db` (< 0) below 0 dB at the
+    /// design's crossover: near it the loop is an integrator, so the plant there is
+    /// α·10^(g/20) — on resonant axes the first-order α read near f180 is the motor side's,
+    /// and on an axis read at rest the friction's bristles raise it. The margin PI is
+    /// designed on that α (and K180 scaled alike), run through the pre-flight against the
+    /// relay levels, the probe and the scan with the new gains, and verified again. `None`
+    /// (the tune fails as it was) where the measured gain margin would fall below the
+    /// pre-flight's target, or the design or the pre-flight refuse.
+    fn redesign(
+        &mut self,
+        r: &RedesignInputs,
+        v: &VerifyState,
+        check: &MeasuredMargins,
+        g_fc_db: f64,
+    ) -> Result<Option<Box<VerifyState>>, TuneError> {
+        let old = *v.pid.gains();
+        // Raising K by |g| lowers the measured gain margin by as much.
+        let Some(gm_after) = check.gm_db.map(|gm| gm + g_fc_db) else {
+            return Ok(None);
+        };
+        if gm_after < PREFLIGHT_TARGET_GM_DB {
+            tracing::debug!(gm_after, "no redesign: the measured GM would fall too low");
+            return Ok(None);
+        }
+        let scale = 10f64.powf(g_fc_db / 20.0);
+        let id = design::Identified {
+            alpha: r.id.alpha * scale,
+            k180: r.id.k180 * scale,
+            ..r.id
+        };
+        let Ok(model) = FirstOrderDelay::new(id.alpha, id.beta, id.delay_s) else {
+            return Ok(None);
+        };
+        let Ok(g) = design::design_with(self.cfg.rule, &id, &self.cfg.margin) else {
+            return Ok(None);
+        };
+        let gains = PidGains {
+            n: self.cfg.pid_n,
+            ..g
+        };
+        let Ok(props) = design::margins_on_model(&model, &gains) else {
+            return Ok(None);
+        };
+        let form = ControllerForm::Discrete { ts_s: TS_S };
+        let Ok((gains, props)) = self.preflight(&r.relay, &model, gains, props, form) else {
+            return Ok(None);
+        };
+        self.warnings.push(format!(
+            "the loop measured {:.1}× slower than designed (its gain at the crossover {g_fc_db:.1} \
+             dB on the axis): redesigned on the α measured there, {:.4} instead of {:.4}, K \
+             {:.3} → {:.3}, and verified again",
+            10f64.powf(-g_fc_db / 20.0),
+            id.alpha,
+            r.id.alpha,
+            old.k,
+            gains.k
+        ));
+        let id_out = &mut self.identified;
+        id_out.alpha = id.alpha;
+        id_out.k180 = id.k180;
+        // The intervals were the first model's.
+        id_out.alpha_ci95 = None;
+        id_out.k180_ci95 = None;
+        if let Some(d) = self.designs.get_mut(self.cfg.rule.name()) {
+            *d = design_outcome(&gains, &props);
+        }
+        self.traces.bode_f_hz.clear();
+        self.traces.bode_mag_db.clear();
+        self.traces.bode_phase_deg.clear();
+        self.record_bode(&model, &gains, form);
+        self.start_verify(&model, gains, *v.pid.config(), props)
+            .map(Some)
     }
 
     /// Build the outcome of the chosen controller `pid`; `reasons` non-empty means the
@@ -1905,8 +2019,10 @@ const CHECK_HOLD_TAU_S: f64 = 0.5;
 /// The relative standard error a rerun of the closed-loop check is sized for: ±1.4° of phase,
 /// ±0.2 dB of gain.
 const CHECK_TARGET_REL_SE: f64 = 0.025;
-/// A rerun's window is at least 4 and at most 16 times the first's.
+/// A rerun's window is at least 4 and at most 16 times the first's...
 const CHECK_RERUN_FACTOR: [f64; 2] = [4.0, 16.0];
+/// ...and the whole rerun at most this long, s.
+const CHECK_RERUN_MAX_S: f64 = 8.0;
 
 /// How much longer a rerun of the closed-loop check measures than the first run: the
 /// standard error falls as 1/√window, so (rel_se / target)², within [`CHECK_RERUN_FACTOR`]
@@ -2186,6 +2302,21 @@ const VERIFY_SATURATED_FRACTION: f64 = 0.5;
 /// The loop gain at the design's crossover may fall this far below 0 dB, dB: 1.5× slower.
 const CHECK_MAX_SLOWDOWN_DB: f64 = 3.52;
 
+/// The loop gain measured at the design's crossover, dB, where it makes the loop slower than
+/// designed (see [`margin_reasons`]); `None` where it does not, or was not read.
+fn slow_at_fc(m: &MeasuredMargins, sliding: bool) -> Option<f64> {
+    // A check that slid the axis through its friction (the sine on a rate bias) has no
+    // dither to allow for: a plant weaker at every frequency alike is then a plant weaker
+    // than identified (an α read high, e.g. on the bristles at rest), and the loop is slow.
+    let deficit_f180 = if sliding {
+        0.0
+    } else {
+        m.deficit_at_f180_db.unwrap_or(0.0).max(0.0)
+    };
+    m.gain_at_fc_db
+        .filter(|g| *g + deficit_f180 < -CHECK_MAX_SLOWDOWN_DB - 3.0 * m.gain_at_fc_se_db)
+}
+
 fn margin_reasons(m: &MeasuredMargins, sliding: bool) -> Vec<String> {
     let mut r = Vec::new();
     // A margin from a point too noisy to pass a loop on fails it where it lies more than
@@ -2230,18 +2361,7 @@ fn margin_reasons(m: &MeasuredMargins, sliding: bool) -> Vec<String> {
     // Coulomb friction (0.3 V in elevation) dithered by the check's sine weakens the axis at
     // every frequency alike (−5 dB at fc on healthy loops), a resonance above fc only below
     // it — the α read near f180 is right there.
-    // A check that slid the axis through its friction (the sine on a rate bias) has no
-    // dither to allow for: a plant weaker at every frequency alike is then a plant weaker
-    // than identified (an α read high, e.g. on the bristles at rest), and the loop is slow.
-    let deficit_f180 = if sliding {
-        0.0
-    } else {
-        m.deficit_at_f180_db.unwrap_or(0.0).max(0.0)
-    };
-    if let Some(g) = m
-        .gain_at_fc_db
-        .filter(|g| *g + deficit_f180 < -CHECK_MAX_SLOWDOWN_DB - 3.0 * m.gain_at_fc_se_db)
-    {
+    if let Some(g) = slow_at_fc(m, sliding) {
         let raw_deficit = m.deficit_at_f180_db.unwrap_or(0.0);
         let why = if sliding && raw_deficit >= CHECK_MAX_SLOWDOWN_DB {
             format!(
