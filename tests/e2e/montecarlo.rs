@@ -257,6 +257,56 @@ fn the_report_writes_reproducible_worst_cases() {
     assert_eq!(bad.code, Some(2), "{}", bad.stderr);
 }
 
+/// A resonant azimuth (director 13 of seed 1, a 43 Hz two-mass resonance) that the check
+/// measures 1.6× slower than designed — its α read near f180 is the motor side's — is
+/// redesigned on the α measured at the crossover, verified again and saved, and keeps its
+/// margins on the true plant (true GM 16.2 dB, PM 42.9°; before the redesign it failed as
+/// slow).
+#[test]
+fn a_slow_resonant_loop_is_redesigned_and_keeps_its_true_margins() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("slice.json");
+    let run = util::run(
+        &[
+            "montecarlo",
+            "--n",
+            "500",
+            "--seed",
+            "1",
+            "--shard",
+            "13/500",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let az = &v["draws"][0]["loops"][0];
+    assert_eq!(az["axis"], "az");
+    assert!(az["truth"]["resonance_hz"].as_f64().is_some(), "{az}");
+    let warnings: Vec<&str> = az["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|w| w.as_str())
+        .collect();
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.contains("redesigned on the α measured there")),
+        "{warnings:?}"
+    );
+    assert_eq!(az["saved"], true, "{az}");
+    let t = &az["true_margins"];
+    assert!(
+        t["gm_db"].as_f64().unwrap() >= 4.0 && t["pm_deg"].as_f64().unwrap() >= 30.0,
+        "{t}"
+    );
+    assert_eq!(az["true_stable"], true);
+}
+
 /// `--distribution FILE` sets any field of the population and keeps the others; a bad file
 /// (unknown key, a range backwards, a probability above 1) is refused with exit 2 before a
 /// director is drawn. At Table 2.1 noise and without resonances (the clean population) the
