@@ -2101,114 +2101,89 @@ impl MeasuredMargins {
 /// the model's gain crossover gives the phase margin, the one nearest its phase crossover
 /// the gain margin, all of them the peak sensitivity 1/|1 + L|.
 fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> MeasuredMargins {
+    use std::f64::consts::{LN_10, SQRT_2, TAU};
     let form = ControllerForm::Discrete { ts_s: TS_S };
-    let mut m = MeasuredMargins::default();
-    let mut ms: f64 = 0.0;
+    let mut m = MeasuredMargins {
+        pm_se_deg: f64::NAN,
+        gm_se_db: f64::NAN,
+        ..MeasuredMargins::default()
+    };
     // A point is read where the sine explains most of the signals' variance, or, in gyro
     // noise that no window makes coherent, where its standard error is small enough for the
     // margins (5 %: ±0.4 dB, ±3°).
     let trusted = |p: &FraPoint| p.coherence >= CHECK_MIN_COHERENCE || p.rel_se <= CHECK_MAX_REL_SE;
-    // The trusted point measured at (within 10 % of) a target frequency; none if that
-    // point drowned in noise — another point is no substitute.
+    // The points measured at (within 10 % of) a target frequency, with their distance.
+    let dist = |p: &FraPoint, w_target: f64| (TAU * p.freq_hz / w_target).ln().abs();
+    let at = |w_target: f64| {
+        points
+            .iter()
+            .filter(move |p| w_target.is_finite() && dist(p, w_target) < 0.1)
+    };
+    // The trusted point nearest a target frequency; none if that point drowned in noise —
+    // another point is no substitute.
     let near = |w_target: f64| {
-        let d = |p: &FraPoint| {
-            (2.0 * std::f64::consts::PI * p.freq_hz / w_target)
-                .ln()
-                .abs()
-        };
-        points
-            .iter()
-            .filter(|p| trusted(p) && d(p) < 0.1)
-            .min_by(|a, b| d(a).total_cmp(&d(b)))
+        at(w_target)
+            .filter(|p| trusted(p))
+            .min_by(|a, b| dist(a, w_target).total_cmp(&dist(b, w_target)))
     };
-    let loop_at = |p: &FraPoint| {
-        analysis::controller_response(g, form, 2.0 * std::f64::consts::PI * p.freq_hz)
-            * p.response()
-    };
-    // The nearest point to a target frequency, trusted or not (for the window a rerun needs).
-    let nearest_rel_se = |w_target: f64| {
-        points
-            .iter()
-            .filter(|p| {
-                (2.0 * std::f64::consts::PI * p.freq_hz / w_target)
-                    .ln()
-                    .abs()
-                    < 0.1
-            })
-            .map(|p| {
-                if p.rel_se.is_finite() {
-                    p.rel_se
-                } else {
-                    f64::INFINITY
-                }
-            })
-            .reduce(f64::min)
-    };
-    m.worst_rel_se = [props.w_c_rad_s, props.w_gm_rad_s]
-        .into_iter()
-        .filter(|w| w.is_finite())
-        .filter_map(nearest_rel_se)
-        .reduce(f64::max)
-        .unwrap_or(f64::NAN);
-    m.pm_se_deg = f64::NAN;
-    m.gm_se_db = f64::NAN;
-    // The margins read off the untrusted points too, with their standard errors: not a
-    // reading to pass a loop on, but a failure far beyond the noise is still a failure.
+    // The untrusted but settled point with the smallest error there: its two halves agree
+    // within the noise (a point on the gyro's 49 Hz tone, a coherent interference, does not:
+    // a healthy elevation read 1.4 ± 0.5 dB). Not a reading to pass a loop on, but a
+    // failure far beyond the noise is still a failure.
     let loose = |w_target: f64| {
-        points
-            .iter()
-            // Settled: its two halves agree within the noise (a point on the gyro's 49 Hz
-            // tone, a coherent interference, does not: a healthy elevation read 1.4 ± 0.5 dB).
+        at(w_target)
             .filter(|p| p.rel_se.is_finite() && !trusted(p) && p.settled)
-            .filter(|p| {
-                (2.0 * std::f64::consts::PI * p.freq_hz / w_target)
-                    .ln()
-                    .abs()
-                    < 0.1
-            })
             .min_by(|a, b| a.rel_se.total_cmp(&b.rel_se))
     };
-    if props.w_c_rad_s.is_finite()
-        && let Some(p) = loose(props.w_c_rad_s)
-    {
-        m.pm_untrusted = Some((180.0 + loop_at(p).arg().to_degrees(), p.rel_se.to_degrees()));
-    }
-    if props.w_gm_rad_s.is_finite()
-        && let Some(p) = loose(props.w_gm_rad_s)
-    {
-        m.gm_untrusted = Some((
-            -20.0 * loop_at(p).norm().log10(),
-            20.0 / std::f64::consts::LN_10 * p.rel_se,
-        ));
-    }
-    for p in points.iter().filter(|p| trusted(p)) {
-        ms = ms.max(1.0 / (loop_at(p) + 1.0).norm());
-    }
+    let loop_at =
+        |p: &FraPoint| analysis::controller_response(g, form, TAU * p.freq_hz) * p.response();
+    // Phase margin, degrees, and gain margin, dB, at a point, with their standard errors.
+    let pm_of = |p: &FraPoint| (180.0 + loop_at(p).arg().to_degrees(), p.rel_se.to_degrees());
+    let gm_of = |p: &FraPoint| (-20.0 * loop_at(p).norm().log10(), 20.0 / LN_10 * p.rel_se);
+    // The error of the points there, read or not: what a rerun's window is sized for.
+    m.worst_rel_se = [props.w_c_rad_s, props.w_gm_rad_s]
+        .into_iter()
+        .filter_map(|w| {
+            at(w)
+                .map(|p| {
+                    if p.rel_se.is_finite() {
+                        p.rel_se
+                    } else {
+                        f64::INFINITY
+                    }
+                })
+                .reduce(f64::min)
+        })
+        .reduce(f64::max)
+        .unwrap_or(f64::NAN);
+    m.pm_untrusted = loose(props.w_c_rad_s).map(pm_of);
+    m.gm_untrusted = loose(props.w_gm_rad_s).map(gm_of);
+    let ms = points
+        .iter()
+        .filter(|p| trusted(p))
+        .map(|p| 1.0 / (loop_at(p) + 1.0).norm())
+        .fold(0.0, f64::max);
     m.coherence = points.iter().map(|p| p.coherence).reduce(f64::min);
     if ms > 0.0 {
         m.ms = Some(ms);
     }
-    if props.w_c_rad_s.is_finite()
-        && let Some(p) = near(props.w_c_rad_s)
-    {
-        let l = loop_at(p);
-        m.pm_deg = Some(180.0 + l.arg().to_degrees());
-        m.pm_se_deg = p.rel_se.to_degrees();
-        m.gain_at_fc_db = Some(20.0 * l.norm().log10());
+    if let Some(p) = near(props.w_c_rad_s) {
+        let (pm, se) = pm_of(p);
+        m.pm_deg = Some(pm);
+        m.pm_se_deg = se;
+        m.gain_at_fc_db = Some(20.0 * loop_at(p).norm().log10());
         // |G₁ − G₂|/|G| of the halves is 2√2 standard errors per component.
-        let se = p.half_mismatch / (2.0 * std::f64::consts::SQRT_2);
+        let se = p.half_mismatch / (2.0 * SQRT_2);
         m.gain_at_fc_se_db = if se.is_finite() {
-            20.0 / std::f64::consts::LN_10 * se
+            20.0 / LN_10 * se
         } else {
             0.0
         };
     }
-    if props.w_gm_rad_s.is_finite()
-        && let Some(p) = near(props.w_gm_rad_s)
-    {
-        let gm = -20.0 * loop_at(p).norm().log10();
+    if let Some(p) = near(props.w_gm_rad_s) {
+        let (gm, se) = gm_of(p);
         m.gm_db = Some(gm);
-        m.gm_se_db = 20.0 / std::f64::consts::LN_10 * p.rel_se;
+        m.gm_se_db = se;
         m.deficit_at_f180_db = props.gm_db.is_finite().then_some(gm - props.gm_db);
     }
     m
