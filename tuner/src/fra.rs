@@ -306,10 +306,15 @@ struct Plan {
     freq_hz: f64,
     /// The window: whole periods in whole samples.
     reference: SineReference,
-    /// Samples in the window (the reference's, kept at hand).
-    n: u64,
     settle: u64,
     amp: f64,
+}
+
+impl Plan {
+    /// Samples in the window.
+    fn n(&self) -> u64 {
+        self.reference.samples()
+    }
 }
 
 /// Least-squares fit of x ≈ a·sin + b·cos + d over part of a window.
@@ -481,7 +486,6 @@ impl Fra {
             plan.push(Plan {
                 freq_hz,
                 reference,
-                n,
                 settle,
                 amp,
             });
@@ -507,7 +511,7 @@ impl Fra {
 
     /// Ticks the whole sweep takes without interruptions.
     pub fn total_ticks(&self) -> u64 {
-        self.plan.iter().map(|p| p.settle + p.n).sum::<u64>() + 1
+        self.plan.iter().map(|p| p.settle + p.n()).sum::<u64>() + 1
     }
 
     pub fn is_done(&self) -> bool {
@@ -528,7 +532,7 @@ impl Fra {
     pub fn current_point_ticks(&self) -> u64 {
         self.plan
             .get(self.idx)
-            .map_or(0, |p| (p.settle + p.n).saturating_sub(self.k))
+            .map_or(0, |p| (p.settle + p.n()).saturating_sub(self.k))
     }
 
     /// Add `ticks` of settling to the current point if its window has not begun (a caller
@@ -605,8 +609,8 @@ impl Fra {
     /// One sample into the current point (see [`handle_sample_flagged`]).
     fn take(&mut self, y: f64, u_applied: f64, saturated: bool) -> f64 {
         let p = self.plan[self.idx];
-        let win = p.settle..p.settle + p.n;
-        let mid = p.settle + p.n / 2;
+        let win = p.settle..p.settle + p.n();
+        let mid = p.settle + p.n() / 2;
         // u(n−1) belongs to the previous index.
         if let Some(pk) = self.prev_k {
             if win.contains(&pk) {
@@ -621,7 +625,7 @@ impl Fra {
                     a.saturated += 1;
                 }
             }
-            if pk + 1 == p.settle + p.n {
+            if pk + 1 == p.settle + p.n() {
                 self.finish_point(&p);
                 if self.is_done() {
                     return 0.0;
@@ -633,13 +637,13 @@ impl Fra {
         let p = self.plan[self.idx];
         let k = self.k;
         let (s, c) = p.reference.sin_cos(k);
-        if (p.settle..p.settle + p.n).contains(&k) {
+        if (p.settle..p.settle + p.n()).contains(&k) {
             let a = &mut self.acc;
             a.bins.add_y(y, (s, c));
             a.y1 += y;
             a.y2 += y * y;
             a.ny += 1;
-            a.halves[usize::from(k >= p.settle + p.n / 2)].add(y, s, c);
+            a.halves[usize::from(k >= p.settle + p.n() / 2)].add(y, s, c);
             if saturated {
                 a.saturated += 1;
             }
@@ -653,7 +657,7 @@ impl Fra {
         // (4.5)–(4.8): x·sin and x·cos averaged over whole periods give A/2·cos φ, A/2·sin φ;
         // as a phasor X = 2/n·Σ x(k)·(sin + j·cos)(ωk), so Y/U carries gain and phase.
         let a = self.acc;
-        let n = p.n as f64;
+        let n = p.n() as f64;
         let yph = a.bins.y() * (2.0 / n);
         let uph = a.bins.u() * (2.0 / n);
         let g = a
@@ -700,7 +704,7 @@ impl Fra {
             amplitude_volts: p.amp,
             settle_s: p.settle as f64 / fs,
             settle_periods: p.settle as f64 * p.freq_hz / fs,
-            measure_s: p.n as f64 / fs,
+            measure_s: p.n() as f64 / fs,
             half_mismatch: mismatch,
             settle_tolerance: tol,
             settled,
@@ -723,7 +727,9 @@ mod tests {
     fn plan_has_whole_periods_below_nyquist() {
         let fra = Fra::new(FraConfig::default()).unwrap();
         for p in &fra.plan {
-            assert!((p.reference.periods() as f64 * 512.0 / p.n as f64 - p.freq_hz).abs() < 1e-12);
+            assert!(
+                (p.reference.periods() as f64 * 512.0 / p.n() as f64 - p.freq_hz).abs() < 1e-12
+            );
             assert!(p.freq_hz < 256.0);
         }
         let f: Vec<f64> = fra.frequencies_hz().collect();
