@@ -123,6 +123,28 @@ pub fn require_arm_for(args: &IfaceArgs, what: &str) -> Result<()> {
     Ok(())
 }
 
+/// The in-process emulator of `plant` as `--iface sim` runs it: its I/O node seeded with
+/// the plant's `seed`, stepped inside the HAL's calls. `eodtune montecarlo` runs the same, so
+/// a director's plant file and seed replay its tune exactly.
+pub fn sim_io(plant: Plant, seed: u64) -> DirectIo {
+    DirectIo::new(
+        IoNode::new(
+            plant,
+            NodeConfig {
+                seed,
+                ..NodeConfig::default()
+            },
+        ),
+        None,
+    )
+}
+
+/// What every gateway of a tune checks, on any interface: a data byte hit on a serial line
+/// still decodes, so readings that cannot be true are refused.
+pub fn configure_gateway<F: FrameIo>(hal: &mut Gateway<F>) {
+    hal.set_sensor_check(true);
+}
+
 /// Open `args.iface` as a HAL; `sim` starts the emulator with `args.plant` and `args.seed`.
 /// Realtime mode (`--realtime`) is entered here, on the calling thread.
 pub fn open(args: &IfaceArgs) -> Result<Connection> {
@@ -142,14 +164,7 @@ pub fn open(args: &IfaceArgs) -> Result<Connection> {
         Iface::Sim => {
             let cfg = load_plant(args.plant.as_deref())?;
             let plant = Plant::new(&cfg, args.seed).context("building the emulated plant")?;
-            let node = IoNode::new(
-                plant,
-                NodeConfig {
-                    seed: args.seed,
-                    ..NodeConfig::default()
-                },
-            );
-            Box::new(DirectIo::new(node, None))
+            Box::new(sim_io(plant, args.seed))
         }
         hw => open_hw_io(hw)?,
     };
@@ -169,8 +184,7 @@ pub fn open(args: &IfaceArgs) -> Result<Connection> {
             require_arm: iface.requires_arm(),
         },
     );
-    // A data byte hit on a serial line still decodes: refuse readings that cannot be true.
-    hal.set_sensor_check(true);
+    configure_gateway(&mut hal);
     if iface != Iface::Sim {
         // Whatever is queued already (an adapter's or the kernel's backlog) is stale: the first
         // tick answered must be a fresh one. (The in-process emulator sends tick 0 once and

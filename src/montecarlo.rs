@@ -22,8 +22,6 @@ use tuner::driver::{self, DriverConfig};
 use tuner::outcome::AxisOutcome;
 use tuner::pid::{Pid, PidConfig, PidGains};
 use tuner::procedure::TuneConfig;
-use vcan_sim::direct::DirectIo;
-use vcan_sim::node::{IoNode, NodeConfig};
 use vcan_sim::{Plant, PlantConfig, SampledModel};
 
 /// The population: every factor is drawn uniformly in its range (documented in
@@ -542,20 +540,13 @@ pub fn run_draw(d: &Draw, rule: Rule) -> DrawResult {
         }
     };
     let judge_plant = plant.clone();
-    let node = IoNode::new(
-        plant,
-        NodeConfig {
-            seed: d.noise_seed,
-            ..NodeConfig::default()
-        },
-    );
+    // As `eodtune tune` opens the emulator (`connect::open`): the same node and gateway, so
+    // a draw's plant file and noise seed replay its tune exactly.
     let mut hal = Gateway::new(
-        DirectIo::new(node, None),
+        crate::connect::sim_io(plant, d.noise_seed),
         GatewayConfig { require_arm: false },
     );
-    // As `eodtune tune` opens the emulator (`connect::open`): the same gateway, so a draw's
-    // plant file and noise seed replay its tune exactly.
-    hal.set_sensor_check(true);
+    crate::connect::configure_gateway(&mut hal);
     if let Err(e) = hal.arm() {
         for axis in Axis::ALL {
             loops.push(failed_loop(axis, format!("arming: {e}")));

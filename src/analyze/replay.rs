@@ -176,7 +176,7 @@ impl FrameIo for ReplayIo<'_> {
 /// The gateway as the live commands opened it (sensor check on, armed).
 fn gateway(events: &[Event]) -> Gateway<ReplayIo<'_>> {
     let mut gw = Gateway::new(ReplayIo::new(events), GatewayConfig { require_arm: false });
-    gw.set_sensor_check(true);
+    crate::connect::configure_gateway(&mut gw);
     let _ = gw.arm();
     gw
 }
