@@ -5,7 +5,8 @@
 //!
 //! ```text
 //!   sample ─▶ fine vs coarse (|fine| < 0.6 rad/s: equal; else coarse beyond fine's range)
-//!          ─▶ window of W ticks: mean gyro (trapezoid) vs Δφ/Δt of the resolver
+//!          ─▶ window of W ticks: Hann-weighted mean gyro vs Hann-weighted dφ/dt of the
+//!             resolver (plain means, trapezoid and Δφ/Δt, at twice the tolerance)
 //!          ─▶ commands of W ticks, one loop delay earlier: sustained |u| ≥ u_check one way
 //!             while the gyro rate changes the other way
 //! ```
@@ -160,6 +161,69 @@ struct Entry {
     rate_rad_s: f64,
 }
 
+/// Means over the window of the gyro rate and the resolver's derivative, rad/s: plain (the
+/// trapezoid integral of the gyro and Δφ over the span) and weighted by a Hann window over
+/// the span (each interval's trapezoid and resolver step by the window at its middle).
+#[derive(Debug, Clone, Copy)]
+struct WindowMeans {
+    gyro: f64,
+    resolver: f64,
+    gyro_hann: f64,
+    resolver_hann: f64,
+}
+
+/// The window's [`WindowMeans`]. Why two: on a two-mass axis the gyro sits on the load and
+/// the resolver on the motor, so `ω_gyro − dφ/dt` carries the twist rate of the resonance
+/// (30–60 Hz, 1.9–3.8 cycles of the 62.5 ms window) — motion, not a sensor fault. The plain
+/// mean passes it with the sinc's sidelobes (6.5 % of its amplitude at 30 Hz), the Hann mean
+/// with `sinc(x)/(1 − x²)` (2.6 % at 30 Hz, 0.9 % at 33 Hz, < 0.5 % from 40 Hz on). A stuck
+/// or dead gyro is a step in the difference: the Hann mean reaches 79 % of it sooner than the
+/// plain one (21 ticks instead of 25) but the first 10 % later (8 ticks instead of 3), so a
+/// gross step is caught on the plain mean at twice the tolerance
+/// ([`GROSS_TOLERANCE_FACTOR`]).
+///
+/// `hann` holds the weights of a full window without gaps (interval i of n at its middle,
+/// `1 − cos(2π(i + ½)/n)`), computed once; any other span computes them.
+fn window_means(window: &VecDeque<Entry>, hann: &[f64]) -> WindowMeans {
+    let (Some(first), Some(last)) = (window.front(), window.back()) else {
+        return WindowMeans {
+            gyro: f64::NAN,
+            resolver: f64::NAN,
+            gyro_hann: f64::NAN,
+            resolver_hann: f64::NAN,
+        };
+    };
+    let n_ticks = last.tick - first.tick;
+    let span = n_ticks as f64;
+    let w_rad = std::f64::consts::TAU / span;
+    let table = n_ticks == hann.len() as u64 && window.len() == hann.len() + 1;
+    let (mut sw, mut sg, mut sr, mut integral) = (0.0, 0.0, 0.0, 0.0);
+    for (i, (a, b)) in window.iter().zip(window.iter().skip(1)).enumerate() {
+        let dt = (b.tick - a.tick) as f64;
+        let g = 0.5 * (a.rate_rad_s + b.rate_rad_s);
+        integral += g * dt;
+        let w = if table {
+            hann[i]
+        } else {
+            let mid = 0.5 * ((a.tick - first.tick) + (b.tick - first.tick)) as f64;
+            (1.0 - (w_rad * mid).cos()) * dt
+        };
+        sw += w;
+        sg += w * g;
+        sr += w * (b.phi_rad - a.phi_rad) / dt;
+    }
+    WindowMeans {
+        gyro: integral / span,
+        resolver: (last.phi_rad - first.phi_rad) / (span * TS_S),
+        gyro_hann: sg / sw,
+        resolver_hann: sr / (sw * TS_S),
+    }
+}
+
+/// The plain-mean gyro/resolver check's tolerance, in multiples of the Hann check's (see
+/// [`window_means`]).
+const GROSS_TOLERANCE_FACTOR: f64 = 2.0;
+
 /// The cross-checks of one axis. Feed every accepted tick with [`SensorGuard::handle_sample`]
 /// and every command written with [`SensorGuard::handle_command`].
 #[derive(Debug, Clone)]
@@ -168,6 +232,8 @@ pub struct SensorGuard {
     /// Unwrapped tick count of the last sample.
     tick: u64,
     window: VecDeque<Entry>,
+    /// Hann weights of a full window ([`window_means`]).
+    hann: Vec<f64>,
     commands: VecDeque<(u64, f64)>,
     fine_coarse_count: u32,
     fine_coarse_diffs: VecDeque<f64>,
@@ -192,6 +258,9 @@ impl SensorGuard {
             cfg,
             tick: 0,
             window: VecDeque::with_capacity(w),
+            hann: (0..w - 1)
+                .map(|i| 1.0 - (std::f64::consts::TAU * (i as f64 + 0.5) / (w - 1) as f64).cos())
+                .collect(),
             commands: VecDeque::with_capacity(c),
             fine_coarse_count: 0,
             fine_coarse_diffs: VecDeque::with_capacity(FINE_COARSE_MEAN_TICKS),
@@ -251,19 +320,24 @@ impl SensorGuard {
         if self.fine_coarse_diffs.len() >= FINE_COARSE_MEAN_TICKS {
             self.fine_coarse_diffs.pop_front();
         }
-        self.fine_coarse_diffs.push_back(f - c);
+        // Only samples with the fine channel in range compare the two channels' values (at
+        // or beyond its full scale it reads less than the coarse one): an axis ringing
+        // across the fine range must not put the saturated samples' differences in.
+        self.fine_coarse_diffs
+            .push_back(if f.abs() < range { f - c } else { f64::NAN });
         // The median: one corrupted sample cannot move it (a mean would carry it for the
         // whole window).
         let mut d = [0.0f64; FINE_COARSE_MEAN_TICKS];
-        let n = self.fine_coarse_diffs.len();
-        for (slot, v) in d.iter_mut().zip(&self.fine_coarse_diffs) {
-            *slot = *v;
+        let mut n = 0;
+        for v in self.fine_coarse_diffs.iter().filter(|v| !v.is_nan()) {
+            d[n] = *v;
+            n += 1;
         }
         d[..n].sort_by(f64::total_cmp);
-        let median_diff = if n % 2 == 1 {
-            d[n / 2]
-        } else {
-            0.5 * (d[n / 2 - 1] + d[n / 2])
+        let median_diff = match n {
+            0 => 0.0,
+            _ if n % 2 == 1 => d[n / 2],
+            _ => 0.5 * (d[n / 2 - 1] + d[n / 2]),
         };
         let bad = if f.abs() < range {
             median_diff.abs() > tol
@@ -308,31 +382,32 @@ impl SensorGuard {
         // Compare from half a window on (σ of the derivative ≈ 2.8e-3 rad/s over 16 ticks),
         // so a soft-limit trip early in a run still has a confirmation to go on.
         if self.window.len() > (self.cfg.window_ticks.max(2) / 2) as usize {
-            let (first, last) = (self.window[0], self.window[self.window.len() - 1]);
-            let t = (last.tick - first.tick) as f64 * TS_S;
-            let integral: f64 = self
-                .window
-                .iter()
-                .zip(self.window.iter().skip(1))
-                .map(|(a, b)| 0.5 * (a.rate_rad_s + b.rate_rad_s) * (b.tick - a.tick) as f64)
-                .sum::<f64>()
-                * TS_S;
-            let g = integral / t;
-            let r = (last.phi_rad - first.phi_rad) / t;
-            self.resolver_rate = Some(r);
-            self.window_gyro_rate = Some(g);
-            let tol = self.gyro_resolver_tol(g, r);
+            let m = window_means(&self.window, &self.hann);
+            self.resolver_rate = Some(m.resolver);
+            self.window_gyro_rate = Some(m.gyro);
             // A coarse sample at full scale reads less than the true rate: then only a gyro
             // faster than the resolver (same sign) is a disagreement.
             let saturated = self
                 .window
                 .iter()
                 .any(|e| e.rate_rad_s.abs() >= COARSE_FULL_SCALE_RAD_S);
-            let diff = if saturated && g.signum() == r.signum() {
-                (g.abs() - r.abs()).max(0.0)
-            } else {
-                (g - r).abs()
+            let diff_of = |g: f64, r: f64| {
+                if saturated && g.signum() == r.signum() {
+                    (g.abs() - r.abs()).max(0.0)
+                } else {
+                    (g - r).abs()
+                }
             };
+            let (g, r) = (m.gyro_hann, m.resolver_hann);
+            let tol = self.gyro_resolver_tol(g, r);
+            let gross_tol = GROSS_TOLERANCE_FACTOR * self.gyro_resolver_tol(m.gyro, m.resolver);
+            let gross = diff_of(m.gyro, m.resolver) > gross_tol;
+            let (g, r, tol) = if gross {
+                (m.gyro, m.resolver, gross_tol)
+            } else {
+                (g, r, tol)
+            };
+            let diff = diff_of(g, r);
             self.agree = diff <= tol;
             self.gyro_resolver_count = if diff > tol {
                 self.gyro_resolver_count + 1
@@ -380,6 +455,7 @@ impl SensorGuard {
             }
         }
         let since = self.window.iter().rev().find(|e| e.tick <= n - w);
+        let mut slope = 0.0;
         let bad = match since {
             Some(e) if count >= w - 1 && min_abs >= self.cfg.torque_check_volts => {
                 // The least-squares slope of the rate over [tick − W, tick]: its noise is
@@ -401,6 +477,7 @@ impl SensorGuard {
                 } else {
                     0.0
                 };
+                slope = accel;
                 // Friction opposes the motion, so it can brake an axis that coasts along u
                 // to rest (Coulomb friction above |u|: azimuth break-away reaches 12 V on a
                 // population with friction ×2), and the pre-sliding spring then relaxes it
@@ -430,8 +507,8 @@ impl SensorGuard {
                 check: SensorCheck::TorqueVsMotion,
                 a_name: "mean u V",
                 a: sum / count.max(1) as f64,
-                b_name: "gyro rate change rad/s",
-                b: since.map_or(0.0, |e| self.last_rate - e.rate_rad_s),
+                b_name: "gyro rate slope rad/s²",
+                b: slope,
                 tol: self.cfg.torque_accel_tol_rad_s2,
                 ticks: self.torque_count,
             });
@@ -500,6 +577,49 @@ mod tests {
             .expect("trip");
         assert_eq!(e.check, SensorCheck::FineVsCoarse);
         assert_eq!(e.ticks, 4);
+    }
+
+    /// A two-mass resonance rings between the load (gyro) and the motor (resolver): the gyro
+    /// reads the motor's 0.1 rad/s plus a 1 rad/s twist rate at 30–60 Hz. That is motion, not
+    /// a fault (it builds up once the window is full: a run starts at rest, and a half window
+    /// is a single cycle). The plain window means pass enough of it to exceed the tolerance near 30 Hz
+    /// (6.5 % sidelobe, the false faults the population showed); the Hann means do not.
+    #[test]
+    fn resonance_twist_between_load_and_motor_passes() {
+        use std::f64::consts::TAU;
+        for f_hz in [30.0, 31.0, 33.0, 37.0, 45.0, 60.0] {
+            let mut g = SensorGuard::new(GuardConfig::default());
+            let mut plain_over = false;
+            for k in 0..1024 {
+                let t = k as f64 * TS_S;
+                // The ringing builds up once the window is full (a run starts at rest), with
+                // the time constant 1/(ζω) of a 5 %-damped mode at 30 Hz.
+                let t_ring = t - 64.0 * TS_S;
+                let ring = if t_ring > 0.0 {
+                    (1.0 - (-t_ring / 0.1).exp()) * (TAU * f_hz * t).cos()
+                } else {
+                    0.0
+                };
+                let s = sample(0.1 + ring, 0.1 * t);
+                g.handle_sample(1, &s)
+                    .unwrap_or_else(|e| panic!("{f_hz} Hz, tick {k}: {e}"));
+                if g.window.len() > 32 {
+                    let m = window_means(&g.window, &g.hann);
+                    // The precomputed weights are the window's own.
+                    let c = window_means(&g.window, &[]);
+                    assert!((m.gyro_hann - c.gyro_hann).abs() < 1e-12);
+                    assert!((m.resolver_hann - c.resolver_hann).abs() < 1e-12);
+                    plain_over |=
+                        (m.gyro - m.resolver).abs() > g.gyro_resolver_tol(m.gyro, m.resolver);
+                }
+            }
+            if f_hz <= 30.0 {
+                assert!(
+                    plain_over,
+                    "{f_hz} Hz: the plain means alone would not have tripped"
+                );
+            }
+        }
     }
 
     /// A dead gyro (0) while the resolver moves at 0.1 rad/s: the gyro/resolver check.
