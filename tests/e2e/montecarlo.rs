@@ -257,10 +257,10 @@ fn the_report_writes_reproducible_worst_cases() {
     assert_eq!(bad.code, Some(2), "{}", bad.stderr);
 }
 
-/// A resonant azimuth (director 13 of seed 1, a 43 Hz two-mass resonance) that the check
-/// measures 1.6× slower than designed — its α read near f180 is the motor side's — is
-/// redesigned on the α measured at the crossover, verified again and saved, and keeps its
-/// margins on the true plant (true GM 16.2 dB, PM 42.9°; before the redesign it failed as
+/// A resonant azimuth (director 37 of seed 1, a 41 Hz two-mass resonance) that the check
+/// measures 3.8× slower than designed — its α read near f180 (8.0) is the motor side's — is
+/// redesigned on the α measured at the crossover (2.1), verified again and saved, and keeps
+/// its margins on the true plant (true GM 11.2 dB, PM 44.6°; before the redesign it failed as
 /// slow).
 #[test]
 fn a_slow_resonant_loop_is_redesigned_and_keeps_its_true_margins() {
@@ -274,7 +274,7 @@ fn a_slow_resonant_loop_is_redesigned_and_keeps_its_true_margins() {
             "--seed",
             "1",
             "--shard",
-            "13/500",
+            "37/500",
             "--out",
             out.to_str().unwrap(),
         ],

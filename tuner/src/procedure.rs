@@ -100,9 +100,11 @@ pub struct TuneConfig {
     /// Warn when relay α̂ and RLS α differ by more than this fraction.
     pub alpha_warn_fraction: f64,
     /// Amplitude of the delay probe ([`crate::relay::DelayProbe`]) as a fraction of
-    /// min(us, 6 V); 0 skips the probe (the delay then comes from the relay ramp). Small, so
-    /// the D/A staircase does not slew the current loop (see `DelayProbe`): 0.5 V in
-    /// elevation, 1.5 V in azimuth.
+    /// min(us, 10 V); 0 skips the probe (the delay then comes from the relay ramp). Small in
+    /// elevation, so the D/A staircase does not slew the PWM-limited current loop (see
+    /// `DelayProbe`): 0.5 V; 2.5 V in azimuth, where the slew adds only ≈ 0.03 samples of
+    /// phase per volt and the gyro noise is the limit (at noise ×4–10 the probe's α came
+    /// within 5 % on 96 % of the azimuths without a resonance at 2.5 V, 87 % at 1.5 V).
     pub probe_fraction: f64,
     /// Samples the probe correlates, rounded up to whole periods (after ≥ 36 samples of
     /// settling). The delay's standard deviation goes as 1/√N whatever the period (the rate
@@ -228,9 +230,12 @@ pub const PROBE_TRUSTED_REL_SE: f64 = 0.02;
 /// The probe's longest run: 6 s of correlation.
 pub const PROBE_MAX_SAMPLES: u32 = 3072;
 
-/// The probe amplitude is a fraction of min(us, this), V (see [`TuneConfig::probe_fraction`];
+/// The closed-loop check's amplitude is a fraction of min(us, this), V (see [`TuneConfig::probe_fraction`];
 /// in azimuth the staircase slew adds ≈ 0.03 samples of phase per volt of probe).
 const SINE_US_CAP_VOLTS: f64 = 6.0;
+/// The delay probe's amplitude is a fraction of min(us, this), V: all of the D/A range in
+/// azimuth (see [`TuneConfig::probe_fraction`]).
+const PROBE_US_CAP_VOLTS: f64 = 10.0;
 
 /// A β from RLS is used only below this fraction of ω180: a "pole" near the crossover
 /// (β = 107 1/s came out on an elevation axis with a 41 Hz resonance, true β 0.19) turns
@@ -669,7 +674,7 @@ impl Context {
         let us = relay.us_volts.min(10.0);
         let period = probe_period_for(relay.f180_hz);
         let probe = DelayProbe::new(ProbeConfig {
-            amplitude_volts: self.cfg.probe_fraction * us.min(SINE_US_CAP_VOLTS),
+            amplitude_volts: self.cfg.probe_fraction * us.min(PROBE_US_CAP_VOLTS),
             period_samples: period,
             // The RLS loop's gain (12 dB gain margin, see `RlsConfig::for_tuning`).
             gain_v_per_rad_s: 0.25 / relay.k180,
