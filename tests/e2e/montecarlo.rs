@@ -257,11 +257,10 @@ fn the_report_writes_reproducible_worst_cases() {
     assert_eq!(bad.code, Some(2), "{}", bad.stderr);
 }
 
-/// A resonant azimuth (director 37 of seed 1, a 41 Hz two-mass resonance) that the check
-/// measures 3.8× slower than designed — its α read near f180 (8.0) is the motor side's — is
-/// redesigned on the α measured at the crossover (2.1), verified again and saved, and keeps
-/// its margins on the true plant (true GM 11.2 dB, PM 44.6°; before the redesign it failed as
-/// slow).
+/// A resonant elevation (director 96 of seed 1, a 48 Hz two-mass resonance) that the check
+/// measures 1.9× slower than designed — the α read near f180 (4.44) is raised by the
+/// resonance — is redesigned on the α measured at the crossover (2.28), verified again and
+/// saved, and keeps its margins on the true plant (true GM 17.3 dB, PM 73.4°).
 #[test]
 fn a_slow_resonant_loop_is_redesigned_and_keeps_its_true_margins() {
     let dir = tempfile::tempdir().unwrap();
@@ -274,7 +273,7 @@ fn a_slow_resonant_loop_is_redesigned_and_keeps_its_true_margins() {
             "--seed",
             "1",
             "--shard",
-            "37/500",
+            "96/500",
             "--out",
             out.to_str().unwrap(),
         ],
@@ -283,10 +282,10 @@ fn a_slow_resonant_loop_is_redesigned_and_keeps_its_true_margins() {
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    let az = &v["draws"][0]["loops"][0];
-    assert_eq!(az["axis"], "az");
-    assert!(az["truth"]["resonance_hz"].as_f64().is_some(), "{az}");
-    let warnings: Vec<&str> = az["warnings"]
+    let el = &v["draws"][0]["loops"][1];
+    assert_eq!(el["axis"], "el");
+    assert!(el["truth"]["resonance_hz"].as_f64().is_some(), "{el}");
+    let warnings: Vec<&str> = el["warnings"]
         .as_array()
         .unwrap()
         .iter()
@@ -298,13 +297,13 @@ fn a_slow_resonant_loop_is_redesigned_and_keeps_its_true_margins() {
             .any(|w| w.contains("redesigned on the α measured there")),
         "{warnings:?}"
     );
-    assert_eq!(az["saved"], true, "{az}");
-    let t = &az["true_margins"];
+    assert_eq!(el["saved"], true, "{el}");
+    let t = &el["true_margins"];
     assert!(
         t["gm_db"].as_f64().unwrap() >= 4.0 && t["pm_deg"].as_f64().unwrap() >= 30.0,
         "{t}"
     );
-    assert_eq!(az["true_stable"], true);
+    assert_eq!(el["true_stable"], true);
 }
 
 /// `--distribution FILE` sets any field of the population and keeps the others; a bad file

@@ -346,6 +346,7 @@ impl Tick {
 #[derive(Debug, Clone)]
 struct ScanState {
     fra: Fra,
+    cfg: FraConfig,
     gain_v_per_rad_s: f64,
     u_limit_volts: f64,
     last_u: f64,
@@ -353,11 +354,113 @@ struct ScanState {
     relay: RelayResult,
     /// The relay result as the probe refined it, for the RLS that follows.
     refined: RelayResult,
+    /// The first round's points once a second round, around a resonance, runs.
+    first_round: Option<Vec<FraPoint>>,
 }
 
 /// Where the scan measures, as multiples of the probe's f180 (a two-mass resonance at
 /// 30–60 Hz lies among them or next to one; §2.8).
 const SCAN_F180_MULTIPLES: [f64; 3] = [0.7, 1.25, 1.6];
+
+/// A scan point this far above the probe's model (α/s·e^(−sL) through the probe's gain)
+/// starts a second round around it ([`resonance_search_hz`]).
+const SCAN_REFINE_EXCESS_DB: f64 = RESONANCE_EXCESS_DB;
+
+/// The second round's grid, as multiples of the frequency of the point with the largest
+/// excess: 4 % apart from 0.84 to 1.2. A two-mass mode with the gyro on the load puts f180
+/// just below its peak and the first round's point above f180 (1.25·f180) mostly on its
+/// falling side (on the population that point lay 1–10 % above the true resonance), but on
+/// its rising side where the mode lies well above f180; a 5 %-damped peak is ±5 % wide at
+/// −3 dB, so 4 % steps find it within ≈ 1 dB. Ten points at 30–60 Hz cost ≈ 0.8 s, on the
+/// axes whose first round read a point above the model only.
+const SCAN_REFINE_MULTIPLES: [f64; 10] = [
+    0.84, 0.874, 0.909, 0.945, 0.983, 1.022, 1.063, 1.105, 1.15, 1.2,
+];
+
+/// The frequencies of the scan's second round around the point of `points` that lies most
+/// above `model` (if any lies more than [`SCAN_REFINE_EXCESS_DB`] above it), leaving out
+/// those within 2 % of a point already measured (the probe at `probe_hz` included) and those
+/// the FRA cannot place below 0.45·fs.
+fn resonance_search_hz(
+    points: &[FraPoint],
+    model: &FirstOrderDelay,
+    probe_hz: f64,
+) -> Option<Vec<f64>> {
+    use crate::model::FrequencyResponse;
+    let excess_db = |p: &FraPoint| {
+        let m = model
+            .freq_response(std::f64::consts::TAU * p.freq_hz)
+            .norm();
+        20.0 * (p.response().norm() / m).log10()
+    };
+    let (f_max, ex) = points
+        .iter()
+        .map(|p| (p.freq_hz, excess_db(p)))
+        .filter(|(_, e)| e.is_finite())
+        .max_by(|a, b| a.1.total_cmp(&b.1))?;
+    // Below the probe the excess is the pre-sliding spring's or the noise's: the modes
+    // that matter lie above f180 (the point with the excess 1–10 % above them).
+    if ex <= SCAN_REFINE_EXCESS_DB || f_max <= probe_hz {
+        return None;
+    }
+    let seen = |f: f64| {
+        (f / probe_hz - 1.0).abs() < 0.02
+            || points.iter().any(|p| (f / p.freq_hz - 1.0).abs() < 0.02)
+    };
+    let freqs: Vec<f64> = SCAN_REFINE_MULTIPLES
+        .iter()
+        .map(|m| m * f_max)
+        .filter(|f| *f < 0.45 * hal::FS_HZ && !seen(*f))
+        .collect();
+    (!freqs.is_empty()).then_some(freqs)
+}
+
+/// The frequency of the largest |G|·ω among `points` where, within
+/// [`PEAK_SPAN_FRACTION`] of it on each side, a point reads at least [`PEAK_PROMINENCE_DB`]
+/// less: a resonance peak the scan bracketed, Hz. (A plant without one is smooth in |G|·ω:
+/// its pre-sliding spring and unmodelled lags raise the points above f180 a few dB above
+/// the model, but do not fall again within 20 %. A 10 %-damped mode is 4.9 dB down 12 %
+/// off its peak.)
+fn bracketed_peak_hz(points: &[FraPoint]) -> Option<f64> {
+    let a = |p: &FraPoint| p.response().norm() * p.freq_hz;
+    let points: Vec<&FraPoint> = points
+        .iter()
+        .filter(|p| a(p).is_finite() && p.half_mismatch <= PEAK_MAX_HALF_MISMATCH)
+        .collect();
+    let peak = points
+        .iter()
+        .copied()
+        .max_by(|x, y| a(x).total_cmp(&a(y)))?;
+    let (fp, ap) = (peak.freq_hz, a(peak));
+    let low = 10f64.powf(-PEAK_PROMINENCE_DB / 20.0) * ap;
+    let side = |below: bool| {
+        points.iter().any(|p| {
+            let r = p.freq_hz / fp;
+            let inside = if below {
+                (1.0 - PEAK_SPAN_FRACTION..1.0).contains(&r)
+            } else {
+                r > 1.0 && r <= 1.0 + PEAK_SPAN_FRACTION
+            };
+            inside && a(p) <= low
+        })
+    };
+    (side(true) && side(false)).then_some(fp)
+}
+
+/// A bracketed peak has a point this much lower on each side, dB...
+const PEAK_PROMINENCE_DB: f64 = 3.0;
+/// ... within this fraction of its frequency.
+const PEAK_SPAN_FRACTION: f64 = 0.2;
+/// Only points whose window halves agree within this fraction count for a peak (near the
+/// gyro's 49 Hz tone they disagree by 30–60 %, and a noisy maximum reads as a peak).
+const PEAK_MAX_HALF_MISMATCH: f64 = 0.25;
+
+/// The probe's α is corrected for a bracketed resonance only below this fraction of its
+/// peak frequency (nearer the peak 1 − r² is too small to divide by).
+const RESONANCE_CORRECTION_MAX_RATIO: f64 = 0.9;
+/// The relative standard deviation of the peak frequency the 4 % grid gives (a uniform
+/// ±2 %).
+const RESONANCE_PEAK_REL_SD: f64 = 0.012;
 
 /// The verification doublet and its prediction.
 #[derive(Debug, Clone)]
@@ -466,6 +569,8 @@ struct Context {
     probe_result: Option<ProbeResult>,
     /// The resonance scan's measured plant points (coherent ones only).
     scan_points: Vec<FraPoint>,
+    /// The peak of a resonance the scan's second round bracketed, Hz.
+    resonance_peak_hz: Option<f64>,
     /// Set by the pre-flight when a measured point is well above the model.
     resonance_note: Option<String>,
     /// ωn² of the pre-sliding spring from the probe and the scan point, 1/s², where measured.
@@ -525,6 +630,7 @@ impl AxisTuning {
                 scan_points: Vec::new(),
                 resonance_note: None,
                 presliding_wn2: None,
+                resonance_peak_hz: None,
                 identified: Identified::default(),
                 designs: BTreeMap::new(),
                 verification: Verification::default(),
@@ -771,11 +877,13 @@ impl Context {
         match Fra::with_frequencies(cfg, &freqs) {
             Ok(fra) => Ok(Phase::Scan(Box::new(ScanState {
                 fra,
+                cfg,
                 gain_v_per_rad_s: 0.25 / refined.k180,
                 u_limit_volts: us,
                 last_u: 0.0,
                 relay,
                 refined,
+                first_round: None,
             }))),
             Err(_) => self.start_rls(relay, Some(&refined)),
         }
@@ -794,16 +902,58 @@ impl Context {
         if !sc.fra.is_done() {
             return Ok(Tick::stay(u));
         }
-        self.scan_points = sc
+        let points: Vec<FraPoint> = sc
             .fra
             .results()
             .iter()
             .filter(|p| p.coherence >= CHECK_MIN_COHERENCE)
             .copied()
             .collect();
+        if let Some(mut first) = sc.first_round.take() {
+            // The second round's points count where their window halves agree (near the
+            // gyro's 49 Hz tone they disagree by 30–60 %).
+            first.extend(
+                points
+                    .into_iter()
+                    .filter(|p| p.half_mismatch <= PEAK_MAX_HALF_MISMATCH),
+            );
+            first.sort_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz));
+            for p in &first {
+                tracing::debug!(
+                    f_hz = p.freq_hz,
+                    g_w = p.response().norm() * p.freq_hz,
+                    coherence = p.coherence,
+                    half_mismatch = p.half_mismatch,
+                    "resonance scan point"
+                );
+            }
+            self.resonance_peak_hz = bracketed_peak_hz(&first);
+            tracing::debug!(peak_hz = self.resonance_peak_hz, "resonance scan: peak");
+            self.scan_points = first;
+        } else if let Some(freqs) = self.resonance_search(&sc.refined, &points) {
+            // The first round saw a resonance: look for its peak under the same hold.
+            if let Ok(fra) = Fra::with_frequencies(sc.cfg, &freqs) {
+                tracing::debug!(?freqs, "resonance scan: second round");
+                sc.fra = fra;
+                sc.first_round = Some(points);
+                return Ok(Tick::stay(u));
+            }
+            self.scan_points = points;
+        } else {
+            self.scan_points = points;
+        }
         Ok(Tick::enter(
             self.start_rls(sc.relay.clone(), Some(&sc.refined))?,
         ))
+    }
+
+    /// The second scan round's frequencies ([`resonance_search_hz`]) against the probe's
+    /// model: its α at the refined delay, β = 0.
+    fn resonance_search(&self, refined: &RelayResult, points: &[FraPoint]) -> Option<Vec<f64>> {
+        let p = self.probe_result?;
+        let model =
+            FirstOrderDelay::new(p.alpha(0.0, refined.delay_s), 0.0, refined.delay_s).ok()?;
+        resonance_search_hz(points, &model, p.w_rad_s / std::f64::consts::TAU)
     }
 
     /// RLS, configured from the relay result as the probe refined it (`refined`, else as
@@ -998,6 +1148,35 @@ impl Context {
                     alpha * (1.0 + t95 * a.rel_se),
                 ]
             });
+        // A two-mass mode with the gyro on the load multiplies the rigid body's α/s by
+        // ≈ 1/(1 − r²) below its peak (r = f/f_peak, damping aside): the probe near f180,
+        // just below a peak the scan bracketed, reads that much high (r = 0.79, 2.7× on one
+        // azimuth). The design then expects a loop faster than the axis is; the rigid α is
+        // the probe's times 1 − r², its interval widened by the peak's grid error.
+        let alpha = match (self.resonance_peak_hz, self.probe_result) {
+            (Some(fp), Some(p)) if alpha_probe == Some(alpha) => {
+                let r = p.w_rad_s / std::f64::consts::TAU / fp;
+                if r < RESONANCE_CORRECTION_MAX_RATIO {
+                    let c = 1.0 - r * r;
+                    let rel_c = 2.0 * r * r * RESONANCE_PEAK_REL_SD / c;
+                    self.identified.alpha_ci95 = self.identified.alpha_ci95.map(|[lo, hi]| {
+                        let half = ((hi - lo) / (lo + hi)).hypot(NORMAL_95 * rel_c);
+                        [alpha * c * (1.0 - half), alpha * c * (1.0 + half)]
+                    });
+                    self.warnings.push(format!(
+                        "α corrected for a resonance the scan found at {fp:.1} Hz: the probe at \
+                         {:.1} Hz reads it ×{:.2} high ({alpha:.4} → {:.4})",
+                        fp * r,
+                        1.0 / c,
+                        alpha * c
+                    ));
+                    alpha * c
+                } else {
+                    alpha
+                }
+            }
+            _ => alpha,
+        };
         self.identified.delay_ci95_s = probe_delay_se
             .filter(|d| d.1.is_finite() && d.1 > 0.0 && t95.is_finite() && d.0 == relay.delay_s)
             .map(|(l, sd)| [l - t95 * sd, l + t95 * sd]);
@@ -1282,9 +1461,15 @@ impl Context {
             return Ok((gains, props));
         }
         let model_gm = props.gm_db;
+        // K·s with Ti/s: on α/s·e^(−sL) the loop keeps its shape at s·ωc (the PI's phase
+        // there is the designed one; the delay's is s times smaller), so the phase margin
+        // rises while the gain far above the crossover, at a resonance, falls by s. (Lowering
+        // K alone moved the crossover down onto the PI's lag: with the resonance scan's
+        // second round finding peaks 11–21 dB above the model, true PM 20–29°.)
         let scale = 10f64.powf((gm - PREFLIGHT_TARGET_GM_DB) / 20.0);
         let detuned = PidGains {
             k: gains.k * scale,
+            ti_s: gains.ti_s / scale,
             ..gains
         };
         let dprops = analysis::loop_props_with(model, &detuned, form, &Default::default())
@@ -1303,8 +1488,9 @@ impl Context {
             )));
         }
         self.warnings.push(format!(
-            "{why}; K lowered from {:.3} to {:.3} for a measured gain margin of {PREFLIGHT_TARGET_GM_DB} dB",
-            gains.k, detuned.k
+            "{why}; K lowered from {:.3} to {:.3} (Ti {:.4} → {:.4} s) for a measured gain margin \
+             of {PREFLIGHT_TARGET_GM_DB} dB",
+            gains.k, detuned.k, gains.ti_s, detuned.ti_s
         ));
         let pts = self.measured_loop_points(relay, &detuned, form);
         let corrected = dprops.gm_db - excess_db.max(0.0);
@@ -2578,6 +2764,97 @@ fn w180_sampled(beta_rad_s: f64, delay_s: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A scan point of the load-side two-mass plant α/s·ω²/(s² + 2ζω·s + ω²) (the gyro on
+    /// the load, docs/MODEL.md §9.4) at `f_hz`, measured cleanly.
+    fn two_mass_point(alpha: f64, f_res_hz: f64, zeta: f64, f_hz: f64) -> FraPoint {
+        use nalgebra::Complex;
+        let s = Complex::new(0.0, std::f64::consts::TAU * f_hz);
+        let wr = std::f64::consts::TAU * f_res_hz;
+        let g = alpha / s * wr * wr / (s * s + 2.0 * zeta * wr * s + wr * wr);
+        FraPoint {
+            freq_hz: f_hz,
+            gain_db: 20.0 * g.norm().log10(),
+            phase_deg: g.arg().to_degrees(),
+            coherence: 0.99,
+            re: g.re,
+            im: g.im,
+            amplitude_volts: 0.5,
+            settle_s: 0.05,
+            settle_periods: 2.0,
+            measure_s: 0.1,
+            half_mismatch: 0.02,
+            settle_tolerance: 0.05,
+            settled: true,
+            saturated_ticks: 0,
+            saturated: false,
+            rel_se: 0.01,
+        }
+    }
+
+    /// The scan's second round: a first-round point 6 dB above the probe's model, above the
+    /// probe, starts it, on the 4 % grid about that point; a point at or below the probe, or
+    /// under the threshold, does not.
+    #[test]
+    fn the_resonance_search_refines_around_a_point_above_the_model() {
+        let model = FirstOrderDelay::new(3.0, 0.0, 3.0 / 512.0).unwrap();
+        let at = |f: f64, excess_db: f64| {
+            let mut p = two_mass_point(3.0, 1e6, 0.05, f);
+            let k = 10f64.powf(excess_db / 20.0);
+            p.re *= k;
+            p.im *= k;
+            p
+        };
+        let probe_hz = 32.0;
+        let freqs = resonance_search_hz(
+            &[at(22.4, 0.5), at(40.0, 6.0), at(51.2, 1.0)],
+            &model,
+            probe_hz,
+        )
+        .expect("a second round");
+        assert_eq!(freqs.len(), SCAN_REFINE_MULTIPLES.len() - 1, "{freqs:?}"); // 40 Hz itself is measured
+        assert!(
+            freqs
+                .iter()
+                .all(|f| *f >= 0.84 * 40.0 - 1e-9 && *f <= 1.2 * 40.0 + 1e-9)
+        );
+        assert!(resonance_search_hz(&[at(22.4, 6.0), at(40.0, 1.0)], &model, probe_hz).is_none());
+        assert!(resonance_search_hz(&[at(40.0, 1.5)], &model, probe_hz).is_none());
+    }
+
+    /// A 5 %-damped mode at 40 Hz sampled on the scan's grid is a bracketed peak within one
+    /// grid step of 40 Hz, and the α correction 1 − r² it implies at the probe (32 Hz)
+    /// recovers the rigid α within 5 %; an integrator alone has no peak.
+    #[test]
+    fn a_bracketed_peak_is_found_and_corrects_the_probe_alpha() {
+        let grid: Vec<f64> = [22.4, 32.0, 40.0, 51.2]
+            .into_iter()
+            .chain(SCAN_REFINE_MULTIPLES.iter().map(|m| m * 40.0))
+            .collect();
+        let mut pts: Vec<FraPoint> = grid
+            .iter()
+            .map(|f| two_mass_point(3.0, 40.0, 0.05, *f))
+            .collect();
+        pts.sort_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz));
+        let fp = bracketed_peak_hz(&pts).expect("a peak");
+        assert!((fp / 40.0 - 1.0).abs() <= 0.04, "{fp}");
+        let probe = two_mass_point(3.0, 40.0, 0.05, 32.0);
+        let alpha_probe = probe.response().norm() * std::f64::consts::TAU * 32.0;
+        let r = 32.0 / fp;
+        let corrected = alpha_probe * (1.0 - r * r);
+        assert!((alpha_probe / 3.0 - 1.0) > 1.5, "{alpha_probe}");
+        assert!((corrected / 3.0 - 1.0).abs() < 0.05, "{corrected}");
+        let smooth: Vec<FraPoint> = grid
+            .iter()
+            .map(|f| two_mass_point(3.0, 1e6, 0.05, *f))
+            .collect();
+        assert!(bracketed_peak_hz(&smooth).is_none());
+        // Points whose window halves disagree (the gyro's tone) do not count.
+        for p in &mut pts {
+            p.half_mismatch = 0.5;
+        }
+        assert!(bracketed_peak_hz(&pts).is_none());
+    }
 
     /// On the pre-sliding spring (ωn² = 400 1/s², u_f far away) a PI holds the axis in a
     /// steady creep where the integrator's ramp K/Ti·(r − v) feeds the spring's s·v
