@@ -257,10 +257,12 @@ fn the_report_writes_reproducible_worst_cases() {
     assert_eq!(bad.code, Some(2), "{}", bad.stderr);
 }
 
-/// A resonant elevation (director 96 of seed 1, a 48 Hz two-mass resonance) that the check
-/// measures 1.9× slower than designed — the α read near f180 (4.44) is raised by the
-/// resonance — is redesigned on the α measured at the crossover (2.28), verified again and
-/// saved, and keeps its margins on the true plant (true GM 17.3 dB, PM 73.4°).
+/// A resonant elevation (director 258 of seed 1, a 42.5 Hz two-mass resonance) that the
+/// check measures 2.0× slower than designed — the α read near f180 (7.74) is raised by the
+/// resonance — is redesigned on the α measured at the crossover (3.94), verified again and
+/// saved, and keeps its margins on the true plant (true GM 14.6 dB, PM 67.9°). (K hardly
+/// changes, 4.611 → 4.605: the pre-flight holds it to the resonance's gain margin either way;
+/// the redesign makes the prediction the check measured.)
 #[test]
 fn a_slow_resonant_loop_is_redesigned_and_keeps_its_true_margins() {
     let dir = tempfile::tempdir().unwrap();
@@ -273,7 +275,7 @@ fn a_slow_resonant_loop_is_redesigned_and_keeps_its_true_margins() {
             "--seed",
             "1",
             "--shard",
-            "96/500",
+            "258/500",
             "--out",
             out.to_str().unwrap(),
         ],

@@ -367,15 +367,13 @@ const SCAN_F180_MULTIPLES: [f64; 3] = [0.7, 1.25, 1.6];
 const SCAN_REFINE_EXCESS_DB: f64 = RESONANCE_EXCESS_DB;
 
 /// The second round's grid, as multiples of the frequency of the point with the largest
-/// excess: 4 % apart from 0.84 to 1.2. A two-mass mode with the gyro on the load puts f180
-/// just below its peak and the first round's point above f180 (1.25·f180) mostly on its
-/// falling side (on the population that point lay 1–10 % above the true resonance), but on
-/// its rising side where the mode lies well above f180; a 5 %-damped peak is ±5 % wide at
-/// −3 dB, so 4 % steps find it within ≈ 1 dB. Ten points at 30–60 Hz cost ≈ 0.8 s, on the
-/// axes whose first round read a point above the model only.
-const SCAN_REFINE_MULTIPLES: [f64; 10] = [
-    0.84, 0.874, 0.909, 0.945, 0.983, 1.022, 1.063, 1.105, 1.15, 1.2,
-];
+/// excess: 4 % apart from 0.84 to 1.06. A two-mass mode with the gyro on the load puts
+/// f180 just below its peak and the first round's point above f180 (1.25·f180) on its
+/// falling side (on the population the point with the excess lay 1–10 % above the true
+/// resonance); a 5 %-damped peak is ±5 % wide at −3 dB, so 4 % steps find it within ≈ 1 dB.
+/// Seven points at 30–60 Hz cost ≈ 0.6 s, on the axes whose first round read a point above
+/// the model only.
+const SCAN_REFINE_MULTIPLES: [f64; 7] = [0.84, 0.874, 0.909, 0.945, 0.983, 1.022, 1.063];
 
 /// The frequencies of the scan's second round around the point of `points` that lies most
 /// above `model` (if any lies more than [`SCAN_REFINE_EXCESS_DB`] above it), leaving out
@@ -398,9 +396,7 @@ fn resonance_search_hz(
         .map(|p| (p.freq_hz, excess_db(p)))
         .filter(|(_, e)| e.is_finite())
         .max_by(|a, b| a.1.total_cmp(&b.1))?;
-    // Below the probe the excess is the pre-sliding spring's or the noise's: the modes
-    // that matter lie above f180 (the point with the excess 1–10 % above them).
-    if ex <= SCAN_REFINE_EXCESS_DB || f_max <= probe_hz {
+    if ex <= SCAN_REFINE_EXCESS_DB {
         return None;
     }
     let seen = |f: f64| {
@@ -414,53 +410,6 @@ fn resonance_search_hz(
         .collect();
     (!freqs.is_empty()).then_some(freqs)
 }
-
-/// The frequency of the largest |G|·ω among `points` where, within
-/// [`PEAK_SPAN_FRACTION`] of it on each side, a point reads at least [`PEAK_PROMINENCE_DB`]
-/// less: a resonance peak the scan bracketed, Hz. (A plant without one is smooth in |G|·ω:
-/// its pre-sliding spring and unmodelled lags raise the points above f180 a few dB above
-/// the model, but do not fall again within 20 %. A 10 %-damped mode is 4.9 dB down 12 %
-/// off its peak.)
-fn bracketed_peak_hz(points: &[FraPoint]) -> Option<f64> {
-    let a = |p: &FraPoint| p.response().norm() * p.freq_hz;
-    let points: Vec<&FraPoint> = points
-        .iter()
-        .filter(|p| a(p).is_finite() && p.half_mismatch <= PEAK_MAX_HALF_MISMATCH)
-        .collect();
-    let peak = points
-        .iter()
-        .copied()
-        .max_by(|x, y| a(x).total_cmp(&a(y)))?;
-    let (fp, ap) = (peak.freq_hz, a(peak));
-    let low = 10f64.powf(-PEAK_PROMINENCE_DB / 20.0) * ap;
-    let side = |below: bool| {
-        points.iter().any(|p| {
-            let r = p.freq_hz / fp;
-            let inside = if below {
-                (1.0 - PEAK_SPAN_FRACTION..1.0).contains(&r)
-            } else {
-                r > 1.0 && r <= 1.0 + PEAK_SPAN_FRACTION
-            };
-            inside && a(p) <= low
-        })
-    };
-    (side(true) && side(false)).then_some(fp)
-}
-
-/// A bracketed peak has a point this much lower on each side, dB...
-const PEAK_PROMINENCE_DB: f64 = 3.0;
-/// ... within this fraction of its frequency.
-const PEAK_SPAN_FRACTION: f64 = 0.2;
-/// Only points whose window halves agree within this fraction count for a peak (near the
-/// gyro's 49 Hz tone they disagree by 30–60 %, and a noisy maximum reads as a peak).
-const PEAK_MAX_HALF_MISMATCH: f64 = 0.25;
-
-/// The probe's α is corrected for a bracketed resonance only below this fraction of its
-/// peak frequency (nearer the peak 1 − r² is too small to divide by).
-const RESONANCE_CORRECTION_MAX_RATIO: f64 = 0.9;
-/// The relative standard deviation of the peak frequency the 4 % grid gives (a uniform
-/// ±2 %).
-const RESONANCE_PEAK_REL_SD: f64 = 0.012;
 
 /// The verification doublet and its prediction.
 #[derive(Debug, Clone)]
@@ -569,8 +518,6 @@ struct Context {
     probe_result: Option<ProbeResult>,
     /// The resonance scan's measured plant points (coherent ones only).
     scan_points: Vec<FraPoint>,
-    /// The peak of a resonance the scan's second round bracketed, Hz.
-    resonance_peak_hz: Option<f64>,
     /// Set by the pre-flight when a measured point is well above the model.
     resonance_note: Option<String>,
     /// ωn² of the pre-sliding spring from the probe and the scan point, 1/s², where measured.
@@ -630,7 +577,6 @@ impl AxisTuning {
                 scan_points: Vec::new(),
                 resonance_note: None,
                 presliding_wn2: None,
-                resonance_peak_hz: None,
                 identified: Identified::default(),
                 designs: BTreeMap::new(),
                 verification: Verification::default(),
@@ -910,25 +856,8 @@ impl Context {
             .copied()
             .collect();
         if let Some(mut first) = sc.first_round.take() {
-            // The second round's points count where their window halves agree (near the
-            // gyro's 49 Hz tone they disagree by 30–60 %).
-            first.extend(
-                points
-                    .into_iter()
-                    .filter(|p| p.half_mismatch <= PEAK_MAX_HALF_MISMATCH),
-            );
+            first.extend(points);
             first.sort_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz));
-            for p in &first {
-                tracing::debug!(
-                    f_hz = p.freq_hz,
-                    g_w = p.response().norm() * p.freq_hz,
-                    coherence = p.coherence,
-                    half_mismatch = p.half_mismatch,
-                    "resonance scan point"
-                );
-            }
-            self.resonance_peak_hz = bracketed_peak_hz(&first);
-            tracing::debug!(peak_hz = self.resonance_peak_hz, "resonance scan: peak");
             self.scan_points = first;
         } else if let Some(freqs) = self.resonance_search(&sc.refined, &points) {
             // The first round saw a resonance: look for its peak under the same hold.
@@ -1148,35 +1077,6 @@ impl Context {
                     alpha * (1.0 + t95 * a.rel_se),
                 ]
             });
-        // A two-mass mode with the gyro on the load multiplies the rigid body's α/s by
-        // ≈ 1/(1 − r²) below its peak (r = f/f_peak, damping aside): the probe near f180,
-        // just below a peak the scan bracketed, reads that much high (r = 0.79, 2.7× on one
-        // azimuth). The design then expects a loop faster than the axis is; the rigid α is
-        // the probe's times 1 − r², its interval widened by the peak's grid error.
-        let alpha = match (self.resonance_peak_hz, self.probe_result) {
-            (Some(fp), Some(p)) if alpha_probe == Some(alpha) => {
-                let r = p.w_rad_s / std::f64::consts::TAU / fp;
-                if r < RESONANCE_CORRECTION_MAX_RATIO {
-                    let c = 1.0 - r * r;
-                    let rel_c = 2.0 * r * r * RESONANCE_PEAK_REL_SD / c;
-                    self.identified.alpha_ci95 = self.identified.alpha_ci95.map(|[lo, hi]| {
-                        let half = ((hi - lo) / (lo + hi)).hypot(NORMAL_95 * rel_c);
-                        [alpha * c * (1.0 - half), alpha * c * (1.0 + half)]
-                    });
-                    self.warnings.push(format!(
-                        "α corrected for a resonance the scan found at {fp:.1} Hz: the probe at \
-                         {:.1} Hz reads it ×{:.2} high ({alpha:.4} → {:.4})",
-                        fp * r,
-                        1.0 / c,
-                        alpha * c
-                    ));
-                    alpha * c
-                } else {
-                    alpha
-                }
-            }
-            _ => alpha,
-        };
         self.identified.delay_ci95_s = probe_delay_se
             .filter(|d| d.1.is_finite() && d.1 > 0.0 && t95.is_finite() && d.0 == relay.delay_s)
             .map(|(l, sd)| [l - t95 * sd, l + t95 * sd]);
@@ -2792,9 +2692,9 @@ mod tests {
         }
     }
 
-    /// The scan's second round: a first-round point 6 dB above the probe's model, above the
-    /// probe, starts it, on the 4 % grid about that point; a point at or below the probe, or
-    /// under the threshold, does not.
+    /// The scan's second round: a first-round point 6 dB above the probe's model starts it,
+    /// on the 4 % grid about that point (less the points already measured); points under
+    /// the threshold do not.
     #[test]
     fn the_resonance_search_refines_around_a_point_above_the_model() {
         let model = FirstOrderDelay::new(3.0, 0.0, 3.0 / 512.0).unwrap();
@@ -2816,44 +2716,9 @@ mod tests {
         assert!(
             freqs
                 .iter()
-                .all(|f| *f >= 0.84 * 40.0 - 1e-9 && *f <= 1.2 * 40.0 + 1e-9)
+                .all(|f| *f >= 0.84 * 40.0 - 1e-9 && *f <= 1.063 * 40.0 + 1e-9)
         );
-        assert!(resonance_search_hz(&[at(22.4, 6.0), at(40.0, 1.0)], &model, probe_hz).is_none());
-        assert!(resonance_search_hz(&[at(40.0, 1.5)], &model, probe_hz).is_none());
-    }
-
-    /// A 5 %-damped mode at 40 Hz sampled on the scan's grid is a bracketed peak within one
-    /// grid step of 40 Hz, and the α correction 1 − r² it implies at the probe (32 Hz)
-    /// recovers the rigid α within 5 %; an integrator alone has no peak.
-    #[test]
-    fn a_bracketed_peak_is_found_and_corrects_the_probe_alpha() {
-        let grid: Vec<f64> = [22.4, 32.0, 40.0, 51.2]
-            .into_iter()
-            .chain(SCAN_REFINE_MULTIPLES.iter().map(|m| m * 40.0))
-            .collect();
-        let mut pts: Vec<FraPoint> = grid
-            .iter()
-            .map(|f| two_mass_point(3.0, 40.0, 0.05, *f))
-            .collect();
-        pts.sort_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz));
-        let fp = bracketed_peak_hz(&pts).expect("a peak");
-        assert!((fp / 40.0 - 1.0).abs() <= 0.04, "{fp}");
-        let probe = two_mass_point(3.0, 40.0, 0.05, 32.0);
-        let alpha_probe = probe.response().norm() * std::f64::consts::TAU * 32.0;
-        let r = 32.0 / fp;
-        let corrected = alpha_probe * (1.0 - r * r);
-        assert!((alpha_probe / 3.0 - 1.0) > 1.5, "{alpha_probe}");
-        assert!((corrected / 3.0 - 1.0).abs() < 0.05, "{corrected}");
-        let smooth: Vec<FraPoint> = grid
-            .iter()
-            .map(|f| two_mass_point(3.0, 1e6, 0.05, *f))
-            .collect();
-        assert!(bracketed_peak_hz(&smooth).is_none());
-        // Points whose window halves disagree (the gyro's tone) do not count.
-        for p in &mut pts {
-            p.half_mismatch = 0.5;
-        }
-        assert!(bracketed_peak_hz(&pts).is_none());
+        assert!(resonance_search_hz(&[at(22.4, 1.0), at(40.0, 1.5)], &model, probe_hz).is_none());
     }
 
     /// On the pre-sliding spring (ωn² = 400 1/s², u_f far away) a PI holds the axis in a
