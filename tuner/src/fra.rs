@@ -156,6 +156,30 @@ pub struct FraPoint {
 }
 
 impl FraPoint {
+    /// A clean measurement of response `g` at `freq_hz` (coherence 1, settled, both window
+    /// halves alike), for tests.
+    #[cfg(test)]
+    pub(crate) fn clean(freq_hz: f64, g: Complex<f64>) -> FraPoint {
+        FraPoint {
+            freq_hz,
+            gain_db: 20.0 * g.norm().log10(),
+            phase_deg: g.arg().to_degrees(),
+            coherence: 1.0,
+            re: g.re,
+            im: g.im,
+            amplitude_volts: 0.5,
+            settle_s: 0.1,
+            settle_periods: 4.0,
+            measure_s: 0.5,
+            half_mismatch: 0.0,
+            settle_tolerance: 0.05,
+            settled: true,
+            saturated_ticks: 0,
+            saturated: false,
+            rel_se: 0.0,
+        }
+    }
+
     /// Y/U as a complex number.
     pub fn response(&self) -> Complex<f64> {
         Complex::new(self.re, self.im)
@@ -843,22 +867,10 @@ mod tests {
             let ph = -PI / 2.0 - 2.0 * PI * f * delay;
             let g = Complex::from_polar(1.356 / (2.0 * PI * f), ph);
             FraPoint {
-                freq_hz: f,
-                gain_db: 20.0 * g.norm().log10(),
                 phase_deg: 0.0,
                 coherence: coh,
-                re: g.re,
-                im: g.im,
-                amplitude_volts: 0.5,
-                settle_s: 0.1,
-                settle_periods: 4.0,
                 measure_s: 0.25,
-                half_mismatch: 0.0,
-                settle_tolerance: 0.05,
-                settled: true,
-                saturated_ticks: 0,
-                saturated: false,
-                rel_se: 0.0,
+                ..FraPoint::clean(f, g)
             }
         };
         let freqs = log_frequencies(1.0, 100.0, 4.0);

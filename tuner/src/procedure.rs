@@ -2672,24 +2672,7 @@ mod tests {
         let s = Complex::new(0.0, std::f64::consts::TAU * f_hz);
         let wr = std::f64::consts::TAU * f_res_hz;
         let g = alpha / s * wr * wr / (s * s + 2.0 * zeta * wr * s + wr * wr);
-        FraPoint {
-            freq_hz: f_hz,
-            gain_db: 20.0 * g.norm().log10(),
-            phase_deg: g.arg().to_degrees(),
-            coherence: 0.99,
-            re: g.re,
-            im: g.im,
-            amplitude_volts: 0.5,
-            settle_s: 0.05,
-            settle_periods: 2.0,
-            measure_s: 0.1,
-            half_mismatch: 0.02,
-            settle_tolerance: 0.05,
-            settled: true,
-            saturated_ticks: 0,
-            saturated: false,
-            rel_se: 0.01,
-        }
+        FraPoint::clean(f_hz, g)
     }
 
     /// The scan's second round: a first-round point 6 dB above the probe's model starts it,

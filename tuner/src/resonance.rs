@@ -781,24 +781,7 @@ mod tests {
     }
 
     fn pt(f: f64, g: Complex<f64>) -> FraPoint {
-        FraPoint {
-            freq_hz: f,
-            gain_db: 20.0 * g.norm().log10(),
-            phase_deg: g.arg().to_degrees(),
-            coherence: 1.0,
-            re: g.re,
-            im: g.im,
-            amplitude_volts: 0.5,
-            settle_s: 0.1,
-            settle_periods: 4.0,
-            measure_s: 0.5,
-            half_mismatch: 0.0,
-            settle_tolerance: 0.05,
-            settled: true,
-            saturated_ticks: 0,
-            saturated: false,
-            rel_se: 0.0,
-        }
+        FraPoint::clean(f, g)
     }
 
     fn grid() -> Vec<f64> {
