@@ -242,8 +242,11 @@ pub struct SensorGuard {
     /// Angle moved against u while the torque check's window held one sign above its
     /// level, rad (reset when it does not).
     against_u_rad: f64,
-    /// Fastest motion along u in that time, rad/s.
+    /// Fastest motion along u since the (delayed) command last changed sign, rad/s, and that
+    /// sign: kept while the command dips below the check's level (a PI leaving its limit
+    /// for a few ticks while friction brakes the axis), reset when it turns.
     along_u_max_rad_s: f64,
+    along_sign: f64,
     last_rate: f64,
     resolver_rate: Option<f64>,
     window_gyro_rate: Option<f64>,
@@ -268,6 +271,7 @@ impl SensorGuard {
             torque_count: 0,
             against_u_rad: 0.0,
             along_u_max_rad_s: 0.0,
+            along_sign: 0.0,
             last_rate: 0.0,
             resolver_rate: None,
             window_gyro_rate: None,
@@ -454,6 +458,16 @@ impl SensorGuard {
                 count += 1;
             }
         }
+        // The motion along the command acting now (one loop delay back), whatever its level.
+        if let Some(&(_, u_now)) = self.commands.iter().rev().find(|(t, _)| *t < to) {
+            let s_now = if u_now == 0.0 { 0.0 } else { u_now.signum() };
+            if s_now != self.along_sign {
+                self.along_sign = s_now;
+                self.along_u_max_rad_s = 0.0;
+            }
+            let recent: f64 = self.window.iter().rev().take(4).map(|x| x.rate_rad_s).sum();
+            self.along_u_max_rad_s = self.along_u_max_rad_s.max(s_now * recent / 4.0);
+        }
         let since = self.window.iter().rev().find(|e| e.tick <= n - w);
         let mut slope = 0.0;
         let bad = match since {
@@ -483,12 +497,16 @@ impl SensorGuard {
                 // population with friction ×2), and the pre-sliding spring then relaxes it
                 // back against u by part of its deflection — at up to 0.07 rad/s, for tens
                 // of ms — but it cannot drive it on against u beyond the pre-sliding range.
-                // An axis that never moved along u was not braked: no allowance, so a
-                // reversed torque from rest is caught at once.
+                // An axis that never moved along u (since u took its sign) was not braked: no
+                // allowance, so a reversed torque from rest is caught at once. The memory
+                // spans the command's dips below the check's level: a verification step on an
+                // azimuth whose friction (12 V) exceeds the drive rose to 0.09 rad/s with the
+                // PI at 8.4–10 V, was braked to rest at 10 V and sprang back at 0.02 rad/s;
+                // with the memory reset by the dip, that read as a sensor fault.
                 self.against_u_rad -= sign * self.last_rate * TS_S;
-                let recent: f64 = self.window.iter().rev().take(4).map(|x| x.rate_rad_s).sum();
-                self.along_u_max_rad_s = self.along_u_max_rad_s.max(sign * recent / 4.0);
-                let allowance = if self.along_u_max_rad_s > TORQUE_COAST_RATE_RAD_S {
+                let allowance = if self.along_sign == sign
+                    && self.along_u_max_rad_s > TORQUE_COAST_RATE_RAD_S
+                {
                     self.cfg.torque_presliding_allowance_rad
                 } else {
                     0.0
@@ -497,7 +515,6 @@ impl SensorGuard {
             }
             _ => {
                 self.against_u_rad = 0.0;
-                self.along_u_max_rad_s = 0.0;
                 false
             }
         };
@@ -688,6 +705,47 @@ mod tests {
             })
             .expect("trip");
         assert_eq!(e.check, SensorCheck::TorqueVsMotion);
+    }
+
+    /// A verification step on an azimuth whose friction exceeds the drive: the PI at +10 V
+    /// speeds the axis up to 0.09 rad/s, leaves its limit (8.5 V) for 20 ticks, returns to
+    /// +10 V while friction brakes the axis to rest at 4 rad/s², and the bristles spring it
+    /// back against u at 0.02 rad/s for 20 ms: friction, not a fault (the motion along u
+    /// before the dip counts; with the memory reset by the dip this tripped).
+    #[test]
+    fn friction_braking_after_the_command_left_its_limit_passes() {
+        let run = || {
+            let mut g = SensorGuard::new(GuardConfig::default());
+            let (mut phi, mut w) = (0.5, 0.0);
+            let mut fault = None;
+            let step = |g: &mut SensorGuard, w: f64, u: f64, phi: &mut f64| {
+                *phi += w * TS_S;
+                let r = g.handle_sample(1, &sample(w, *phi)).err();
+                g.handle_command(u);
+                r
+            };
+            for k in 0..72 {
+                // Rise along u, then the dip below the check's level, then braking at 10 V
+                // (to rest at tick 71; the spring-back follows within the slope's window).
+                let (u, a) = match k {
+                    0..40 => (10.0, 2.5),
+                    40..60 => (8.5, 0.0),
+                    _ => (10.0, -4.0),
+                };
+                w = (w + a * TS_S).max(0.0);
+                fault = fault.or(step(&mut g, w, u, &mut phi));
+            }
+            assert!(fault.is_none(), "{fault:?}");
+            // At rest at +10 V; the bristles relax it back against u for 20 ms.
+            for _ in 0..10 {
+                fault = fault.or(step(&mut g, -0.02, 10.0, &mut phi));
+            }
+            for _ in 0..40 {
+                fault = fault.or(step(&mut g, 0.0, 10.0, &mut phi));
+            }
+            fault
+        };
+        assert!(run().is_none());
     }
 
     /// One corrupted sample is not a fault (persistence), and quantised resolver noise at
