@@ -2665,14 +2665,10 @@ fn w180_sampled(beta_rad_s: f64, delay_s: f64) -> f64 {
 mod tests {
     use super::*;
 
-    /// A scan point of the load-side two-mass plant α/s·ω²/(s² + 2ζω·s + ω²) (the gyro on
-    /// the load, docs/MODEL.md §9.4) at `f_hz`, measured cleanly.
-    fn two_mass_point(alpha: f64, f_res_hz: f64, zeta: f64, f_hz: f64) -> FraPoint {
-        use nalgebra::Complex;
-        let s = Complex::new(0.0, std::f64::consts::TAU * f_hz);
-        let wr = std::f64::consts::TAU * f_res_hz;
-        let g = alpha / s * wr * wr / (s * s + 2.0 * zeta * wr * s + wr * wr);
-        FraPoint::clean(f_hz, g)
+    /// A clean scan point of α/s at `f_hz`.
+    fn integrator_point(alpha: f64, f_hz: f64) -> FraPoint {
+        let s = nalgebra::Complex::new(0.0, std::f64::consts::TAU * f_hz);
+        FraPoint::clean(f_hz, alpha / s)
     }
 
     /// The scan's second round: a first-round point 6 dB above the probe's model starts it,
@@ -2682,7 +2678,7 @@ mod tests {
     fn the_resonance_search_refines_around_a_point_above_the_model() {
         let model = FirstOrderDelay::new(3.0, 0.0, 3.0 / 512.0).unwrap();
         let at = |f: f64, excess_db: f64| {
-            let mut p = two_mass_point(3.0, 1e6, 0.05, f);
+            let mut p = integrator_point(3.0, f);
             let k = 10f64.powf(excess_db / 20.0);
             p.re *= k;
             p.im *= k;
