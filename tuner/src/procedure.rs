@@ -375,6 +375,14 @@ const SCAN_REFINE_EXCESS_DB: f64 = RESONANCE_EXCESS_DB;
 /// the model only.
 const SCAN_REFINE_MULTIPLES: [f64; 7] = [0.84, 0.874, 0.909, 0.945, 0.983, 1.022, 1.063];
 
+/// How far a measured |G| = `g` at `w_rad_s` lies above `model` there, dB; `None` where
+/// either is not a positive finite gain.
+fn excess_over_model_db(model: &FirstOrderDelay, w_rad_s: f64, g: f64) -> Option<f64> {
+    use crate::model::FrequencyResponse;
+    let m = model.freq_response(w_rad_s).norm();
+    (g.is_finite() && g > 0.0 && m > 0.0).then(|| 20.0 * (g / m).log10())
+}
+
 /// The frequencies of the scan's second round around the point of `points` that lies most
 /// above `model` (if any lies more than [`SCAN_REFINE_EXCESS_DB`] above it), leaving out
 /// those within 2 % of a point already measured (the probe at `probe_hz` included) and those
@@ -384,17 +392,16 @@ fn resonance_search_hz(
     model: &FirstOrderDelay,
     probe_hz: f64,
 ) -> Option<Vec<f64>> {
-    use crate::model::FrequencyResponse;
-    let excess_db = |p: &FraPoint| {
-        let m = model
-            .freq_response(std::f64::consts::TAU * p.freq_hz)
-            .norm();
-        20.0 * (p.response().norm() / m).log10()
-    };
     let (f_max, ex) = points
         .iter()
-        .map(|p| (p.freq_hz, excess_db(p)))
-        .filter(|(_, e)| e.is_finite())
+        .filter_map(|p| {
+            excess_over_model_db(
+                model,
+                std::f64::consts::TAU * p.freq_hz,
+                p.response().norm(),
+            )
+            .map(|e| (p.freq_hz, e))
+        })
         .max_by(|a, b| a.1.total_cmp(&b.1))?;
     if ex <= SCAN_REFINE_EXCESS_DB {
         return None;
@@ -1289,16 +1296,11 @@ impl Context {
     /// (relay levels used, the probe, the scan), dB (negative if weaker everywhere), and
     /// that point's frequency, Hz.
     fn model_excess(&self, relay: &RelayResult, model: &FirstOrderDelay) -> (f64, f64) {
-        use crate::model::FrequencyResponse;
         use std::f64::consts::TAU;
         let mut worst = (f64::NEG_INFINITY, f64::NAN);
         let mut note = |w: f64, g: f64| {
-            let m = model.freq_response(w).norm();
-            if g.is_finite() && g > 0.0 && m > 0.0 {
-                let db = 20.0 * (g / m).log10();
-                if db > worst.0 {
-                    worst = (db, w / TAU);
-                }
+            if let Some(db) = excess_over_model_db(model, w, g).filter(|db| *db > worst.0) {
+                worst = (db, w / TAU);
             }
         };
         for l in relay.levels.iter().filter(|l| l.used) {
