@@ -42,8 +42,13 @@ const US_TOLERANCE: f64 = 0.02;
 /// Levels below `min_snr` still take part in the gain-drop test (§4.2.4) from this SNR on,
 /// with the drop they must show widened by [`DROP_NOISE_ALLOWANCE`]/SNR: with gyro noise
 /// ten times Table 2.1 no elevation level reaches `min_snr` (the PWM caps the oscillation
-/// near 0.07 rad/s), yet the saturated level's gain is half the linear one.
-const DROP_MIN_SNR: f64 = 4.0;
+/// near 0.07 rad/s), yet the saturated level's gain is half the linear one. From SNR 2 (every
+/// level that counts as an oscillation): in elevation the PWM also shrinks the saturated
+/// levels' amplitude, and a population elevation at noise ×1.6 had its saturated levels at
+/// SNR 2.7 and 3.7 (α̂ 0.24 and 0.16 of the best); from SNR 4 on its ramp ran to 10 V with us
+/// "not reached", and its delay probe then ran deep in the saturation. At SNR 2 the allowance
+/// is 0.85: only a gain that falls to 15 % counts.
+const DROP_MIN_SNR: f64 = 2.0;
 /// The α̂ scatter of a short level at SNR s is ≈ 1/s (measured: 9 % at SNR 8).
 const DROP_NOISE_ALLOWANCE: f64 = 1.5;
 
@@ -779,6 +784,8 @@ impl RelayExperiment {
             a = level.amplitude_rad_s,
             f = level.f_osc_hz,
             alpha = level.alpha_hat,
+            snr = level.snr,
+            reliable = level.reliable,
             "relay level done"
         );
         if self.levels.len() < self.levels.capacity() {

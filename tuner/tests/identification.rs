@@ -196,6 +196,44 @@ fn relay_ramp_finds_input_saturation() {
     assert!(last.d_volts > 2.0 && last.d_volts < 2.0 * 1.6 * 1.6);
 }
 
+/// The same 2 V clamp under gyro noise ≈ 12× the fused level of docs/MODEL.md §5 (σ = 0.011
+/// rad/s), where the elevation levels' SNR a²/(2σ²) lies between 2.9 and 8 and none is
+/// "reliable" (≥ 100): the gain-drop test, its allowance widened by 1.5/SNR, still finds the
+/// saturation on every seed, us within 30 % (it carries both levels' ≈ 1/SNR scatter).
+/// (The emulator's PWM, unlike this clamp, also shrinks the saturated levels' amplitude, to
+/// SNR 2.7–3.7: `montecarlo` director 220 of seed 3 is that case, tests/e2e/montecarlo.rs.)
+#[test]
+fn relay_ramp_finds_input_saturation_in_heavy_noise() {
+    let sigma: f64 = 0.011;
+    let mut found = 0;
+    for seed in 1..=6 {
+        let plant = TestPlantConfig {
+            input_limit_volts: 2.0,
+            noise_std_rad_s: sigma,
+            seed,
+            ..TestPlantConfig::elevation()
+        };
+        let cfg = RelayConfig {
+            noise_var: sigma * sigma,
+            ..RelayConfig::default()
+        };
+        let (r, _) = run_relay(plant, cfg, false);
+        let snr: Vec<String> = r.levels.iter().map(|l| format!("{:.1}", l.snr)).collect();
+        eprintln!(
+            "seed {seed}: us {:.2} found {} levels {} snr {snr:?}",
+            r.us_volts,
+            r.us_found,
+            r.levels.len()
+        );
+        if r.us_found {
+            found += 1;
+            // us = d·α̂(d)/α̂_best carries both levels' scatter (≈ 1/SNR each).
+            assert!(rel(r.us_volts, 2.0) < 0.3, "seed {seed}: us {}", r.us_volts);
+        }
+    }
+    assert!(found >= 5, "{found} of 6 ramps found the saturation");
+}
+
 /// A gyro offset error ε = 2e-3 rad/s makes the plain relay drift by ≈ ε·t in angle; with
 /// the angle hold (k_φ = 1/s) the excursion is bounded by ≈ ε/k_φ = 2 mrad plus the
 /// oscillation itself, and the identification is unchanged (same 3 % bounds).
