@@ -257,25 +257,20 @@ fn the_report_writes_reproducible_worst_cases() {
     assert_eq!(bad.code, Some(2), "{}", bad.stderr);
 }
 
-/// A resonant elevation (director 258 of seed 1, a 42.5 Hz two-mass resonance) that the
-/// check measures 2.0× slower than designed — the α read near f180 (7.74) is raised by the
-/// resonance — is redesigned on the α measured at the crossover (3.94), verified again and
-/// saved, and keeps its margins on the true plant (true GM 14.6 dB, PM 67.9°). (K hardly
-/// changes, 4.611 → 4.605: the pre-flight holds it to the resonance's gain margin either way;
-/// the redesign makes the prediction the check measured.)
-#[test]
-fn a_slow_resonant_loop_is_redesigned_and_keeps_its_true_margins() {
+/// One draw of the default population, seed `seed`, director `index`: its loops (az, el).
+fn draw_loops(seed: &str, index: u32) -> Vec<serde_json::Value> {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("slice.json");
+    let shard = format!("{index}/500");
     let run = util::run(
         &[
             "montecarlo",
             "--n",
             "500",
             "--seed",
-            "1",
+            seed,
             "--shard",
-            "258/500",
+            &shard,
             "--out",
             out.to_str().unwrap(),
         ],
@@ -284,28 +279,82 @@ fn a_slow_resonant_loop_is_redesigned_and_keeps_its_true_margins() {
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    let el = &v["draws"][0]["loops"][1];
-    assert_eq!(el["axis"], "el");
-    assert!(el["truth"]["resonance_hz"].as_f64().is_some(), "{el}");
-    let warnings: Vec<&str> = el["warnings"]
+    v["draws"][0]["loops"].as_array().unwrap().clone()
+}
+
+fn warnings(l: &serde_json::Value) -> Vec<String> {
+    l["warnings"]
         .as_array()
         .unwrap()
         .iter()
-        .filter_map(|w| w.as_str())
-        .collect();
-    assert!(
-        warnings
-            .iter()
-            .any(|w| w.contains("redesigned on the α measured there")),
-        "{warnings:?}"
-    );
-    assert_eq!(el["saved"], true, "{el}");
-    let t = &el["true_margins"];
+        .filter_map(|w| w.as_str().map(str::to_string))
+        .collect()
+}
+
+fn keeps_true_margins(l: &serde_json::Value) {
+    let t = &l["true_margins"];
     assert!(
         t["gm_db"].as_f64().unwrap() >= 4.0 && t["pm_deg"].as_f64().unwrap() >= 30.0,
         "{t}"
     );
-    assert_eq!(el["true_stable"], true);
+    assert_eq!(l["true_stable"], true);
+}
+
+/// A resonant elevation (director 258 of seed 1, a 42.5 Hz two-mass resonance): every view
+/// near f180 reads its α high (the probe 7.74, true 3.90), so the scan finds the resonance
+/// and the sliding point measures α at 5 Hz on the sliding axis (3.96, +1.6 %, its 95 %
+/// interval holding the truth). The loop is designed on it, saved, keeps its true margins
+/// (GM 14.6 dB, PM 67.5°) and is as fast as designed (true rise ratio 1.03; designed on the
+/// α read near f180 it was 2.0× slower).
+#[test]
+fn a_resonant_loop_is_designed_on_the_alpha_of_the_sliding_axis() {
+    let loops = draw_loops("1", 258);
+    let el = &loops[1];
+    assert_eq!(el["axis"], "el");
+    assert!(el["truth"]["resonance_hz"].as_f64().is_some(), "{el}");
+    let w = warnings(el);
+    assert!(
+        w.iter()
+            .any(|w| w.contains("α measured on the sliding axis")),
+        "{w:?}"
+    );
+    let truth = el["truth"]["alpha"].as_f64().unwrap();
+    let id = &el["identified"];
+    let alpha = id["alpha"].as_f64().unwrap();
+    assert!((alpha / truth - 1.0).abs() < 0.05, "α {alpha} vs {truth}");
+    assert!(id["alpha_probe"].as_f64().unwrap() > 1.5 * truth, "{id}");
+    let ci = id["alpha_ci95"].as_array().expect("an interval");
+    let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+    assert!(lo <= truth && truth <= hi, "[{lo}, {hi}] vs {truth}");
+    assert_eq!(el["saved"], true, "{el}");
+    keeps_true_margins(el);
+    let ratio = el["true_rise_ratio"].as_f64().unwrap();
+    assert!(ratio < 1.5, "{ratio}");
+}
+
+/// An elevation at gyro noise ×1.6 (director 220 of seed 3) whose relay levels reach SNR 4.1,
+/// 6.4, 2.7 and 3.7 with α̂ 3.38, 2.05, 0.81, 0.55: the PWM saturation, found from the levels
+/// at SNR ≥ 2 (us 1.35 V, true 1.91). When only levels at SNR ≥ 4 took part the ramp ran to
+/// 10 V with us "not reached", the delay probe ran at 2.5 V deep in the saturation and read
+/// α at half the truth, and the loop passed its verification with a true GM of 2.6 dB.
+#[test]
+fn a_noisy_elevation_finds_its_pwm_saturation() {
+    let loops = draw_loops("3", 220);
+    let el = &loops[1];
+    assert_eq!(el["axis"], "el");
+    let id = &el["identified"];
+    assert_eq!(id["us_found"], true, "{id}");
+    let (us, us_true) = (
+        id["us_volts"].as_f64().unwrap(),
+        el["truth"]["us_volts"].as_f64().unwrap(),
+    );
+    assert!((us / us_true - 1.0).abs() < 0.35, "us {us} vs {us_true}");
+    let (alpha, truth) = (
+        id["alpha"].as_f64().unwrap(),
+        el["truth"]["alpha"].as_f64().unwrap(),
+    );
+    assert!((alpha / truth - 1.0).abs() < 0.05, "α {alpha} vs {truth}");
+    keeps_true_margins(el);
 }
 
 /// `--distribution FILE` sets any field of the population and keeps the others; a bad file

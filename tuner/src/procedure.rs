@@ -292,6 +292,8 @@ enum Phase {
         rls: Box<RlsExperiment>,
         relay: Box<RelayResult>,
     },
+    /// On an axis the scan found resonant: one FRA point far below f180 on the sliding axis.
+    Slide(Box<SlideState>),
     Verify(Box<VerifyState>),
     Done,
 }
@@ -304,6 +306,7 @@ impl Phase {
             Phase::Probe { .. } => "probe",
             Phase::Scan(_) => "scan",
             Phase::Rls { .. } => "rls",
+            Phase::Slide(_) => "slide",
             Phase::Verify(_) => "verify",
             Phase::Done => "done",
         }
@@ -418,6 +421,69 @@ fn resonance_search_hz(
     (!freqs.is_empty()).then_some(freqs)
 }
 
+/// The sliding point. On a two-mass axis (the gyro on the load, the drive on the motor) every
+/// view the identification has of α — the relay's oscillation, the probe and RLS — lies
+/// near f180, which the resonance lifts: there α read 1.3–2.5× the rigid body's on the
+/// population, and the loop designed on it came out up to 2.8× slower than designed. Far
+/// below the resonance the axis is the rigid body, but at rest its friction is a spring
+/// there (the bristles, ωn ≈ 4 Hz). So: one FRA point at f180/6 (≥ 3 Hz) with a PI holding a
+/// rate bias, the axis sliding through it so its friction is a constant (as `eodtune fra`
+/// with a rate bias: a resonant azimuth of the population, true α 1.213, read 1.218–1.259
+/// at 3–7.6 Hz where its probe read 2.98). Its sine swings the rate by at most
+/// [`SLIDE_SWING_FRACTION`] of the bias, so the axis never reverses.
+#[derive(Debug, Clone)]
+struct SlideState {
+    fra: Fra,
+    pid: Pid,
+    /// Direction of travel (towards the side of the soft band with more room).
+    sign: f64,
+    bias_rad_s: f64,
+    last_u: f64,
+    /// Σ sign·y, min sign·y and their count after the settling: the axis must have slid.
+    rate_sum: f64,
+    rate_min: f64,
+    rate_n: u64,
+    settle_ticks: u64,
+    k: u64,
+    /// u_f of RLS in the direction of travel, V.
+    feedforward_volts: f64,
+    /// The signed angle where the phase ends, rad (the soft band's edge margin; `None`
+    /// without limits).
+    stop_at_rad: Option<f64>,
+    rls: RlsResult,
+    relay: Box<RelayResult>,
+}
+
+/// The sliding point's frequency is the probe's over this (≈ the designs' crossover/2)...
+const SLIDE_F180_DIVISOR: f64 = 6.0;
+/// ...and at least this, Hz.
+const SLIDE_MIN_HZ: f64 = 3.0;
+/// Its rate bias at most this, rad/s (the verification step's, 0.1 rad/s, by default).
+const SLIDE_MAX_BIAS_RAD_S: f64 = 0.2;
+/// The sine's open-loop rate swing as a fraction of the bias.
+const SLIDE_SWING_FRACTION: f64 = 0.4;
+/// Settling (the PI breaks the axis away and brings it to the bias), s.
+const SLIDE_SETTLE_S: f64 = 0.3;
+/// Correlation window, s: at least this...
+const SLIDE_MEASURE_S: f64 = 0.5;
+/// ...at most this, and as long as the noise needs for this relative error between.
+const SLIDE_MEASURE_MAX_S: f64 = 1.5;
+const SLIDE_TARGET_REL_SE: f64 = 0.03;
+/// Integral time of the PI that holds the bias, s: it must find the friction (up to 10 V)
+/// within the settling; at 0.25/K180 its phase lag at the P loop's crossover is ≈ 20°.
+const SLIDE_TI_S: f64 = 0.05;
+/// The mean rate over the window at least this fraction of the bias: the axis slid.
+const SLIDE_MIN_MEAN_FRACTION: f64 = 0.5;
+/// The point's relative standard error at most this.
+const SLIDE_MAX_REL_SE: f64 = 0.1;
+/// The lift of the two-mass mode is taken out where the scan's peak lies at least this many
+/// times above the sliding point.
+const SLIDE_PEAK_MIN_RATIO: f64 = 3.0;
+/// The sliding point's travel is planned for this many times its window.
+const SLIDE_TRAVEL_FACTOR: f64 = 1.5;
+/// RLS's u_f is fed forward up to this, V.
+const SLIDE_MAX_FEEDFORWARD_VOLTS: f64 = 8.0;
+
 /// The verification doublet and its prediction.
 #[derive(Debug, Clone)]
 struct VerifyState {
@@ -527,6 +593,13 @@ struct Context {
     scan_points: Vec<FraPoint>,
     /// Set by the pre-flight when a measured point is well above the model.
     resonance_note: Option<String>,
+    /// The scan's first round found a point more than [`SCAN_REFINE_EXCESS_DB`] above the
+    /// probe's model (it then searched for the peak).
+    resonance_seen: bool,
+    /// The sliding point's measurement, where it ran ([`SlideState`]).
+    slide_point: Option<FraPoint>,
+    /// The design's α is the sliding point's.
+    slide_used: bool,
     /// ωn² of the pre-sliding spring from the probe and the scan point, 1/s², where measured.
     presliding_wn2: Option<f64>,
     identified: Identified,
@@ -583,6 +656,9 @@ impl AxisTuning {
                 probe_result: None,
                 scan_points: Vec::new(),
                 resonance_note: None,
+                resonance_seen: false,
+                slide_point: None,
+                slide_used: false,
                 presliding_wn2: None,
                 identified: Identified::default(),
                 designs: BTreeMap::new(),
@@ -868,6 +944,7 @@ impl Context {
             self.scan_points = first;
         } else if let Some(freqs) = self.resonance_search(&sc.refined, &points) {
             // The first round saw a resonance: look for its peak under the same hold.
+            self.resonance_seen = true;
             if let Ok(fra) = Fra::with_frequencies(sc.cfg, &freqs) {
                 tracing::debug!(?freqs, "resonance scan: second round");
                 sc.fra = fra;
@@ -881,6 +958,25 @@ impl Context {
         Ok(Tick::enter(
             self.start_rls(sc.relay.clone(), Some(&sc.refined))?,
         ))
+    }
+
+    /// The scan point most above the probe's model (α at `delay_s`, β = 0), Hz: the
+    /// resonance's peak, where the scan found one.
+    fn scan_peak_hz(&self, delay_s: f64) -> Option<f64> {
+        let p = self.probe_result.filter(|_| self.resonance_seen)?;
+        let model = FirstOrderDelay::new(p.alpha(0.0, delay_s), 0.0, delay_s).ok()?;
+        self.scan_points
+            .iter()
+            .filter_map(|s| {
+                excess_over_model_db(
+                    &model,
+                    std::f64::consts::TAU * s.freq_hz,
+                    s.response().norm(),
+                )
+                .map(|e| (s.freq_hz, e))
+            })
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(f, _)| f)
     }
 
     /// The second scan round's frequencies ([`resonance_search_hz`]) against the probe's
@@ -961,14 +1057,227 @@ impl Context {
                     result.ticks
                 ));
             }
-            let verify = self.design(relay0, &result)?;
-            if self.cfg.skip_verification {
-                self.finish(&verify.pid, Vec::new())?;
-                return Ok(Tick::done());
+            if let Some(slide) = self.start_slide(relay0, &result, s)? {
+                return Ok(Tick::enter(Phase::Slide(slide)));
             }
-            return Ok(Tick::enter(Phase::Verify(verify)));
+            return self.design_and_verify(relay0, &result);
         }
         Ok(Tick::stay(u))
+    }
+
+    /// The design, then its verification (or, configured so, the outcome at once).
+    fn design_and_verify(
+        &mut self,
+        relay0: &RelayResult,
+        rls: &RlsResult,
+    ) -> Result<Tick, TuneError> {
+        let verify = self.design(relay0, rls)?;
+        if self.cfg.skip_verification {
+            self.finish(&verify.pid, Vec::new())?;
+            return Ok(Tick::done());
+        }
+        Ok(Tick::enter(Phase::Verify(verify)))
+    }
+
+    /// The sliding point, where the scan found a resonance: `None` (the design follows at
+    /// once) without one, without the probe's f180, or where its travel does not fit the
+    /// soft band on either side (a warning says so).
+    fn start_slide(
+        &mut self,
+        relay0: &RelayResult,
+        rls: &RlsResult,
+        s: &AxisSample,
+    ) -> Result<Option<Box<SlideState>>, TuneError> {
+        let Some(probe) = self.probe_result.filter(|_| self.resonance_seen) else {
+            return Ok(None);
+        };
+        let f180 = probe.w_rad_s / std::f64::consts::TAU;
+        let f_hz = (f180 / SLIDE_F180_DIVISOR).max(SLIDE_MIN_HZ);
+        let w = std::f64::consts::TAU * f_hz;
+        let full_bias = self.cfg.verify_step_rad_s.min(SLIDE_MAX_BIAS_RAD_S);
+        // The sine's rate swing at most SLIDE_SWING_FRACTION of the bias, on the largest α
+        // of the three views (open loop: the P loop only shrinks it), so the axis never
+        // reverses; at most a third of the PWM level.
+        let alpha_hi = [
+            relay0.alpha_hat,
+            rls.alpha,
+            probe.alpha(0.0, relay0.delay_s),
+        ]
+        .into_iter()
+        .filter(|a| a.is_finite() && *a > 0.0)
+        .fold(0.0, f64::max);
+        let us = relay0.us_volts.min(10.0);
+        if !(alpha_hi > 0.0 && us > 0.0 && relay0.k180.is_finite() && relay0.k180 > 0.0) {
+            return Ok(None);
+        }
+        // The window the gyro noise needs for a relative error of SLIDE_TARGET_REL_SE on a
+        // response of half the sine's open-loop swing (the P loop takes some of it away):
+        // 2σ²/(a²·r²) samples, between SLIDE_MEASURE_S and SLIDE_MEASURE_MAX_S.
+        let sigma2 = self.fusion.map_or(0.0, |f| f.fused_variance());
+        let a_y = 0.5 * SLIDE_SWING_FRACTION * full_bias;
+        let measure_s = (2.0 * sigma2 / (a_y * SLIDE_TARGET_REL_SE).powi(2) * TS_S)
+            .clamp(SLIDE_MEASURE_S, SLIDE_MEASURE_MAX_S);
+        let plan = |bias: f64| {
+            let cfg = FraConfig {
+                amplitude_volts: (SLIDE_SWING_FRACTION * bias * w / alpha_hi).min(us / 3.0),
+                settle_periods: 1.0,
+                settle_min_s: SLIDE_SETTLE_S,
+                measure_periods: 3,
+                measure_min_s: measure_s,
+                ..FraConfig::default()
+            };
+            Fra::with_frequencies(cfg, &[f_hz]).ok()
+        };
+        let Some(full) = plan(full_bias) else {
+            return Ok(None);
+        };
+        let duration_s = full.total_ticks() as f64 * TS_S;
+        let angle = s
+            .resolver_rad
+            .is_finite()
+            .then(|| crate::limits::signed_angle(s.resolver_rad));
+        let room = match (self.cfg.soft_limits, self.start_angle_rad, angle) {
+            (Some(lim), Some(start), Some(a)) => {
+                let (lo, hi) = lim.band(start)?;
+                (a - lo, hi - a)
+            }
+            _ => (f64::INFINITY, f64::INFINITY),
+        };
+        // Towards the side with more room; with room on both sides alike (azimuth) against
+        // the verification's first step (which goes positive there), so that step starts by
+        // reversing the friction's bristles as it does after the RLS excitation, instead of
+        // pushing on bristles the slide left deflected its way (healthy azimuths then
+        // overshot by 86 % against 19 % and failed).
+        let sign = if room.1 > room.0 { 1.0 } else { -1.0 };
+        // The bias shrinks to fit the room (its sine with it), down to a third of its own,
+        // with half the window again for the analyser's restarts; the phase ends where the
+        // axis reaches the edge margin all the same.
+        let ahead = room.0.max(room.1) - CHECK_EDGE_MARGIN_RAD;
+        let bias = full_bias.min(ahead / (SLIDE_TRAVEL_FACTOR * duration_s));
+        let stop_at_rad = angle
+            .filter(|_| ahead.is_finite())
+            .map(|a| a + sign * ahead);
+        if bias < full_bias / 3.0 {
+            self.warnings.push(format!(
+                "the scan found a resonance, but the sliding point's {:.1}° of travel does not \
+                 fit the soft band ({:.1}° / {:.1}° of room): α is the one read near f180",
+                (full_bias * duration_s + CHECK_EDGE_MARGIN_RAD).to_degrees(),
+                room.0.to_degrees(),
+                room.1.to_degrees()
+            ));
+            return Ok(None);
+        }
+        let Some(fra) = plan(bias) else {
+            return Ok(None);
+        };
+        let gains = PidGains {
+            k: 0.25 / relay0.k180,
+            ti_s: SLIDE_TI_S,
+            td_s: 0.0,
+            n: PidGains::DEFAULT_N,
+        };
+        // The PI's limit is the D/A's: a us read low (a resonant azimuth's gain drop) must not
+        // keep the axis from sliding against its friction; above the true us the PWM clips.
+        let pid_cfg = PidConfig {
+            us_volts: 10.0,
+            ..PidConfig::default()
+        };
+        let pid = Pid::new(gains, pid_cfg).map_err(|e| TuneError::Config(e.to_string()))?;
+        // RLS's friction, fed forward, so the PI breaks the axis away within the settling.
+        let feedforward_volts = if rls.uf_volts.is_finite() {
+            sign * rls.uf_volts.clamp(0.0, SLIDE_MAX_FEEDFORWARD_VOLTS)
+        } else {
+            0.0
+        };
+        tracing::debug!(
+            f_hz,
+            amplitude = SLIDE_SWING_FRACTION * bias * w / alpha_hi,
+            bias,
+            sign,
+            feedforward_volts,
+            "sliding point"
+        );
+        Ok(Some(Box::new(SlideState {
+            fra,
+            pid,
+            sign,
+            bias_rad_s: bias,
+            last_u: 0.0,
+            rate_sum: 0.0,
+            rate_min: f64::INFINITY,
+            rate_n: 0,
+            settle_ticks: (SLIDE_SETTLE_S / TS_S).round() as u64,
+            k: 0,
+            feedforward_volts,
+            stop_at_rad,
+            rls: rls.clone(),
+            relay: Box::new(relay0.clone()),
+        })))
+    }
+
+    fn step_slide(
+        &mut self,
+        sl: &mut SlideState,
+        tick: u16,
+        s: &AxisSample,
+    ) -> Result<Tick, TuneError> {
+        let y = self.fused(s);
+        let inj = sl.fra.handle_sample(tick, y, sl.last_u);
+        let u = (sl.feedforward_volts + sl.pid.update(sl.sign * sl.bias_rad_s, y) + inj)
+            .clamp(-10.0, 10.0);
+        sl.last_u = u;
+        sl.k += 1;
+        if sl.k > sl.settle_ticks && y.is_finite() {
+            sl.rate_sum += sl.sign * y;
+            sl.rate_min = sl.rate_min.min(sl.sign * y);
+            sl.rate_n += 1;
+        }
+        let at_edge = sl.stop_at_rad.is_some_and(|stop| {
+            s.resolver_rad.is_finite()
+                && sl.sign * (crate::limits::signed_angle(s.resolver_rad) - stop) >= 0.0
+        });
+        if at_edge && !sl.fra.is_done() {
+            self.warnings.push(
+                "the sliding point reached the soft band's edge margin before it was measured: \
+                 α is the one read near f180"
+                    .to_string(),
+            );
+            let (relay, rls) = (sl.relay.clone(), sl.rls.clone());
+            return self.design_and_verify(&relay, &rls);
+        }
+        if !sl.fra.is_done() {
+            return Ok(Tick::stay(u));
+        }
+        let mean = sl.rate_sum / sl.rate_n.max(1) as f64;
+        let point = sl.fra.results().first().copied();
+        tracing::debug!(
+            ?point,
+            mean_rate = mean,
+            min_rate = sl.rate_min,
+            "sliding point done"
+        );
+        match point {
+            Some(p)
+                if mean >= SLIDE_MIN_MEAN_FRACTION * sl.bias_rad_s
+                    && !p.saturated
+                    && p.rel_se.is_finite()
+                    && p.rel_se <= SLIDE_MAX_REL_SE =>
+            {
+                self.slide_point = Some(p);
+            }
+            _ => self.warnings.push(format!(
+                "the sliding point at {:.1} Hz read nothing usable (the axis slid at {:.3} of \
+                 {:.3} rad/s on average, coherence {:.2}, relative error {:.3}): α is the one \
+                 read near f180",
+                point.map_or(f64::NAN, |p| p.freq_hz),
+                mean,
+                sl.bias_rad_s,
+                point.map_or(f64::NAN, |p| p.coherence),
+                point.map_or(f64::NAN, |p| p.rel_se),
+            )),
+        }
+        let (relay, rls) = (sl.relay.clone(), sl.rls.clone());
+        self.design_and_verify(&relay, &rls)
     }
 
     /// Identified model → every design, loop analysis, prediction: the verification to run.
@@ -1115,6 +1424,33 @@ impl Context {
                 || alpha / (relay.w180_rad_s.powi(2) + beta * beta).sqrt(),
                 |u| alpha * u,
             );
+        // On a resonant axis the model's α is the sliding point's, far below the resonance;
+        // K180 stays the one measured near f180, where the loop's gain margin lies.
+        // Below the two-mass mode ωr the load's rate reads the rigid body's lifted by
+        // 1/(1 − (ω/ωr)²) (App. C; +1.4 % at 5 Hz under a 42 Hz mode): taken out with the
+        // scan's peak for ωr, which a 20 % error there changes by 0.3 %.
+        let peak_hz = self.scan_peak_hz(relay.delay_s);
+        let slide = self.slide_point.and_then(|p| {
+            let w = std::f64::consts::TAU * p.freq_hz;
+            let lift = peak_hz
+                .filter(|fr| *fr > SLIDE_PEAK_MIN_RATIO * p.freq_hz)
+                .map_or(1.0, |fr| 1.0 - (p.freq_hz / fr).powi(2));
+            crate::relay::unit_sampled_gain(beta, relay.delay_s, w)
+                .map(|u| (lift * p.response().norm() / u, p.rel_se, p.freq_hz))
+                .filter(|(a, _, _)| a.is_finite() && *a > 0.0)
+        });
+        let alpha_f180 = alpha;
+        self.slide_used = slide.is_some();
+        let alpha = match slide {
+            Some((a, _, f)) => {
+                self.warnings.push(format!(
+                    "the scan found a resonance: α measured on the sliding axis at {f:.1} Hz, \
+                     {a:.4} (near f180 it read {alpha:.4}); the model is designed on it"
+                ));
+                a
+            }
+            None => alpha,
+        };
         let id = design::Identified {
             k180,
             f180_hz: relay.f180_hz,
@@ -1134,6 +1470,10 @@ impl Context {
         self.identified.us_volts = relay.us_volts.min(US_CAP_VOLTS);
         self.identified.us_found = relay.us_found;
         self.set_derived_intervals((rls.uf_volts, rls.uf_std_volts), &relay, beta);
+        if let Some((a, se, _)) = slide {
+            self.identified.alpha_ci95 = (se.is_finite() && se > 0.0)
+                .then_some([a * (1.0 - NORMAL_95 * se), a * (1.0 + NORMAL_95 * se)]);
+        }
 
         // The margin-targeted PI holds its targets across the interval box: it is designed
         // on the box's corner with the most gain and the longest delay — on α/s·e^(−sL) a
@@ -1192,6 +1532,20 @@ impl Context {
         }
         let (gains, props) = chosen.ok_or(TuneError::Internal("chosen rule not designed"))?;
         let (gains, props) = self.preflight(&relay, &model, gains, props, form)?;
+        // Designed on the sliding α, the model's gain near f180 is the rigid body's, below
+        // what the probe measured there (the resonance's lift): the reported gain margins
+        // carry that lift (on the population it brought the resonant loops' reported GM
+        // within 1 dB of the true plant's from 22 to about 86 of 313).
+        let lift_db = 20.0 * (alpha_f180 / alpha).log10();
+        if slide.is_some()
+            && lift_db > 0.0
+            && let Some(d) = self.designs.get_mut(self.cfg.rule.name())
+        {
+            d.gm_db = d.gm_db.map(|g| g - lift_db);
+            if let Some(w) = d.worst_case.as_mut() {
+                w.gm_db = w.gm_db.map(|g| g - lift_db);
+            }
+        }
         self.record_bode(&model, &gains, form);
         tracing::info!(
             k = gains.k,
@@ -1859,13 +2213,50 @@ impl Context {
         };
         let mut reasons = reasons;
         tracing::debug!(?check, "closed-loop check margins");
+        let fc_hz = v.props.w_c_rad_s / std::f64::consts::TAU;
+        let swing_rad_s = v.check.fra().and_then(|f| {
+            f.results()
+                .iter()
+                .min_by(|a, b| {
+                    (a.freq_hz - fc_hz)
+                        .abs()
+                        .total_cmp(&(b.freq_hz - fc_hz).abs())
+                })
+                .map(|p| p.response().norm() * p.amplitude_volts)
+        });
         let sliding = v.check.fra().is_some() && v.check_bias_rad_s != 0.0;
-        let margins = margin_reasons(&check, sliding);
+        // The check's sine at the crossover may reverse the axis all the same: its rate swing
+        // there (|G|·amplitude, the loop's |S| ≈ 1 near the crossover aside) above the bias.
+        // At a crossover of 1–3 Hz it swung a detuned resonant azimuth by ≈ 0.3 rad/s on a
+        // 0.1 rad/s bias: stick-slip, read 8 dB weak.
+        let reversing = swing_rad_s.is_none_or(|w| w > v.check_bias_rad_s);
+        // Where α came from the sliding point, a check that ran at rest (or whose sine
+        // reversed the axis) does not judge the loop's speed: at a crossover of 1–3 Hz, below the bristle spring's ≈ 4 Hz, the axis
+        // at rest is a mass on that spring and reads 5–10 dB weak (slid resonant loops read
+        // "2× slower than designed", were redesigned on that and failed, true rise ratio
+        // 0.4–0.7); the sliding point measured the axis as it moves.
+        let judged = if self.slide_used && (!sliding || reversing) {
+            if let Some(g) = slow_at_fc(&check, false) {
+                self.warnings.push(format!(
+                    "the check at rest read the loop {:.1}× slower at its crossover ({g:.1} dB): \
+                     not judged — α was measured on the sliding axis, the axis at rest sits on \
+                     its friction's bristles",
+                    10f64.powf(-g / 20.0)
+                ));
+            }
+            MeasuredMargins {
+                gain_at_fc_db: None,
+                ..check
+            }
+        } else {
+            check
+        };
+        let margins = margin_reasons(&judged, sliding);
         // Slower than designed and nothing else wrong with the margins: the check measured
         // the missing gain at the crossover; design once more on it.
-        if let Some(g) = slow_at_fc(&check, sliding).filter(|_| margins.len() == 1)
+        if let Some(g) = slow_at_fc(&judged, sliding).filter(|_| margins.len() == 1)
             && let Some(r) = v.redesign.take()
-            && let Some(again) = self.redesign(&r, v, &check, g)?
+            && let Some(again) = self.redesign(&r, v, &judged, g)?
         {
             return Ok(Some(again));
         }
@@ -2025,6 +2416,7 @@ impl Experiment for AxisTuning {
             Phase::Probe { probe, relay } => ctx.step_probe(probe, relay, tick, sample),
             Phase::Scan(scan) => ctx.step_scan(scan, tick, sample),
             Phase::Rls { rls, relay } => ctx.step_rls(rls, relay, tick, sample),
+            Phase::Slide(sl) => ctx.step_slide(sl, tick, sample),
             Phase::Verify(v) => ctx.step_verify(v, tick, sample),
             Phase::Done => Ok(Tick {
                 control: Control::Done,
