@@ -450,6 +450,12 @@ struct SlideState {
     /// The signed angle where the phase ends, rad (the soft band's edge margin; `None`
     /// without limits).
     stop_at_rad: Option<f64>,
+    /// The point's plan, its frequency and the amplitude's cap (a third of the PWM level),
+    /// for one rerun with the amplitude the first measured.
+    fra_cfg: FraConfig,
+    f_hz: f64,
+    amplitude_cap_volts: f64,
+    rerun: bool,
     rls: RlsResult,
     relay: Box<RelayResult>,
 }
@@ -1170,6 +1176,14 @@ impl Context {
         let Some(fra) = plan(bias) else {
             return Ok(None);
         };
+        let fra_cfg = FraConfig {
+            amplitude_volts: (SLIDE_SWING_FRACTION * bias * w / alpha_hi).min(us / 3.0),
+            settle_periods: 1.0,
+            settle_min_s: SLIDE_SETTLE_S,
+            measure_periods: 3,
+            measure_min_s: measure_s,
+            ..FraConfig::default()
+        };
         let gains = PidGains {
             k: 0.25 / relay0.k180,
             ti_s: SLIDE_TI_S,
@@ -1210,6 +1224,10 @@ impl Context {
             k: 0,
             feedforward_volts,
             stop_at_rad,
+            fra_cfg,
+            f_hz,
+            amplitude_cap_volts: us / 3.0,
+            rerun: false,
             rls: rls.clone(),
             relay: Box::new(relay0.clone()),
         })))
@@ -1256,6 +1274,43 @@ impl Context {
             min_rate = sl.rate_min,
             "sliding point done"
         );
+        // The sine was sized on the largest α of the views near f180, which a resonance lifts
+        // up to 5× (a 40 Hz azimuth: probe 5.3, true 1.09, its point's relative error 0.11):
+        // once, with the amplitude its own |G| gives the intended swing, where that is at
+        // least 1.5× the first and the room ahead holds the travel.
+        if let Some(p) = point.filter(|p| {
+            !sl.rerun
+                && (p.rel_se.is_nan() || p.rel_se > SLIDE_MAX_REL_SE)
+                && mean >= SLIDE_MIN_MEAN_FRACTION * sl.bias_rad_s
+                && p.response().norm() > 0.0
+        }) {
+            let amplitude = (SLIDE_SWING_FRACTION * sl.bias_rad_s / p.response().norm())
+                .min(sl.amplitude_cap_volts);
+            let cfg = FraConfig {
+                amplitude_volts: amplitude,
+                settle_min_s: 0.0,
+                ..sl.fra_cfg
+            };
+            let ahead = sl.stop_at_rad.map_or(f64::INFINITY, |stop| {
+                if s.resolver_rad.is_finite() {
+                    sl.sign * (stop - crate::limits::signed_angle(s.resolver_rad))
+                } else {
+                    0.0
+                }
+            });
+            if amplitude >= 1.5 * sl.fra_cfg.amplitude_volts
+                && let Ok(fra) = Fra::with_frequencies(cfg, &[sl.f_hz])
+                && SLIDE_TRAVEL_FACTOR * sl.bias_rad_s * fra.total_ticks() as f64 * TS_S <= ahead
+            {
+                tracing::debug!(amplitude, "sliding point: rerun");
+                sl.fra = fra;
+                sl.fra_cfg = cfg;
+                sl.rerun = true;
+                (sl.rate_sum, sl.rate_n, sl.rate_min) = (0.0, 0, f64::INFINITY);
+                sl.k = sl.settle_ticks;
+                return Ok(Tick::stay(u));
+            }
+        }
         match point {
             Some(p)
                 if mean >= SLIDE_MIN_MEAN_FRACTION * sl.bias_rad_s
