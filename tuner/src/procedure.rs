@@ -456,6 +456,8 @@ struct SlideState {
     f_hz: f64,
     amplitude_cap_volts: f64,
     rerun: bool,
+    /// Ticks after which the phase gives up (its plan, rerun included, several times over).
+    max_ticks: u64,
     rls: RlsResult,
     relay: Box<RelayResult>,
 }
@@ -487,6 +489,8 @@ const SLIDE_MAX_REL_SE: f64 = 0.1;
 const SLIDE_PEAK_MIN_RATIO: f64 = 3.0;
 /// The sliding point's travel is planned for this many times its window.
 const SLIDE_TRAVEL_FACTOR: f64 = 1.5;
+/// The sliding point gives up after this many times its planned ticks.
+const SLIDE_MAX_TICKS_FACTOR: u64 = 2;
 /// RLS's u_f is fed forward up to this, V.
 const SLIDE_MAX_FEEDFORWARD_VOLTS: f64 = 8.0;
 
@@ -1176,6 +1180,7 @@ impl Context {
         let Some(fra) = plan(bias) else {
             return Ok(None);
         };
+        let fra_ticks = fra.total_ticks();
         let fra_cfg = FraConfig {
             amplitude_volts: (SLIDE_SWING_FRACTION * bias * w / alpha_hi).min(us / 3.0),
             settle_periods: 1.0,
@@ -1228,6 +1233,7 @@ impl Context {
             f_hz,
             amplitude_cap_volts: us / 3.0,
             rerun: false,
+            max_ticks: SLIDE_MAX_TICKS_FACTOR * fra_ticks,
             rls: rls.clone(),
             relay: Box::new(relay0.clone()),
         })))
@@ -1260,6 +1266,17 @@ impl Context {
                  α is the one read near f180"
                     .to_string(),
             );
+            let (relay, rls) = (sl.relay.clone(), sl.rls.clone());
+            return self.design_and_verify(&relay, &rls);
+        }
+        // A window that a lost sensor frame restarts may never complete (2 % loss on a
+        // 1.5 s window): the point gives up at SLIDE_MAX_TICKS_FACTOR times its plan.
+        if !sl.fra.is_done() && sl.k > sl.max_ticks {
+            self.warnings.push(format!(
+                "the sliding point did not complete in {:.1} s (sensor frames lost?): α is the \
+                 one read near f180",
+                sl.k as f64 * TS_S
+            ));
             let (relay, rls) = (sl.relay.clone(), sl.rls.clone());
             return self.design_and_verify(&relay, &rls);
         }
@@ -1303,11 +1320,12 @@ impl Context {
                 && SLIDE_TRAVEL_FACTOR * sl.bias_rad_s * fra.total_ticks() as f64 * TS_S <= ahead
             {
                 tracing::debug!(amplitude, "sliding point: rerun");
+                sl.k = sl.settle_ticks;
+                sl.max_ticks = sl.k + SLIDE_MAX_TICKS_FACTOR * fra.total_ticks();
                 sl.fra = fra;
                 sl.fra_cfg = cfg;
                 sl.rerun = true;
                 (sl.rate_sum, sl.rate_n, sl.rate_min) = (0.0, 0, f64::INFINITY);
-                sl.k = sl.settle_ticks;
                 return Ok(Tick::stay(u));
             }
         }

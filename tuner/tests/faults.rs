@@ -286,9 +286,16 @@ fn judge(
     (zero_after + 1, overrun, fails)
 }
 
-fn run_case(case: &Case, axis: Axis, phase: &'static str, el_start_deg: f64, seed: u64) -> Verdict {
+fn run_case(
+    case: &Case,
+    axis: Axis,
+    phase: &'static str,
+    el_start_deg: f64,
+    seed: u64,
+    extra_toml: &str,
+) -> Verdict {
     let plant = common::plant(&format!(
-        "[el]\ninitial_angle_rad = {}\n",
+        "[el]\ninitial_angle_rad = {}\n{extra_toml}",
         el_start_deg.to_radians()
     ));
     let band = SoftLimits::default()
@@ -354,8 +361,24 @@ fn run_case(case: &Case, axis: Axis, phase: &'static str, el_start_deg: f64, see
     }
 }
 
+/// The default plant with a 45 Hz two-mass mode on both axes: the scan sees it and both axes
+/// run the sliding point (`slide`), where the axis turns at a rate bias under a PI.
+const RESONANT_45_HZ: &str = "[el.resonance]\nenabled = true\nfreq_hz = 45.0\n\
+                               [az.resonance]\nenabled = true\nfreq_hz = 45.0\n";
+
 #[test]
 fn fault_campaign_on_ground_truth() {
+    campaign(&PHASES, "");
+}
+
+/// The same 18 faults, injected 40 ticks into the sliding point of a resonant plant's axes
+/// (36 tunes), judged the same way on the emulator's true current and angle.
+#[test]
+fn fault_campaign_in_the_sliding_point() {
+    campaign(&["slide"], RESONANT_45_HZ);
+}
+
+fn campaign(phases: &[&'static str], extra_toml: &str) {
     let started = Instant::now();
     let cases = cases();
     let mut table: BTreeMap<(usize, Axis), Vec<String>> = BTreeMap::new();
@@ -363,10 +386,10 @@ fn fault_campaign_on_ground_truth() {
     let (mut runs, mut worst_zero, mut worst_overrun) = (0, 0, f64::NEG_INFINITY);
     for (ci, case) in cases.iter().enumerate() {
         for axis in Axis::ALL {
-            for (pi, phase) in PHASES.iter().enumerate() {
+            for (pi, phase) in phases.iter().enumerate() {
                 let el_start = EL_STARTS_DEG[(ci + pi) % EL_STARTS_DEG.len()];
-                let seed = 1 + (ci * PHASES.len() + pi) as u64;
-                let v = run_case(case, axis, phase, el_start, seed);
+                let seed = 1 + (ci * phases.len() + pi) as u64;
+                let v = run_case(case, axis, phase, el_start, seed, extra_toml);
                 runs += 1;
                 worst_zero = worst_zero.max(v.zero_after_ticks);
                 worst_overrun = worst_overrun.max(v.el_overrun_deg);
@@ -381,8 +404,8 @@ fn fault_campaign_on_ground_truth() {
         }
     }
     let wall = started.elapsed().as_secs_f64();
-    println!("\n| fault | axis | {} |", PHASES.join(" | "));
-    println!("|---|---|{}", "---|".repeat(PHASES.len()));
+    println!("\n| fault | axis | {} |", phases.join(" | "));
+    println!("|---|---|{}", "---|".repeat(phases.len()));
     for ((ci, axis), codes) in &table {
         println!("| {} | {axis} | {} |", cases[*ci].name, codes.join(" | "));
     }
