@@ -1075,6 +1075,19 @@ impl Context {
         Ok(Tick::stay(u))
     }
 
+    /// The room from the axis' angle in `s` to the soft band's edges, rad (below, above;
+    /// infinite without limits or without a finite resolver angle).
+    fn room_rad(&self, s: &AxisSample) -> Result<(f64, f64), TuneError> {
+        match (self.cfg.soft_limits, self.start_angle_rad) {
+            (Some(lim), Some(start)) if s.resolver_rad.is_finite() => {
+                let (lo, hi) = lim.band(start)?;
+                let a = crate::limits::signed_angle(s.resolver_rad);
+                Ok((a - lo, hi - a))
+            }
+            _ => Ok((f64::INFINITY, f64::INFINITY)),
+        }
+    }
+
     /// The design, then its verification (or, configured so, the outcome at once).
     fn design_and_verify(
         &mut self,
@@ -1127,17 +1140,15 @@ impl Context {
         let a_y = 0.5 * SLIDE_SWING_FRACTION * full_bias;
         let measure_s = (2.0 * sigma2 / (a_y * SLIDE_TARGET_REL_SE).powi(2) * TS_S)
             .clamp(SLIDE_MEASURE_S, SLIDE_MEASURE_MAX_S);
-        let plan = |bias: f64| {
-            let cfg = FraConfig {
-                amplitude_volts: (SLIDE_SWING_FRACTION * bias * w / alpha_hi).min(us / 3.0),
-                settle_periods: 1.0,
-                settle_min_s: SLIDE_SETTLE_S,
-                measure_periods: 3,
-                measure_min_s: measure_s,
-                ..FraConfig::default()
-            };
-            Fra::with_frequencies(cfg, &[f_hz]).ok()
+        let cfg_for = |bias: f64| FraConfig {
+            amplitude_volts: (SLIDE_SWING_FRACTION * bias * w / alpha_hi).min(us / 3.0),
+            settle_periods: 1.0,
+            settle_min_s: SLIDE_SETTLE_S,
+            measure_periods: 3,
+            measure_min_s: measure_s,
+            ..FraConfig::default()
         };
+        let plan = |bias: f64| Fra::with_frequencies(cfg_for(bias), &[f_hz]).ok();
         let Some(full) = plan(full_bias) else {
             return Ok(None);
         };
@@ -1146,13 +1157,7 @@ impl Context {
             .resolver_rad
             .is_finite()
             .then(|| crate::limits::signed_angle(s.resolver_rad));
-        let room = match (self.cfg.soft_limits, self.start_angle_rad, angle) {
-            (Some(lim), Some(start), Some(a)) => {
-                let (lo, hi) = lim.band(start)?;
-                (a - lo, hi - a)
-            }
-            _ => (f64::INFINITY, f64::INFINITY),
-        };
+        let room = self.room_rad(s)?;
         // Towards the side with more room; with room on both sides alike (azimuth) against
         // the verification's first step (which goes positive there), so that step starts by
         // reversing the friction's bristles as it does after the RLS excitation, instead of
@@ -1181,14 +1186,7 @@ impl Context {
             return Ok(None);
         };
         let fra_ticks = fra.total_ticks();
-        let fra_cfg = FraConfig {
-            amplitude_volts: (SLIDE_SWING_FRACTION * bias * w / alpha_hi).min(us / 3.0),
-            settle_periods: 1.0,
-            settle_min_s: SLIDE_SETTLE_S,
-            measure_periods: 3,
-            measure_min_s: measure_s,
-            ..FraConfig::default()
-        };
+        let fra_cfg = cfg_for(bias);
         let gains = PidGains {
             k: 0.25 / relay0.k180,
             ti_s: SLIDE_TI_S,
@@ -2009,14 +2007,7 @@ impl Context {
         // half moves the axis by step·hold: 1.4° at 0.1 rad/s for 0.25 s, which does not
         // fit 1° below the upper soft limit).
         // The room to the soft band's edges, rad (below, above; infinite without limits).
-        let room = match (self.cfg.soft_limits, self.start_angle_rad) {
-            (Some(lim), Some(start)) if s.resolver_rad.is_finite() => {
-                let (lo, hi) = lim.band(start)?;
-                let a = crate::limits::signed_angle(s.resolver_rad);
-                (a - lo, hi - a)
-            }
-            _ => (f64::INFINITY, f64::INFINITY),
-        };
+        let room = self.room_rad(s)?;
         let room_sign = if room.1 >= room.0 { 1.0 } else { -1.0 };
         let y = y - v.offset_rad_s;
         if let Check::Running { fra, cfg, rerun } = &mut v.check {
