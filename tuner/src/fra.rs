@@ -409,6 +409,9 @@ pub struct Fra {
     restarts: u64,
 }
 
+/// The longest run of lost ticks a point is filled across instead of restarting.
+const MAX_FILLED_GAP: u16 = 3;
+
 impl Fra {
     /// Plan the sweep. Errors on a non-physical configuration.
     pub fn new(cfg: FraConfig) -> Result<Self, FraError> {
@@ -615,13 +618,23 @@ impl Fra {
         let step = self.last_tick.map_or(1, |t| tick.wrapping_sub(t));
         self.last_tick = Some(tick);
         let finite = y.is_finite() && u_applied.is_finite();
-        if finite && step == 2 && self.prev_k.is_some() && self.last_y.is_finite() {
-            // One lost tick (a dropped frame): the D/A held the command and the rate is
-            // filled in halfway, so a point survives it (its error is ~1/n of one sample)
-            // instead of restarting — a restart per lost frame never let a long window end.
-            self.take(0.5 * (self.last_y + y), u_applied, saturated);
-            if self.is_done() {
-                return 0.0;
+        if finite
+            && (2..=MAX_FILLED_GAP + 1).contains(&step)
+            && self.prev_k.is_some()
+            && self.last_y.is_finite()
+        {
+            // Up to MAX_FILLED_GAP lost ticks (dropped frames): the D/A held the command and
+            // the rate is filled in on the line between the samples either side, so a point
+            // survives them (its error is ~gap/n of one sample) instead of restarting — a
+            // restart per lost frame never let a long window end, and at 2 % random loss two
+            // frames in a row go missing about once in 2500 ticks: an 8 s check window
+            // restarted until the tune's 60 s budget ran out.
+            for j in 1..step {
+                let f = f64::from(j) / f64::from(step);
+                self.take(self.last_y + f * (y - self.last_y), u_applied, saturated);
+                if self.is_done() {
+                    return 0.0;
+                }
             }
         } else if step != 1 || !finite {
             self.restart_point();
@@ -797,11 +810,12 @@ mod tests {
         assert!(Fra::with_frequencies(cfg, &[]).is_err());
     }
 
-    /// A single lost tick (one dropped frame) does not restart the point: the held command
-    /// and the rate filled in halfway keep a first-order plant's response within 0.5 % and
-    /// 0.5° of the gap-free measurement.
+    /// Up to three lost ticks in a row (dropped frames) do not restart the point: the held
+    /// command and the rate filled in on the line between its neighbours keep a first-order
+    /// plant's response within 0.5 % and 0.5° of the gap-free measurement (1 % and 1° for
+    /// runs of two and three); four in a row restart it.
     #[test]
-    fn one_lost_tick_is_filled_in() {
+    fn lost_ticks_are_filled_in() {
         let cfg = FraConfig::default();
         let run = |lose: &[u64]| {
             let mut fra = Fra::with_frequencies(cfg, &[10.0, 40.0]).unwrap();
@@ -819,16 +833,23 @@ mod tests {
             (fra.restarts(), fra.results().to_vec())
         };
         let (r0, clean) = run(&[]);
-        let (r1, lossy) = run(&[150, 400, 700]);
-        assert_eq!((r0, r1), (0, 0));
-        for (a, b) in clean.iter().zip(&lossy) {
-            let (ga, gb) = (a.response(), b.response());
-            assert!((gb.norm() / ga.norm() - 1.0).abs() < 0.005, "{a:?} {b:?}");
-            assert!(
-                (gb.arg() - ga.arg()).abs().to_degrees() < 0.5,
-                "{a:?} {b:?}"
-            );
+        for (lose, tol) in [
+            (&[150, 400, 700][..], 0.005),
+            (&[150, 151, 400, 401, 402, 700, 701][..], 0.01),
+        ] {
+            let (r1, lossy) = run(lose);
+            assert_eq!((r0, r1), (0, 0), "{lose:?}");
+            for (a, b) in clean.iter().zip(&lossy) {
+                let (ga, gb) = (a.response(), b.response());
+                assert!((gb.norm() / ga.norm() - 1.0).abs() < tol, "{a:?} {b:?}");
+                assert!(
+                    (gb.arg() - ga.arg()).abs().to_degrees() < 100.0 * tol,
+                    "{a:?} {b:?}"
+                );
+            }
         }
+        let (r4, _) = run(&[150, 151, 152, 153]);
+        assert_eq!(r4, 1);
     }
 
     /// A pure gain y = 2·u (no controller) measures 6.02 dB, 0°, coherence 1.
