@@ -357,6 +357,29 @@ fn a_noisy_elevation_finds_its_pwm_saturation() {
     keeps_true_margins(el);
 }
 
+/// Azimuths whose friction is beyond the drive (true u_f 12.0 and 10.4 V; directors 4 and 84
+/// of seed 1) fail their verification naming the friction, not only its symptoms: the first
+/// because its sliding point held the command at ±10 V and the axis did not turn, the second
+/// because its doublet hardly moved the axis with the command at ±10 V. On the three
+/// populations of seeds 1–3 these messages named 25 loops, every one with u_f ≥ 10 V.
+#[test]
+fn friction_beyond_the_drive_is_named() {
+    for (index, what) in [
+        (4, "the sliding point's command sat at ±10 V"),
+        (84, "the axis hardly moved"),
+    ] {
+        let az = &draw_loops("1", index)[0];
+        assert_eq!(az["axis"], "az");
+        assert!(az["truth"]["uf_volts"].as_f64().unwrap() >= 10.0, "{az}");
+        assert_eq!(az["saved"], false);
+        let e = az["error"].as_str().unwrap();
+        assert!(
+            e.contains(what) && e.contains("beyond what the drive can give"),
+            "{e}"
+        );
+    }
+}
+
 /// `--distribution FILE` sets any field of the population and keeps the others; a bad file
 /// (unknown key, a range backwards, a probability above 1) is refused with exit 2 before a
 /// director is drawn. At Table 2.1 noise and without resonances (the clean population) the

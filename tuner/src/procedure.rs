@@ -443,6 +443,8 @@ struct SlideState {
     rate_sum: f64,
     rate_min: f64,
     rate_n: u64,
+    /// Ticks after the settling with the command at the D/A limit.
+    limit_ticks: u64,
     settle_ticks: u64,
     k: u64,
     /// u_f of RLS in the direction of travel, V.
@@ -526,6 +528,8 @@ struct VerifyState {
     check_hold_rad: Option<f64>,
     /// Ticks of the doublet's first half with the command at its limit, and the limit, V.
     saturated_ticks: usize,
+    /// The largest |u| of the doublet's first half, V.
+    u_peak_volts: f64,
     u_limit_volts: f64,
     /// The sensor noise as the closed loop passes it to the measured step.
     noise: VerifyNoise,
@@ -610,6 +614,9 @@ struct Context {
     slide_point: Option<FraPoint>,
     /// The design's α is the sliding point's.
     slide_used: bool,
+    /// The sliding point could not turn the axis with its command at the D/A limit: the
+    /// friction is at or beyond the drive (a failed verification names it).
+    slide_stuck_note: Option<String>,
     /// ωn² of the pre-sliding spring from the probe and the scan point, 1/s², where measured.
     presliding_wn2: Option<f64>,
     identified: Identified,
@@ -669,6 +676,7 @@ impl AxisTuning {
                 resonance_seen: false,
                 slide_point: None,
                 slide_used: false,
+                slide_stuck_note: None,
                 presliding_wn2: None,
                 identified: Identified::default(),
                 designs: BTreeMap::new(),
@@ -1223,6 +1231,7 @@ impl Context {
             rate_sum: 0.0,
             rate_min: f64::INFINITY,
             rate_n: 0,
+            limit_ticks: 0,
             settle_ticks: (SLIDE_SETTLE_S / TS_S).round() as u64,
             k: 0,
             feedforward_volts,
@@ -1253,6 +1262,9 @@ impl Context {
             sl.rate_sum += sl.sign * y;
             sl.rate_min = sl.rate_min.min(sl.sign * y);
             sl.rate_n += 1;
+            if u.abs() >= 0.999 * 10.0 {
+                sl.limit_ticks += 1;
+            }
         }
         let at_edge = sl.stop_at_rad.is_some_and(|stop| {
             s.resolver_rad.is_finite()
@@ -1324,8 +1336,19 @@ impl Context {
                 sl.fra_cfg = cfg;
                 sl.rerun = true;
                 (sl.rate_sum, sl.rate_n, sl.rate_min) = (0.0, 0, f64::INFINITY);
+                sl.limit_ticks = 0;
                 return Ok(Tick::stay(u));
             }
+        }
+        let at_limit = sl.limit_ticks as f64 / sl.rate_n.max(1) as f64;
+        if mean < SLIDE_MIN_MEAN_FRACTION * sl.bias_rad_s && at_limit >= VERIFY_SATURATED_FRACTION {
+            self.slide_stuck_note = Some(format!(
+                "the sliding point's command sat at ±10 V for {:.0} % of its window and the axis \
+                 turned at {mean:.3} of {:.3} rad/s: its friction is at or beyond what the drive \
+                 can give",
+                100.0 * at_limit,
+                sl.bias_rad_s
+            ));
         }
         match point {
             Some(p)
@@ -1982,6 +2005,7 @@ impl Context {
             last_u: 0.0,
             check_hold_rad: None,
             saturated_ticks: 0,
+            u_peak_volts: 0.0,
             u_limit_volts: pid_cfg.us_volts,
             noise,
             redesign: None,
@@ -2157,6 +2181,9 @@ impl Context {
         let u = v.pid.update(r, y);
         if k < n && u.abs() >= 0.999 * v.u_limit_volts {
             v.saturated_ticks += 1;
+        }
+        if k < n && u.is_finite() {
+            v.u_peak_volts = v.u_peak_volts.max(u.abs());
         }
         let pred = v.sign * v.predicted.get(k).copied().unwrap_or(f64::NAN);
         self.traces.verify_t_s.push(k as f64 * TS_S);
@@ -2340,6 +2367,25 @@ impl Context {
                     ", not reached by the ramp"
                 }
             ));
+        } else if !reasons.is_empty() {
+            // The axis hardly moved although the command reached the D/A's ±10 V (not a PWM
+            // level us the relay may have read low on a resonance), or the sliding point
+            // found it stuck at 10 V: friction beyond the drive, not a model error
+            // (two azimuths of the population with friction of 10.4 and 12 V failed their
+            // step naming only its symptoms).
+            if let Some(n) = &self.slide_stuck_note {
+                reasons.push(n.clone());
+            } else if final_mean.abs() < VERIFY_STUCK_FRACTION * step
+                && v.u_limit_volts >= 0.999 * 10.0
+                && v.u_peak_volts >= 0.999 * v.u_limit_volts
+            {
+                reasons.push(format!(
+                    "the axis hardly moved ({final_mean:+.4} rad/s at the end of the {step} rad/s \
+                     step) with the command at its ±{:.1} V limit: its friction may be at or \
+                     beyond what the drive can give",
+                    v.u_limit_volts
+                ));
+            }
         }
         self.verification = Verification {
             passed: reasons.is_empty(),
@@ -2822,6 +2868,10 @@ const DELAY_MODEL_SD_MAX_S: f64 = 0.15 * TS_S;
 /// A failed verification step whose command sat at its limit for at least this fraction of
 /// the first half is reported as one the drive could not follow.
 const VERIFY_SATURATED_FRACTION: f64 = 0.5;
+
+/// A failed step whose final mean is below this fraction of the step, with the command at
+/// its limit, is reported as an axis the drive may not move.
+const VERIFY_STUCK_FRACTION: f64 = 0.2;
 
 /// The loop gain at the design's crossover may fall this far below 0 dB, dB: 1.5× slower.
 const CHECK_MAX_SLOWDOWN_DB: f64 = 3.52;
