@@ -365,7 +365,7 @@ fn a_noisy_elevation_finds_its_pwm_saturation() {
 #[test]
 fn friction_beyond_the_drive_is_named() {
     for (index, what) in [
-        (4, "the sliding point's command sat at ±10 V"),
+        (4, "the sliding point's command sat at its ±10 V limit"),
         (84, "the axis hardly moved"),
     ] {
         let az = &draw_loops("1", index)[0];

@@ -1343,7 +1343,7 @@ impl Context {
         let at_limit = sl.limit_ticks as f64 / sl.rate_n.max(1) as f64;
         if mean < SLIDE_MIN_MEAN_FRACTION * sl.bias_rad_s && at_limit >= VERIFY_SATURATED_FRACTION {
             self.slide_stuck_note = Some(format!(
-                "the sliding point's command sat at ±10 V for {:.0} % of its window and the axis \
+                "the sliding point's command sat at its ±10 V limit for {:.0} % of its window and the axis \
                  turned at {mean:.3} of {:.3} rad/s: its friction is at or beyond what the drive \
                  can give",
                 100.0 * at_limit,
