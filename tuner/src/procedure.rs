@@ -386,16 +386,9 @@ fn excess_over_model_db(model: &FirstOrderDelay, w_rad_s: f64, g: f64) -> Option
     (g.is_finite() && g > 0.0 && m > 0.0).then(|| 20.0 * (g / m).log10())
 }
 
-/// The frequencies of the scan's second round around the point of `points` that lies most
-/// above `model` (if any lies more than [`SCAN_REFINE_EXCESS_DB`] above it), leaving out
-/// those within 2 % of a point already measured (the probe at `probe_hz` included) and those
-/// the FRA cannot place below 0.45·fs.
-fn resonance_search_hz(
-    points: &[FraPoint],
-    model: &FirstOrderDelay,
-    probe_hz: f64,
-) -> Option<Vec<f64>> {
-    let (f_max, ex) = points
+/// The point of `points` that lies most above `model`: (its frequency, Hz; its excess, dB).
+fn most_above_model(points: &[FraPoint], model: &FirstOrderDelay) -> Option<(f64, f64)> {
+    points
         .iter()
         .filter_map(|p| {
             excess_over_model_db(
@@ -405,7 +398,19 @@ fn resonance_search_hz(
             )
             .map(|e| (p.freq_hz, e))
         })
-        .max_by(|a, b| a.1.total_cmp(&b.1))?;
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+/// The frequencies of the scan's second round around the point of `points` that lies most
+/// above `model` (if any lies more than [`SCAN_REFINE_EXCESS_DB`] above it), leaving out
+/// those within 2 % of a point already measured (the probe at `probe_hz` included) and those
+/// the FRA cannot place below 0.45·fs.
+fn resonance_search_hz(
+    points: &[FraPoint],
+    model: &FirstOrderDelay,
+    probe_hz: f64,
+) -> Option<Vec<f64>> {
+    let (f_max, ex) = most_above_model(points, model)?;
     if ex <= SCAN_REFINE_EXCESS_DB {
         return None;
     }
@@ -439,9 +444,8 @@ struct SlideState {
     sign: f64,
     bias_rad_s: f64,
     last_u: f64,
-    /// Σ sign·y, min sign·y and their count after the settling: the axis must have slid.
+    /// Σ sign·y and its count after the settling: the axis must have slid.
     rate_sum: f64,
-    rate_min: f64,
     rate_n: u64,
     /// Ticks after the settling with the command at the D/A limit.
     limit_ticks: u64,
@@ -981,28 +985,21 @@ impl Context {
     /// The scan point most above the probe's model (α at `delay_s`, β = 0), Hz: the
     /// resonance's peak, where the scan found one.
     fn scan_peak_hz(&self, delay_s: f64) -> Option<f64> {
-        let p = self.probe_result.filter(|_| self.resonance_seen)?;
-        let model = FirstOrderDelay::new(p.alpha(0.0, delay_s), 0.0, delay_s).ok()?;
-        self.scan_points
-            .iter()
-            .filter_map(|s| {
-                excess_over_model_db(
-                    &model,
-                    std::f64::consts::TAU * s.freq_hz,
-                    s.response().norm(),
-                )
-                .map(|e| (s.freq_hz, e))
-            })
-            .max_by(|a, b| a.1.total_cmp(&b.1))
-            .map(|(f, _)| f)
+        let model = self.probe_model(delay_s).filter(|_| self.resonance_seen)?;
+        most_above_model(&self.scan_points, &model).map(|(f, _)| f)
+    }
+
+    /// The probe's model: its α at `delay_s`, β = 0 (`None` without a probe).
+    fn probe_model(&self, delay_s: f64) -> Option<FirstOrderDelay> {
+        let p = self.probe_result?;
+        FirstOrderDelay::new(p.alpha(0.0, delay_s), 0.0, delay_s).ok()
     }
 
     /// The second scan round's frequencies ([`resonance_search_hz`]) against the probe's
     /// model: its α at the refined delay, β = 0.
     fn resonance_search(&self, refined: &RelayResult, points: &[FraPoint]) -> Option<Vec<f64>> {
         let p = self.probe_result?;
-        let model =
-            FirstOrderDelay::new(p.alpha(0.0, refined.delay_s), 0.0, refined.delay_s).ok()?;
+        let model = self.probe_model(refined.delay_s)?;
         resonance_search_hz(points, &model, p.w_rad_s / std::f64::consts::TAU)
     }
 
@@ -1204,7 +1201,7 @@ impl Context {
         // The PI's limit is the D/A's: a us read low (a resonant azimuth's gain drop) must not
         // keep the axis from sliding against its friction; above the true us the PWM clips.
         let pid_cfg = PidConfig {
-            us_volts: 10.0,
+            us_volts: US_CAP_VOLTS,
             ..PidConfig::default()
         };
         let pid = Pid::new(gains, pid_cfg).map_err(|e| TuneError::Config(e.to_string()))?;
@@ -1229,7 +1226,6 @@ impl Context {
             bias_rad_s: bias,
             last_u: 0.0,
             rate_sum: 0.0,
-            rate_min: f64::INFINITY,
             rate_n: 0,
             limit_ticks: 0,
             settle_ticks: (SLIDE_SETTLE_S / TS_S).round() as u64,
@@ -1255,14 +1251,13 @@ impl Context {
         let y = self.fused(s);
         let inj = sl.fra.handle_sample(tick, y, sl.last_u);
         let u = (sl.feedforward_volts + sl.pid.update(sl.sign * sl.bias_rad_s, y) + inj)
-            .clamp(-10.0, 10.0);
+            .clamp(-US_CAP_VOLTS, US_CAP_VOLTS);
         sl.last_u = u;
         sl.k += 1;
         if sl.k > sl.settle_ticks && y.is_finite() {
             sl.rate_sum += sl.sign * y;
-            sl.rate_min = sl.rate_min.min(sl.sign * y);
             sl.rate_n += 1;
-            if u.abs() >= 0.999 * 10.0 {
+            if u.abs() >= 0.999 * US_CAP_VOLTS {
                 sl.limit_ticks += 1;
             }
         }
@@ -1276,8 +1271,7 @@ impl Context {
                  α is the one read near f180"
                     .to_string(),
             );
-            let (relay, rls) = (sl.relay.clone(), sl.rls.clone());
-            return self.design_and_verify(&relay, &rls);
+            return self.end_slide(sl);
         }
         // A window that a lost sensor frame restarts may never complete (2 % loss on a
         // 1.5 s window): the point gives up at SLIDE_MAX_TICKS_FACTOR times its plan.
@@ -1287,20 +1281,14 @@ impl Context {
                  one read near f180",
                 sl.k as f64 * TS_S
             ));
-            let (relay, rls) = (sl.relay.clone(), sl.rls.clone());
-            return self.design_and_verify(&relay, &rls);
+            return self.end_slide(sl);
         }
         if !sl.fra.is_done() {
             return Ok(Tick::stay(u));
         }
         let mean = sl.rate_sum / sl.rate_n.max(1) as f64;
         let point = sl.fra.results().first().copied();
-        tracing::debug!(
-            ?point,
-            mean_rate = mean,
-            min_rate = sl.rate_min,
-            "sliding point done"
-        );
+        tracing::debug!(?point, mean_rate = mean, "sliding point done");
         // The sine was sized on the largest α of the views near f180, which a resonance lifts
         // up to 5× (a 40 Hz azimuth: probe 5.3, true 1.09, its point's relative error 0.11):
         // once, with the amplitude its own |G| gives the intended swing, where that is at
@@ -1335,8 +1323,7 @@ impl Context {
                 sl.fra = fra;
                 sl.fra_cfg = cfg;
                 sl.rerun = true;
-                (sl.rate_sum, sl.rate_n, sl.rate_min) = (0.0, 0, f64::INFINITY);
-                sl.limit_ticks = 0;
+                (sl.rate_sum, sl.rate_n, sl.limit_ticks) = (0.0, 0, 0);
                 return Ok(Tick::stay(u));
             }
         }
@@ -1370,8 +1357,12 @@ impl Context {
                 point.map_or(f64::NAN, |p| p.rel_se),
             )),
         }
-        let (relay, rls) = (sl.relay.clone(), sl.rls.clone());
-        self.design_and_verify(&relay, &rls)
+        self.end_slide(sl)
+    }
+
+    /// The slide is over (measured or not): the design and its verification follow.
+    fn end_slide(&mut self, sl: &SlideState) -> Result<Tick, TuneError> {
+        self.design_and_verify(&sl.relay, &sl.rls)
     }
 
     /// Identified model → every design, loop analysis, prediction: the verification to run.
@@ -2304,34 +2295,37 @@ impl Context {
         };
         let mut reasons = reasons;
         tracing::debug!(?check, "closed-loop check margins");
-        let fc_hz = v.props.w_c_rad_s / std::f64::consts::TAU;
-        let swing_rad_s = v.check.fra().and_then(|f| {
-            f.results()
-                .iter()
-                .min_by(|a, b| {
-                    (a.freq_hz - fc_hz)
-                        .abs()
-                        .total_cmp(&(b.freq_hz - fc_hz).abs())
-                })
-                .map(|p| p.response().norm() * p.amplitude_volts)
-        });
         let sliding = v.check.fra().is_some() && v.check_bias_rad_s != 0.0;
-        // The check's sine at the crossover may reverse the axis all the same: its rate swing
-        // there (|G|·amplitude, the loop's |S| ≈ 1 near the crossover aside) above the bias.
-        // At a crossover of 1–3 Hz it swung a detuned resonant azimuth by ≈ 0.3 rad/s on a
-        // 0.1 rad/s bias: stick-slip, read 8 dB weak.
-        let reversing = swing_rad_s.is_none_or(|w| w > v.check_bias_rad_s);
-        // Where α came from the sliding point, a check that ran at rest (or whose sine
-        // reversed the axis) does not judge the loop's speed: at a crossover of 1–3 Hz, below the bristle spring's ≈ 4 Hz, the axis
-        // at rest is a mass on that spring and reads 5–10 dB weak (slid resonant loops read
-        // "2× slower than designed", were redesigned on that and failed, true rise ratio
-        // 0.4–0.7); the sliding point measured the axis as it moves.
-        let judged = if self.slide_used && (!sliding || reversing) {
+        // Where α came from the sliding point, a check that ran at rest, or whose sine
+        // reversed the axis at the crossover all the same, does not judge the loop's speed.
+        // Its rate swing there is |G|·amplitude (the loop's |S| ≈ 1 near the crossover
+        // aside); at a crossover of 1–3 Hz it swung a detuned resonant azimuth by ≈ 0.3 rad/s
+        // on a 0.1 rad/s bias. Below the bristle spring's ≈ 4 Hz the axis at rest (or in
+        // stick-slip) is a mass on that spring and reads 5–10 dB weak: slid resonant loops
+        // read "2× slower than designed", were redesigned on that and failed (true rise ratio
+        // 0.4–0.7), where the sliding point had measured the axis as it moves.
+        let reversing = || {
+            let fc_hz = v.props.w_c_rad_s / std::f64::consts::TAU;
+            v.check
+                .fra()
+                .and_then(|f| {
+                    f.results()
+                        .iter()
+                        .min_by(|a, b| {
+                            (a.freq_hz - fc_hz)
+                                .abs()
+                                .total_cmp(&(b.freq_hz - fc_hz).abs())
+                        })
+                        .map(|p| p.response().norm() * p.amplitude_volts)
+                })
+                .is_none_or(|swing| swing > v.check_bias_rad_s)
+        };
+        let judged = if self.slide_used && (!sliding || reversing()) {
             if let Some(g) = slow_at_fc(&check, false) {
                 self.warnings.push(format!(
-                    "the check at rest read the loop {:.1}× slower at its crossover ({g:.1} dB): \
-                     not judged — α was measured on the sliding axis, the axis at rest sits on \
-                     its friction's bristles",
+                    "the check read the loop {:.1}× slower at its crossover ({g:.1} dB) with the \
+                     axis at rest or reversing: not judged — α was measured on the sliding axis, \
+                     the axis at rest sits on its friction's bristles",
                     10f64.powf(-g / 20.0)
                 ));
             }
@@ -2376,7 +2370,7 @@ impl Context {
             if let Some(n) = &self.slide_stuck_note {
                 reasons.push(n.clone());
             } else if final_mean.abs() < VERIFY_STUCK_FRACTION * step
-                && v.u_limit_volts >= 0.999 * 10.0
+                && v.u_limit_volts >= 0.999 * US_CAP_VOLTS
                 && v.u_peak_volts >= 0.999 * v.u_limit_volts
             {
                 reasons.push(format!(
