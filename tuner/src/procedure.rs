@@ -2351,9 +2351,11 @@ impl Context {
         if !reasons.is_empty() && saturated >= VERIFY_SATURATED_FRACTION {
             reasons.push(format!(
                 "the command sat at its ±{:.1} V limit for {:.0} % of the step: the drive cannot \
-                 move the axis against its friction (identified break-away {:.2} V{})",
+                 move the axis against its friction (identified friction u_f {:.2} V; PWM level \
+                 us {:.2} V{})",
                 v.u_limit_volts,
                 100.0 * saturated,
+                self.identified.uf_volts,
                 self.identified.us_volts,
                 if self.identified.us_found {
                     ""
