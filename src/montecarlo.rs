@@ -338,6 +338,9 @@ pub struct Ident {
     pub uf_ci95_volts: Option<[f64; 2]>,
     #[serde(default)]
     pub us_bounds_volts: Option<[f64; 2]>,
+    /// The two-mass mode it fitted, where it fitted one.
+    #[serde(default)]
+    pub two_mass: Option<tuner::outcome::TwoMassMode>,
 }
 
 impl From<&tuner::outcome::Identified> for Ident {
@@ -361,6 +364,7 @@ impl From<&tuner::outcome::Identified> for Ident {
             f180_ci95_hz: i.f180_ci95_hz,
             uf_ci95_volts: i.uf_ci95_volts,
             us_bounds_volts: i.us_bounds_volts,
+            two_mass: i.two_mass,
         }
     }
 }

@@ -332,6 +332,41 @@ fn a_resonant_loop_is_designed_on_the_alpha_of_the_sliding_axis() {
     assert!(ratio < 1.5, "{ratio}");
 }
 
+/// Resonant elevations whose K180, f180 and margins are reported on the two-mass model
+/// fitted to the scan with the sliding point's α (`tuner::twomass`). Director 96 of seed 1
+/// (a 47.9 Hz mode): the relay read K180 28.7 % low and the rigid model's margins, less the
+/// lift near f180, reported the gain margin 2.6 dB above the true plant's; the fit puts the
+/// mode within 0.1 %, K180 within 1 % and f180 +7.4 % → +1.6 %, and the reported GM within
+/// 0.1 dB. Director 258 (42.5 Hz): K180 −4.4 % → −0.3 %, f180 +1.9 % → +0.3 %.
+#[test]
+fn a_resonant_loop_reports_its_margins_on_the_fitted_two_mass_model() {
+    for index in [96, 258] {
+        let el = &draw_loops("1", index)[1];
+        assert_eq!(el["axis"], "el");
+        let (id, truth) = (&el["identified"], &el["truth"]);
+        let tm = &id["two_mass"];
+        assert_eq!(tm["used"], true, "{index}: {id}");
+        let fr = tm["fr_hz"].as_f64().unwrap();
+        let fr_true = truth["resonance_hz"].as_f64().unwrap();
+        assert!(
+            (fr / fr_true - 1.0).abs() < 0.02,
+            "{index}: fr {fr} vs {fr_true}"
+        );
+        for (k, tol) in [("k180", 0.02), ("f180_hz", 0.02)] {
+            let (v, t) = (id[k].as_f64().unwrap(), truth[k].as_f64().unwrap());
+            assert!((v / t - 1.0).abs() < tol, "{index}: {k} {v} vs {t}");
+        }
+        let (r, t) = (&el["reported"], &el["true_margins"]);
+        let d = |k: &str| r[k].as_f64().unwrap() - t[k].as_f64().unwrap();
+        assert!(
+            d("gm_db").abs() < 0.5 && d("pm_deg").abs() < 1.5,
+            "{index}: {r} vs {t}"
+        );
+        assert_eq!(el["saved"], true, "{index}");
+        keeps_true_margins(el);
+    }
+}
+
 /// An elevation at gyro noise ×1.6 (director 220 of seed 3) whose relay levels reach SNR 4.1,
 /// 6.4, 2.7 and 3.7 with α̂ 3.38, 2.05, 0.81, 0.55: the PWM saturation, found from the levels
 /// at SNR ≥ 2 (us 1.35 V, true 1.91). When only levels at SNR ≥ 4 took part the ramp ran to

@@ -38,4 +38,5 @@ pub mod serde_float;
 pub mod startup;
 #[doc(hidden)]
 pub mod testplant;
+pub mod twomass;
 pub mod validate;

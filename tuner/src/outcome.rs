@@ -84,6 +84,28 @@ pub struct Identified {
     /// gain fell (§4.2.4), capped at the 10 V command limit.
     #[serde(default)]
     pub us_bounds_volts: Option<[f64; 2]>,
+    /// The two-mass mode fitted to a resonant axis' scan (`tuner::twomass`), where the
+    /// sliding point ran and the scan saw a peak.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub two_mass: Option<TwoMassMode>,
+}
+
+/// A two-mass mode fitted to the measured points of a resonant axis (`tuner::twomass`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TwoMassMode {
+    /// The mode's frequency, Hz.
+    pub fr_hz: f64,
+    /// Its damping ratio.
+    pub zeta: f64,
+    /// The rigid part's delay in the fit, s.
+    pub delay_s: f64,
+    /// The fit's residual, in the points' standard errors (rms).
+    pub rms: f64,
+    /// The rigid model's residual on the same points.
+    pub rigid_rms: f64,
+    /// The K180, f180 and margins are reported on it (it reproduces the points and explains
+    /// them better than the rigid model).
+    pub used: bool,
 }
 
 /// One controller design and its open-loop properties on the identified model.

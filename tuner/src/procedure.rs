@@ -38,6 +38,7 @@ use crate::relay::{
     probe_period_for,
 };
 use crate::rls::{RlsConfig, RlsError, RlsEvent, RlsExperiment, RlsResult};
+use crate::twomass::{MeasuredPoint, SampledTwoMass, TwoMassDelay};
 
 /// Pass criteria of the verification step, against the prediction on the identified model.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -490,6 +491,11 @@ const SLIDE_TI_S: f64 = 0.05;
 const SLIDE_MIN_MEAN_FRACTION: f64 = 0.5;
 /// The point's relative standard error at most this.
 const SLIDE_MAX_REL_SE: f64 = 0.1;
+/// The two-mass model is used where it reproduces the probe's and the scan's points within
+/// this many standard errors (rms).
+const TWO_MASS_MAX_RMS: f64 = 10.0;
+/// ... and explains them this much better than the rigid model (rms ratio at most).
+const TWO_MASS_MAX_RMS_RATIO: f64 = 0.5;
 /// The lift of the two-mass mode is taken out where the scan's peak lies at least this many
 /// times above the sliding point.
 const SLIDE_PEAK_MIN_RATIO: f64 = 3.0;
@@ -618,6 +624,9 @@ struct Context {
     slide_point: Option<FraPoint>,
     /// The design's α is the sliding point's.
     slide_used: bool,
+    /// The two-mass model fitted to the scan with the sliding point's α, where it fits
+    /// ([`crate::twomass`]): the resonant loop's K180, f180 and margins are reported on it.
+    two_mass: Option<TwoMassDelay>,
     /// The sliding point could not turn the axis with its command at the D/A limit: the
     /// friction is at or beyond the drive (a failed verification names it).
     slide_stuck_note: Option<String>,
@@ -680,6 +689,7 @@ impl AxisTuning {
                 resonance_seen: false,
                 slide_point: None,
                 slide_used: false,
+                two_mass: None,
                 slide_stuck_note: None,
                 presliding_wn2: None,
                 identified: Identified::default(),
@@ -1536,6 +1546,9 @@ impl Context {
             }
             None => alpha,
         };
+        self.two_mass = slide
+            .zip(peak_hz)
+            .and_then(|((a, _, _), fr)| self.fit_two_mass(a, beta, fr));
         let id = design::Identified {
             k180,
             f180_hz: relay.f180_hz,
@@ -1558,6 +1571,21 @@ impl Context {
         if let Some((a, se, _)) = slide {
             self.identified.alpha_ci95 = (se.is_finite() && se > 0.0)
                 .then_some([a * (1.0 - NORMAL_95 * se), a * (1.0 + NORMAL_95 * se)]);
+        }
+        if let Some((f180, k180)) = self
+            .two_mass
+            .and_then(|m| SampledTwoMass::new(&m, TS_S).ok())
+            .and_then(|m| m.phase_crossover())
+        {
+            // The relay's K180 and f180 are the mode's distortion of a limit cycle; the
+            // fitted model's are those of the points it reproduces. Their intervals keep
+            // their relative widths.
+            let id = &mut self.identified;
+            let (rk, rf) = (k180 / id.k180, f180 / id.f180_hz);
+            id.k180_ci95 = id.k180_ci95.map(|[lo, hi]| [lo * rk, hi * rk]);
+            id.f180_ci95_hz = id.f180_ci95_hz.map(|[lo, hi]| [lo * rf, hi * rf]);
+            id.k180 = k180;
+            id.f180_hz = f180;
         }
 
         // The margin-targeted PI holds its targets across the interval box: it is designed
@@ -1622,7 +1650,9 @@ impl Context {
         // carry that lift (on the population it brought the resonant loops' reported GM
         // within 1 dB of the true plant's from 22 to about 86 of 313).
         let lift_db = 20.0 * (alpha_f180 / alpha).log10();
-        if slide.is_some()
+        if let Some(tm) = self.two_mass {
+            self.report_on_two_mass(&tm, form);
+        } else if slide.is_some()
             && lift_db > 0.0
             && let Some(d) = self.designs.get_mut(self.cfg.rule.name())
         {
@@ -1645,6 +1675,104 @@ impl Context {
         let mut v = self.start_verify(&model, gains, pid_cfg, props)?;
         v.redesign = Some(Box::new(RedesignInputs { id, relay }));
         Ok(v)
+    }
+
+    /// The two-mass model ([`crate::twomass::fit`]) with the rigid body's `alpha` (the
+    /// sliding point's) and `beta` fitted to the delay probe and the scan's points, the mode
+    /// searched around the scan's peak `fr_hz`; `None` where it does not reproduce them
+    /// within [`TWO_MASS_MAX_RMS`] standard errors.
+    fn fit_two_mass(&mut self, alpha: f64, beta: f64, fr_hz: f64) -> Option<TwoMassDelay> {
+        let mut pts: Vec<MeasuredPoint> = self
+            .scan_points
+            .iter()
+            .map(|p| MeasuredPoint {
+                f_hz: p.freq_hz,
+                g: p.response(),
+                rel_se: p.rel_se,
+            })
+            .collect();
+        if let Some(p) = self.probe_result {
+            pts.push(MeasuredPoint {
+                f_hz: p.w_rad_s / std::f64::consts::TAU,
+                g: nalgebra::Complex::from_polar(p.gain, -p.phase_lag_rad),
+                rel_se: p.rel_se,
+            });
+        }
+        let fit = crate::twomass::fit(alpha, beta, &pts, fr_hz)?;
+        tracing::debug!(
+            fr_hz = fit.model.fr_hz,
+            zeta = fit.model.zeta,
+            delay_samples = fit.model.rigid.delay_s / TS_S,
+            rms = fit.rms,
+            points = fit.points,
+            "two-mass fit"
+        );
+        let used = fit.rms <= TWO_MASS_MAX_RMS && fit.rms <= TWO_MASS_MAX_RMS_RATIO * fit.rigid_rms;
+        self.identified.two_mass = Some(crate::outcome::TwoMassMode {
+            fr_hz: fit.model.fr_hz,
+            zeta: fit.model.zeta,
+            delay_s: fit.model.rigid.delay_s,
+            rms: fit.rms,
+            rigid_rms: fit.rigid_rms,
+            used,
+        });
+        used.then_some(fit.model)
+    }
+
+    /// Every design's margins, and the chosen one's worst case over the α × L interval box,
+    /// on the two-mass model `tm` (the rigid model's margins miss the mode's lift and lag).
+    fn report_on_two_mass(&mut self, tm: &TwoMassDelay, form: ControllerForm) {
+        let grid = analysis::AnalysisGrid {
+            points_per_decade: 400,
+            ..Default::default()
+        };
+        let props_of = |m: &TwoMassDelay, g: &PidGains| {
+            SampledTwoMass::new(m, TS_S)
+                .ok()
+                .and_then(|s| analysis::loop_props_with(&s, g, form, &grid).ok())
+        };
+        let id = &self.identified;
+        let corners: Option<Vec<TwoMassDelay>> =
+            id.alpha_ci95
+                .zip(id.delay_ci95_s)
+                .map(|([alo, ahi], [llo, lhi])| {
+                    let dl = tm.rigid.delay_s - id.delay_s;
+                    [(alo, llo), (alo, lhi), (ahi, llo), (ahi, lhi)]
+                        .iter()
+                        .filter_map(|&(a, l)| {
+                            FirstOrderDelay::new(a, tm.rigid.beta, l + dl)
+                                .ok()
+                                .map(|rigid| TwoMassDelay { rigid, ..*tm })
+                        })
+                        .collect()
+                });
+        let pid_n = self.cfg.pid_n;
+        for d in self.designs.values_mut() {
+            let g = PidGains {
+                k: d.k,
+                ti_s: d.ti_s,
+                td_s: d.td_s,
+                n: pid_n,
+            };
+            let Some(p) = props_of(tm, &g) else { continue };
+            let worst_case = corners.as_ref().and_then(|cs| {
+                let ps: Option<Vec<LoopProps>> = cs.iter().map(|m| props_of(m, &g)).collect();
+                ps.filter(|ps| ps.len() == 4)
+                    .map(|ps| crate::outcome::WorstCase {
+                        gm_db: ps
+                            .iter()
+                            .filter(|p| p.gm_db.is_finite())
+                            .map(|p| p.gm_db)
+                            .reduce(f64::min),
+                        pm_deg: ps.iter().map(|p| p.pm_deg).fold(f64::INFINITY, f64::min),
+                        ms: ps.iter().map(|p| p.ms).fold(0.0, f64::max),
+                    })
+            });
+            *d = DesignOutcome {
+                worst_case: d.worst_case.and(worst_case),
+                ..design_outcome(&g, &p)
+            };
+        }
     }
 
     /// The 95 % intervals that follow from the measured ones: K180 and f180 from α's and
