@@ -370,6 +370,16 @@ const SCAN_F180_MULTIPLES: [f64; 3] = [0.7, 1.25, 1.6];
 /// starts a second round around it ([`resonance_search_hz`]).
 const SCAN_REFINE_EXCESS_DB: f64 = RESONANCE_EXCESS_DB;
 
+/// The first round's point below f180 (below this multiple of the probe's frequency) lying
+/// this far below the probe's model, dB, says the probe sits on a resonance's peak just above
+/// f180: on the population 23 resonant loops of seed 1 whose scan saw no point above the
+/// model read it 4–20 dB below, and of the 410 other such loops none more than 2 dB below.
+/// The second round then searches around [`SCAN_PROBE_PEAK_RATIO`] × the probe's frequency
+/// (a two-mass mode's peak lies 5–10 % above its f180 there).
+const SCAN_PROBE_ON_PEAK_DB: f64 = 4.0;
+const SCAN_LOW_MAX_RATIO: f64 = 0.85;
+const SCAN_PROBE_PEAK_RATIO: f64 = 1.08;
+
 /// The second round's grid, as multiples of the frequency of the point with the largest
 /// excess: 4 % apart from 0.84 to 1.06. A two-mass mode with the gyro on the load puts
 /// f180 just below its peak and the first round's point above f180 (1.25·f180) on its
@@ -412,9 +422,26 @@ fn resonance_search_hz(
     probe_hz: f64,
 ) -> Option<Vec<f64>> {
     let (f_max, ex) = most_above_model(points, model)?;
-    if ex <= SCAN_REFINE_EXCESS_DB {
+    // With the mode just above f180 the probe itself sits on its peak: its model is lifted,
+    // no point lies above it, and the point below f180 lies far below it.
+    let below = points
+        .iter()
+        .filter(|p| p.freq_hz < SCAN_LOW_MAX_RATIO * probe_hz)
+        .min_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz))
+        .and_then(|p| {
+            excess_over_model_db(
+                model,
+                std::f64::consts::TAU * p.freq_hz,
+                p.response().norm(),
+            )
+        });
+    let f_max = if ex > SCAN_REFINE_EXCESS_DB {
+        f_max
+    } else if below.is_some_and(|db| db < -SCAN_PROBE_ON_PEAK_DB) {
+        SCAN_PROBE_PEAK_RATIO * probe_hz
+    } else {
         return None;
-    }
+    };
     let seen = |f: f64| {
         (f / probe_hz - 1.0).abs() < 0.02
             || points.iter().any(|p| (f / p.freq_hz - 1.0).abs() < 0.02)
