@@ -518,6 +518,14 @@ const SLIDE_TI_S: f64 = 0.05;
 const SLIDE_MIN_MEAN_FRACTION: f64 = 0.5;
 /// The point's relative standard error at most this.
 const SLIDE_MAX_REL_SE: f64 = 0.1;
+/// The pre-flight judges the two-mass model with its mode anywhere from this fraction of the
+/// fitted frequency up to it (the scan at rest reads the mode high: on the population of
+/// seed 1 by a median 2.5 % and up to 6 % below 40 Hz), and takes the least gain margin.
+const TWO_MASS_PREFLIGHT_FR_MIN_FACTOR: f64 = 0.9;
+/// ... where it reproduces the points within this many standard errors (rms).
+const TWO_MASS_PREFLIGHT_MAX_RMS: f64 = 3.0;
+/// ... less this allowance for the fit's own error, dB.
+const TWO_MASS_PREFLIGHT_ALLOWANCE_DB: f64 = 1.0;
 /// The two-mass model is used where it reproduces the probe's and the scan's points within
 /// this many standard errors (rms).
 const TWO_MASS_MAX_RMS: f64 = 10.0;
@@ -1938,12 +1946,7 @@ impl Context {
             self.warnings.push(note.clone());
             self.resonance_note = Some(note);
         }
-        let corrected = props.gm_db.is_finite().then(|| {
-            (
-                props.w_gm_rad_s / (2.0 * std::f64::consts::PI),
-                props.gm_db - excess_db.max(0.0),
-            )
-        });
+        let corrected = self.model_gm(&gains, &props, excess_db, form);
         let Some((f, gm)) = [gm_of(&pts), corrected]
             .into_iter()
             .flatten()
@@ -1989,11 +1992,11 @@ impl Context {
             gains.k, detuned.k, gains.ti_s, detuned.ti_s
         ));
         let pts = self.measured_loop_points(relay, &detuned, form);
-        let corrected = dprops.gm_db - excess_db.max(0.0);
+        let corrected = self.model_gm(&detuned, &dprops, excess_db, form);
         self.identified.measured_gm_db = gm_of(&pts)
             .map(|(_, g)| g)
             .into_iter()
-            .chain(dprops.gm_db.is_finite().then_some(corrected))
+            .chain(corrected.map(|(_, g)| g))
             .reduce(f64::min);
         let worst_case = self
             .interval_corners()
@@ -2005,6 +2008,55 @@ impl Context {
             };
         }
         Ok((detuned, dprops))
+    }
+
+    /// The model's side of the pre-flight's gain margin for `gains` (whose margins on the
+    /// rigid model are `props`): (frequency Hz, GM dB) on the two-mass model where it fits
+    /// the scan, else the rigid model's GM less how far the plant measured above it anywhere
+    /// (`excess_db`, where positive).
+    fn model_gm(
+        &self,
+        gains: &PidGains,
+        props: &LoopProps,
+        excess_db: f64,
+        form: ControllerForm,
+    ) -> Option<(f64, f64)> {
+        let close = self
+            .identified
+            .two_mass
+            .is_some_and(|m| m.rms <= TWO_MASS_PREFLIGHT_MAX_RMS);
+        if let Some(tm) = self.two_mass.filter(|_| close) {
+            let grid = analysis::AnalysisGrid {
+                points_per_decade: 400,
+                ..Default::default()
+            };
+            let (lo, n) = (TWO_MASS_PREFLIGHT_FR_MIN_FACTOR, 20);
+            return (0..=n)
+                .filter_map(|i| {
+                    let k = lo + (1.0 - lo) * f64::from(i) / f64::from(n);
+                    let m = TwoMassDelay {
+                        fr_hz: tm.fr_hz * k,
+                        ..tm
+                    };
+                    SampledTwoMass::new(&m, TS_S)
+                        .ok()
+                        .and_then(|s| analysis::loop_props_with(&s, gains, form, &grid).ok())
+                        .filter(|p| p.gm_db.is_finite())
+                        .map(|p| {
+                            (
+                                p.w_gm_rad_s / std::f64::consts::TAU,
+                                p.gm_db - TWO_MASS_PREFLIGHT_ALLOWANCE_DB,
+                            )
+                        })
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+        }
+        props.gm_db.is_finite().then(|| {
+            (
+                props.w_gm_rad_s / std::f64::consts::TAU,
+                props.gm_db - excess_db.max(0.0),
+            )
+        })
     }
 
     fn record_bode(&mut self, model: &FirstOrderDelay, gains: &PidGains, form: ControllerForm) {
