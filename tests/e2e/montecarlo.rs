@@ -334,10 +334,11 @@ fn a_resonant_loop_is_designed_on_the_alpha_of_the_sliding_axis() {
 
 /// Resonant elevations whose K180, f180 and margins are reported on the two-mass model
 /// fitted to the scan with the sliding point's α (`tuner::twomass`). Director 96 of seed 1
-/// (a 47.9 Hz mode): the relay read K180 28.7 % low and the rigid model's margins, less the
-/// lift near f180, reported the gain margin 2.6 dB above the true plant's; the fit puts the
-/// mode within 0.1 %, K180 within 1 % and f180 +7.4 % → +1.6 %, and the reported GM within
-/// 0.1 dB. Director 258 (42.5 Hz): K180 −4.4 % → −0.3 %, f180 +1.9 % → +0.3 %.
+/// (a 47.9 Hz mode): the relay read K180 28.7 % low and f180 7.4 % high, and the rigid
+/// model's margins, less the lift near f180, reported the gain margin 2.6 dB above the true
+/// plant's; the fit puts the mode within 0.2 %, K180 within 0.1 %, f180 within 0.7 % and the
+/// reported GM within 0.1 dB. Director 258 (42.5 Hz): K180 −4.4 % → +0.8 %, f180 +1.9 % →
+/// +0.3 %.
 #[test]
 fn a_resonant_loop_reports_its_margins_on_the_fitted_two_mass_model() {
     for index in [96, 258] {
@@ -352,7 +353,7 @@ fn a_resonant_loop_reports_its_margins_on_the_fitted_two_mass_model() {
             (fr / fr_true - 1.0).abs() < 0.02,
             "{index}: fr {fr} vs {fr_true}"
         );
-        for (k, tol) in [("k180", 0.02), ("f180_hz", 0.02)] {
+        for (k, tol) in [("k180", 0.02), ("f180_hz", 0.015)] {
             let (v, t) = (id[k].as_f64().unwrap(), truth[k].as_f64().unwrap());
             assert!((v / t - 1.0).abs() < tol, "{index}: {k} {v} vs {t}");
         }

@@ -358,6 +358,12 @@ impl SampledFotd {
         &self.model
     }
 
+    /// The sampled model's coefficients (a, b1, b2, d): y(n+1) = a·y(n) + b1·u(n−d−1) +
+    /// b2·u(n−d), i.e. G(z) = (b1·z^(−d−1) + b2·z^(−d))/(z − a).
+    pub(crate) fn coefficients(&self) -> (f64, f64, f64, usize) {
+        (self.c.a, self.c.b1, self.c.b2, self.c.d)
+    }
+
     /// The Nyquist frequency π/T, rad/s.
     pub fn w_nyquist_rad_s(&self) -> f64 {
         std::f64::consts::PI / self.ts_s

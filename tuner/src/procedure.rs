@@ -518,6 +518,12 @@ const SLIDE_TI_S: f64 = 0.05;
 const SLIDE_MIN_MEAN_FRACTION: f64 = 0.5;
 /// The point's relative standard error at most this.
 const SLIDE_MAX_REL_SE: f64 = 0.1;
+/// The axis at rest as the two-mass fit models it: the pre-sliding spring where the probe
+/// did not measure it, Hz (σ0/J of docs/MODEL.md §9.2: √(2000/3)/2π in azimuth), its
+/// damping ratio, and the load's share of the inertia.
+const TWO_MASS_REST_WB_HZ: f64 = 4.1;
+const TWO_MASS_REST_ZETA: f64 = 0.1;
+const TWO_MASS_REST_LOAD_FRACTION: f64 = 0.5;
 /// The pre-flight judges the two-mass model with its mode anywhere from this fraction of the
 /// fitted frequency up to it (the scan at rest reads the mode high: on the population of
 /// seed 1 by a median 2.5 % and up to 6 % below 40 Hz), and takes the least gain margin.
@@ -1733,7 +1739,18 @@ impl Context {
                 rel_se: p.rel_se,
             });
         }
-        let fit = crate::twomass::fit(alpha, beta, &pts, fr_hz)?;
+        // The probe and the scan ran with the axis at rest, on its friction's pre-sliding
+        // spring, which damps the mode and stiffens the motor (docs/MODEL.md §9.2): the fit
+        // models it, with the spring measured on the axis where it was (else the nominal
+        // one) and half the inertia on the load (not measured).
+        let rest = crate::twomass::AtRest {
+            wb2_per_s2: self
+                .presliding_wn2
+                .unwrap_or((std::f64::consts::TAU * TWO_MASS_REST_WB_HZ).powi(2)),
+            zeta_b: TWO_MASS_REST_ZETA,
+            load_fraction: TWO_MASS_REST_LOAD_FRACTION,
+        };
+        let fit = crate::twomass::fit(alpha, beta, &pts, fr_hz, Some(&rest))?;
         tracing::debug!(
             fr_hz = fit.model.fr_hz,
             zeta = fit.model.zeta,

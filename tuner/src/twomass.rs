@@ -16,7 +16,10 @@
 //! [`fit`] holds α (and β) as the sliding point measured them far below the mode and fits
 //! L, ωr and ζ to the points measured near and above f180 (the delay probe and the resonance
 //! scan), weighted by their standard errors: a coarse grid over (ωr, ζ) with L by golden
-//! section for each, then coordinate refinement. [`SampledTwoMass`] is the model as the
+//! section for each, then coordinate refinement. Those points are measured with the axis at
+//! rest, where the friction's pre-sliding spring holds the motor ([`AtRest`],
+//! [`rest_factor`]): it damps the mode and moves it up, so the fit models it and returns the
+//! sliding axis. [`SampledTwoMass`] is the model as the
 //! sampled loop sees it: the rigid part's exact sampling ([`SampledFotd`]) times R(jω), whose
 //! sampling differs from the continuous R by less than 0.1 dB / 1° below 100 Hz for the
 //! modes of 30–60 Hz (`tests`). The tuner reports the resonant loop's K180, f180 and margins
@@ -144,11 +147,51 @@ const FR_RANGE: [f64; 2] = [0.75, 1.3];
 /// The search range of ζ.
 const ZETA_RANGE: [f64; 2] = [0.005, 0.35];
 
+/// The axis at rest, held by its friction's pre-sliding spring (docs/MODEL.md §9.2): the
+/// bristles act on the motor as a spring ωb² = σ0/J with damping ζb, and the load carries
+/// `load_fraction` λ of the inertia. The resonance scan and the delay probe run so.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AtRest {
+    pub wb2_per_s2: f64,
+    pub zeta_b: f64,
+    pub load_fraction: f64,
+}
+
+/// The factor C(jω) from the sliding axis' response to the one at rest: with the bristles'
+/// impedance Z = σ1 + σ0/s on the motor J1 and the shaft's transmission H from motor to load
+/// rate, 1/G_rest = 1/G + e^(sL)·Z/(J·α·H), so
+///
+/// ```text
+///   C = 1/(1 + (R/H)·(2ζb·ωb·s + ωb²)/s²),   R/H = 1/((1 − λ) + λ·H)
+/// ```
+///
+/// with H the mode's factor at ω2 = ωr·√(1 − λ), ζ2 = ζ·√(1 − λ) (the load alone on the
+/// shaft). For the rigid body (fr infinite: R = H = 1) C = s²/(s² + 2ζb·ωb·s + ωb²).
+pub fn rest_factor(fr_hz: f64, zeta: f64, rest: &AtRest, w_rad_s: f64) -> Complex<f64> {
+    let s = Complex::new(0.0, w_rad_s);
+    let r_over_h = if fr_hz.is_finite() {
+        let q = (1.0 - rest.load_fraction).sqrt();
+        let h = resonance_factor(fr_hz * q, zeta * q, w_rad_s);
+        (h * rest.load_fraction + (1.0 - rest.load_fraction)).inv()
+    } else {
+        Complex::new(1.0, 0.0)
+    };
+    let wb2 = rest.wb2_per_s2.max(0.0);
+    let spring = (s * (2.0 * rest.zeta_b * wb2.sqrt()) + wb2) / (s * s);
+    (r_over_h * spring + 1.0).inv()
+}
+
 /// Fit L, fr and ζ of a two-mass model with the rigid body's `alpha` and `beta` held to
 /// `points` (at least three, all below the Nyquist frequency), fr searched around `fr_hz`
 /// (the scan's peak) within ×0.75…1.3. `None` with fewer than three usable points or
 /// invalid inputs.
-pub fn fit(alpha: f64, beta: f64, points: &[MeasuredPoint], fr_hz: f64) -> Option<TwoMassFit> {
+pub fn fit(
+    alpha: f64,
+    beta: f64,
+    points: &[MeasuredPoint],
+    fr_hz: f64,
+    at_rest: Option<&AtRest>,
+) -> Option<TwoMassFit> {
     let ts = hal::TS_S;
     let pts: Vec<(f64, Complex<f64>, f64)> = points
         .iter()
@@ -172,40 +215,82 @@ pub fn fit(alpha: f64, beta: f64, points: &[MeasuredPoint], fr_hz: f64) -> Optio
     if pts.len() < 3 || !(alpha.is_finite() && alpha > 0.0 && fr_hz.is_finite() && fr_hz > 0.0) {
         return None;
     }
-    let (l_lo, l_hi) = (0.5 * ts, (MAX_DELAY_SAMPLES.min(16) as f64 + 0.5) * ts);
+    const MAX_D: usize = 16;
+    let (l_lo, l_hi) = (0.5 * ts, (MAX_DELAY_SAMPLES.min(MAX_D) as f64 + 0.5) * ts);
+    // Per point: 1/(z − a) and z^(−k), k = 0…MAX_D + 1, so the rigid model at any L is
+    // (b1·z^(−d−1) + b2·z^(−d))/(z − a) from its coefficients alone.
+    let a = (-beta * ts).exp();
+    let tables: Vec<(Complex<f64>, Vec<Complex<f64>>)> = pts
+        .iter()
+        .map(|&(w, _, _)| {
+            let z = Complex::from_polar(1.0, w * ts);
+            let zi = z.inv();
+            let mut pw = Vec::with_capacity(MAX_D + 2);
+            let mut acc = Complex::new(1.0, 0.0);
+            for _ in 0..MAX_D + 2 {
+                pw.push(acc);
+                acc *= zi;
+            }
+            ((z - a).inv(), pw)
+        })
+        .collect();
     // The weighted squared residual of ln(G/M) (its real part the log-gain error, its
-    // imaginary part the phase error in rad); fr = ∞ is the rigid model alone.
-    let cost = |l: f64, fr: f64, zeta: f64| -> f64 {
+    // imaginary part the phase error in rad) against the points divided by the mode's
+    // factors `q` (the L-independent part, one per point).
+    let cost_q = |l: f64, q: &[Complex<f64>]| -> f64 {
         let Ok(m) = FirstOrderDelay::new(alpha, beta, l).and_then(|r| SampledFotd::new(&r, ts))
         else {
             return f64::INFINITY;
         };
-        pts.iter()
-            .map(|&(w, g, wt)| {
-                let mut mw = m.freq_response(w);
-                if fr.is_finite() {
-                    mw *= resonance_factor(fr, zeta, w);
-                }
-                let r = (g / mw).ln();
-                wt * (r.re * r.re + r.im * r.im)
+        let (_, b1, b2, d) = m.coefficients();
+        if d > MAX_D {
+            return f64::INFINITY;
+        }
+        q.iter()
+            .zip(&tables)
+            .zip(&pts)
+            .map(|((q, (pole, pw)), &(_, _, wt))| {
+                let mw = (pw[d + 1] * b1 + pw[d] * b2) * pole;
+                let r = q / mw;
+                let (ln_mag, arg) = (0.5 * r.norm_sqr().ln(), r.im.atan2(r.re));
+                wt * (ln_mag * ln_mag + arg * arg)
             })
             .sum()
     };
+    // fr = ∞: the rigid model alone.
+    let quotients = |fr: f64, zeta: f64| -> Vec<Complex<f64>> {
+        pts.iter()
+            .map(|&(w, g, _)| {
+                let mut f = Complex::new(1.0, 0.0);
+                if fr.is_finite() {
+                    f *= resonance_factor(fr, zeta, w);
+                }
+                if let Some(r) = at_rest {
+                    f *= rest_factor(fr, zeta, r, w);
+                }
+                g / f
+            })
+            .collect()
+    };
     let best_l = |fr: f64, zeta: f64| -> (f64, f64) {
+        let q = quotients(fr, zeta);
         // The phase is steep in L: a coarse scan first, then golden section in the best cell.
-        let n = 32;
+        let n = 20;
         let step = (l_hi - l_lo) / f64::from(n);
         let (mut lb, mut cb) = (l_lo, f64::INFINITY);
         for i in 0..=n {
             let l = l_lo + step * f64::from(i);
-            let c = cost(l, fr, zeta);
+            let c = cost_q(l, &q);
             if c < cb {
                 (lb, cb) = (l, c);
             }
         }
-        let f = |l| cost(l, fr, zeta);
-        let l = golden_min(f, (lb - step).max(l_lo), (lb + step).min(l_hi));
-        let c = cost(l, fr, zeta);
+        let l = golden_min(
+            |l| cost_q(l, &q),
+            (lb - step).max(l_lo),
+            (lb + step).min(l_hi),
+        );
+        let c = cost_q(l, &q);
         if c < cb { (l, c) } else { (lb, cb) }
     };
     let (nf, nz) = (24, 14);
@@ -258,13 +343,14 @@ pub fn fit(alpha: f64, beta: f64, points: &[MeasuredPoint], fr_hz: f64) -> Optio
     })
 }
 
-/// The minimum of `f` on [a, b] by golden section (unimodal assumed), 40 steps.
+/// The minimum of `f` on [a, b] by golden section (unimodal assumed), 28 steps (the interval
+/// shrinks to 1.4·10⁻⁶ of itself).
 fn golden_min(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64) -> f64 {
     let g = 0.5 * (5f64.sqrt() - 1.0);
     let mut x1 = b - g * (b - a);
     let mut x2 = a + g * (b - a);
     let (mut f1, mut f2) = (f(x1), f(x2));
-    for _ in 0..40 {
+    for _ in 0..28 {
         if f1 <= f2 {
             b = x2;
             x2 = x1;
@@ -286,19 +372,9 @@ fn golden_min(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64) -> f64 {
 mod tests {
     use super::*;
 
-    fn points_of(m: &SampledTwoMass, freqs: &[f64]) -> Vec<MeasuredPoint> {
-        freqs
-            .iter()
-            .map(|&f| MeasuredPoint {
-                f_hz: f,
-                g: m.freq_response(TAU * f),
-                rel_se: 0.01,
-            })
-            .collect()
-    }
-
-    /// The analytic model's own points (α 1.4, L 2.7 samples, a 40 Hz mode at ζ 0.04):
-    /// fr, ζ and L come back within 0.5 %, and the fit's residual is zero.
+    /// The analytic model's own points (α 1.4, L 2.7 samples, a 40 Hz mode at ζ 0.04),
+    /// sliding and at rest on a 4.1 Hz pre-sliding spring with 30 % of the inertia on the
+    /// load: fr, ζ and L come back within 0.5 %, and the fit's residual is zero.
     #[test]
     fn fit_recovers_an_exact_two_mass_model() {
         let truth = TwoMassDelay {
@@ -306,16 +382,73 @@ mod tests {
             fr_hz: 40.0,
             zeta: 0.04,
         };
+        let rest = AtRest {
+            wb2_per_s2: (TAU * 4.1f64).powi(2),
+            zeta_b: 0.1,
+            load_fraction: 0.3,
+        };
         let s = SampledTwoMass::new(&truth, hal::TS_S).unwrap();
-        let pts = points_of(&s, &[20.0, 28.0, 35.0, 38.0, 41.0, 45.0]);
-        let f = fit(1.4, 0.0, &pts, 43.0).unwrap();
-        assert!((f.model.fr_hz / 40.0 - 1.0).abs() < 0.005, "{f:?}");
-        assert!((f.model.zeta / 0.04 - 1.0).abs() < 0.005, "{f:?}");
-        assert!(
-            (f.model.rigid.delay_s / truth.rigid.delay_s - 1.0).abs() < 0.005,
-            "{f:?}"
-        );
-        assert!(f.rms < 1e-3, "{f:?}");
+        for at_rest in [None, Some(&rest)] {
+            let pts: Vec<MeasuredPoint> = [20.0, 28.0, 35.0, 38.0, 41.0, 45.0]
+                .iter()
+                .map(|&f| {
+                    let w = TAU * f;
+                    let c =
+                        at_rest.map_or(Complex::new(1.0, 0.0), |r| rest_factor(40.0, 0.04, r, w));
+                    MeasuredPoint {
+                        f_hz: f,
+                        g: s.freq_response(w) * c,
+                        rel_se: 0.01,
+                    }
+                })
+                .collect();
+            let f = fit(1.4, 0.0, &pts, 43.0, at_rest).unwrap();
+            assert!((f.model.fr_hz / 40.0 - 1.0).abs() < 0.005, "{f:?}");
+            assert!((f.model.zeta / 0.04 - 1.0).abs() < 0.005, "{f:?}");
+            assert!(
+                (f.model.rigid.delay_s / truth.rigid.delay_s - 1.0).abs() < 0.005,
+                "{f:?}"
+            );
+            assert!(f.rms < 1e-3, "{f:?}");
+        }
+    }
+
+    /// The rest factor against the two-mass equations solved directly: J1 on the bristles
+    /// (σ0, σ1) and the shaft (k, b) to J2, torque on J1, rate of J2 (MODEL §9.2 values:
+    /// σ0 = 2000 Nm/rad, J = 3 kg·m², ζb = 0.1; a 40 Hz mode at ζ 0.05, λ 0.3 and 0.7):
+    /// α/s·R·C equals ω2/T within 1e-9 from 2 to 100 Hz.
+    #[test]
+    fn rest_factor_matches_the_two_mass_equations_on_the_bristles() {
+        for lam in [0.3, 0.7] {
+            let (j, fr, zeta, sigma0) = (3.0, 40.0, 0.05, 2000.0);
+            let (j1, j2) = ((1.0 - lam) * j, lam * j);
+            let wr = TAU * fr;
+            let k = wr * wr * j1 * j2 / j;
+            let b = 2.0 * zeta * wr * j1 * j2 / j;
+            let wb2 = sigma0 / j;
+            let sigma1 = 2.0 * 0.1 * (sigma0 * j).sqrt();
+            let rest = AtRest {
+                wb2_per_s2: wb2,
+                zeta_b: 0.1,
+                load_fraction: lam,
+            };
+            for f in [2.0, 5.0, 20.0, 35.0, 40.0, 45.0, 100.0] {
+                let w = TAU * f;
+                let s = Complex::new(0.0, w);
+                let shaft = s * b + k;
+                let a11 = s * s * j1 + shaft + s * sigma1 + sigma0;
+                let a22 = s * s * j2 + shaft;
+                // θ2 = shaft·T/det (Cramer), ω2 = s·θ2, T = 1.
+                let det = a11 * a22 - shaft * shaft;
+                let exact = s * shaft / det;
+                let model =
+                    resonance_factor(fr, zeta, w) * rest_factor(fr, zeta, &rest, w) / (s * j);
+                assert!(
+                    (model / exact - 1.0).norm() < 1e-9,
+                    "λ {lam} {f} Hz: {model} vs {exact}"
+                );
+            }
+        }
     }
 
     /// R → 1 far below the mode and |R(jωr)| = √(1 + 4ζ²)/(2ζ) at it (the free–free mode

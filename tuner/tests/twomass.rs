@@ -59,7 +59,8 @@ fn the_fitted_two_mass_model_matches_the_emulators_resonant_axes() {
                             rel_se: 0.01,
                         })
                         .collect();
-                    let fit = twomass::fit(lm.alpha, lm.beta.max(0.0), &pts, peak).expect("fit");
+                    let fit =
+                        twomass::fit(lm.alpha, lm.beta.max(0.0), &pts, peak, None).expect("fit");
                     let s = SampledTwoMass::new(&fit.model, hal::TS_S).expect("sampled");
                     let (f180_m, k180_m) = s.phase_crossover().expect("model f180");
                     // A PI at a third of the rigid body's ultimate gain, Ti 4/ωc-ish.
