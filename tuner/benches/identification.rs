@@ -128,11 +128,51 @@ fn bench_fusion_and_excitation(c: &mut Criterion) {
     c.bench_function("excitation_next", |b| b.iter(|| exc.next_rad_s()));
 }
 
+/// The two-mass fit of a resonant axis (once per tune, at the design): eight points of an
+/// exact two-mass model at rest (a 40 Hz mode, ζ 0.04, 4.1 Hz pre-sliding spring).
+fn bench_two_mass_fit(c: &mut Criterion) {
+    use std::f64::consts::TAU;
+    use tuner::model::{FirstOrderDelay, FrequencyResponse};
+    use tuner::twomass::{self, AtRest, MeasuredPoint, SampledTwoMass, TwoMassDelay};
+    let truth = TwoMassDelay {
+        rigid: FirstOrderDelay::new(1.4, 0.0, 2.7 * hal::TS_S).expect("valid"),
+        fr_hz: 40.0,
+        zeta: 0.04,
+    };
+    let rest = AtRest {
+        wb2_per_s2: (TAU * 4.1f64).powi(2),
+        zeta_b: 0.1,
+        load_fraction: 0.5,
+    };
+    let s = SampledTwoMass::new(&truth, hal::TS_S).expect("valid");
+    let pts: Vec<MeasuredPoint> = [24.0, 34.0, 36.0, 38.0, 40.0, 42.0, 44.0, 55.0]
+        .iter()
+        .map(|&f| MeasuredPoint {
+            f_hz: f,
+            g: s.freq_response(TAU * f) * twomass::rest_factor(40.0, 0.04, &rest, TAU * f),
+            rel_se: 0.03,
+        })
+        .collect();
+    c.bench_function("two_mass_fit", |b| {
+        b.iter(|| {
+            twomass::fit(
+                1.4,
+                0.0,
+                3.0 * hal::TS_S,
+                black_box(&pts),
+                41.0,
+                Some(&rest),
+            )
+        })
+    });
+}
+
 criterion_group!(
     benches,
     bench_relay,
     bench_probe,
     bench_rls,
-    bench_fusion_and_excitation
+    bench_fusion_and_excitation,
+    bench_two_mass_fit
 );
 criterion_main!(benches);

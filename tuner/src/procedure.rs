@@ -1589,7 +1589,7 @@ impl Context {
         };
         self.two_mass = slide
             .zip(peak_hz)
-            .and_then(|((a, _, _), fr)| self.fit_two_mass(a, beta, fr));
+            .and_then(|((a, _, _), fr)| self.fit_two_mass(a, beta, relay.delay_s, fr));
         let id = design::Identified {
             k180,
             f180_hz: relay.f180_hz,
@@ -1722,7 +1722,13 @@ impl Context {
     /// sliding point's) and `beta` fitted to the delay probe and the scan's points, the mode
     /// searched around the scan's peak `fr_hz`; `None` where it does not reproduce them
     /// within [`TWO_MASS_MAX_RMS`] standard errors.
-    fn fit_two_mass(&mut self, alpha: f64, beta: f64, fr_hz: f64) -> Option<TwoMassDelay> {
+    fn fit_two_mass(
+        &mut self,
+        alpha: f64,
+        beta: f64,
+        delay_s: f64,
+        fr_hz: f64,
+    ) -> Option<TwoMassDelay> {
         let mut pts: Vec<MeasuredPoint> = self
             .scan_points
             .iter()
@@ -1750,7 +1756,7 @@ impl Context {
             zeta_b: TWO_MASS_REST_ZETA,
             load_fraction: TWO_MASS_REST_LOAD_FRACTION,
         };
-        let fit = crate::twomass::fit(alpha, beta, &pts, fr_hz, Some(&rest))?;
+        let fit = crate::twomass::fit(alpha, beta, delay_s, &pts, fr_hz, Some(&rest))?;
         tracing::debug!(
             fr_hz = fit.model.fr_hz,
             zeta = fit.model.zeta,
@@ -1775,7 +1781,7 @@ impl Context {
     /// on the two-mass model `tm` (the rigid model's margins miss the mode's lift and lag).
     fn report_on_two_mass(&mut self, tm: &TwoMassDelay, form: ControllerForm) {
         let grid = analysis::AnalysisGrid {
-            points_per_decade: 400,
+            points_per_decade: 200,
             ..Default::default()
         };
         let props_of = |m: &TwoMassDelay, g: &PidGains| {
@@ -2044,10 +2050,10 @@ impl Context {
             .is_some_and(|m| m.rms <= TWO_MASS_PREFLIGHT_MAX_RMS);
         if let Some(tm) = self.two_mass.filter(|_| close) {
             let grid = analysis::AnalysisGrid {
-                points_per_decade: 400,
+                points_per_decade: 200,
                 ..Default::default()
             };
-            let (lo, n) = (TWO_MASS_PREFLIGHT_FR_MIN_FACTOR, 20);
+            let (lo, n) = (TWO_MASS_PREFLIGHT_FR_MIN_FACTOR, 10);
             return (0..=n)
                 .filter_map(|i| {
                     let k = lo + (1.0 - lo) * f64::from(i) / f64::from(n);
@@ -3426,6 +3432,45 @@ mod tests {
                 .all(|f| *f >= 0.84 * 40.0 - 1e-9 && *f <= 1.063 * 40.0 + 1e-9)
         );
         assert!(resonance_search_hz(&[at(22.4, 1.0), at(40.0, 1.5)], &model, probe_hz).is_none());
+    }
+
+    /// The probe on a resonance's peak: no first-round point above its model, but the point
+    /// below f180 more than [`SCAN_PROBE_ON_PEAK_DB`] below it starts the second round about
+    /// [`SCAN_PROBE_PEAK_RATIO`] × the probe's frequency; 2 dB below (what the other loops
+    /// of the population read at most) does not.
+    #[test]
+    fn the_resonance_search_runs_where_the_probe_sits_on_a_peak() {
+        let model = FirstOrderDelay::new(3.0, 0.0, 3.0 / 512.0).unwrap();
+        let at = |f: f64, excess_db: f64| {
+            let mut p = integrator_point(3.0, f);
+            let k = 10f64.powf(excess_db / 20.0);
+            p.re *= k;
+            p.im *= k;
+            p
+        };
+        let probe_hz = 32.0;
+        let freqs = resonance_search_hz(
+            &[at(22.4, -9.0), at(40.0, -3.0), at(51.2, -8.0)],
+            &model,
+            probe_hz,
+        )
+        .expect("a second round");
+        let centre = SCAN_PROBE_PEAK_RATIO * probe_hz;
+        assert!(!freqs.is_empty());
+        assert!(
+            freqs
+                .iter()
+                .all(|f| *f >= 0.84 * centre - 1e-9 && *f <= 1.063 * centre + 1e-9),
+            "{freqs:?}"
+        );
+        assert!(
+            resonance_search_hz(
+                &[at(22.4, -2.0), at(40.0, -3.0), at(51.2, -8.0)],
+                &model,
+                probe_hz
+            )
+            .is_none()
+        );
     }
 
     /// On the pre-sliding spring (ωn² = 400 1/s², u_f far away) a PI holds the axis in a

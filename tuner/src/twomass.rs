@@ -182,12 +182,14 @@ pub fn rest_factor(fr_hz: f64, zeta: f64, rest: &AtRest, w_rad_s: f64) -> Comple
 }
 
 /// Fit L, fr and ζ of a two-mass model with the rigid body's `alpha` and `beta` held to
-/// `points` (at least three, all below the Nyquist frequency), fr searched around `fr_hz`
-/// (the scan's peak) within ×0.75…1.3. `None` with fewer than three usable points or
+/// `points` (at least three, all below the Nyquist frequency), L from `delay_s` (the
+/// probe's, within a few samples of it), fr searched around `fr_hz` (the scan's peak)
+/// within ×0.75…1.3, for the axis sliding or `at_rest`. `None` with fewer than three usable points or
 /// invalid inputs.
 pub fn fit(
     alpha: f64,
     beta: f64,
+    delay_s: f64,
     points: &[MeasuredPoint],
     fr_hz: f64,
     at_rest: Option<&AtRest>,
@@ -272,28 +274,40 @@ pub fn fit(
             })
             .collect()
     };
+    // L for a given mode: from `delay_s`, two least-squares steps on the points' phase
+    // residuals (the rigid model's phase falls by ω per second of L, to the sampling's
+    // interpolation), then golden section within ±¼ sample.
     let best_l = |fr: f64, zeta: f64| -> (f64, f64) {
         let q = quotients(fr, zeta);
-        // The phase is steep in L: a coarse scan first, then golden section in the best cell.
-        let n = 20;
-        let step = (l_hi - l_lo) / f64::from(n);
-        let (mut lb, mut cb) = (l_lo, f64::INFINITY);
-        for i in 0..=n {
-            let l = l_lo + step * f64::from(i);
-            let c = cost_q(l, &q);
-            if c < cb {
-                (lb, cb) = (l, c);
+        let clamp = |l: f64| l.clamp(l_lo, l_hi);
+        let mut l = clamp(delay_s);
+        for _ in 0..2 {
+            let Ok(m) = FirstOrderDelay::new(alpha, beta, l).and_then(|r| SampledFotd::new(&r, ts))
+            else {
+                break;
+            };
+            let (mut num, mut den) = (0.0, 0.0);
+            for (q, &(w, _, wt)) in q.iter().zip(&pts) {
+                let r = q / m.freq_response(w);
+                let th = r.im.atan2(r.re);
+                num += wt * w * th;
+                den += wt * w * w;
+            }
+            if den > 0.0 {
+                l = clamp(l - num / den);
             }
         }
-        let l = golden_min(
+        let quarter = 0.25 * ts;
+        let lg = golden_min(
             |l| cost_q(l, &q),
-            (lb - step).max(l_lo),
-            (lb + step).min(l_hi),
+            clamp(l - quarter),
+            clamp(l + quarter),
+            GOLDEN_STEPS,
         );
-        let c = cost_q(l, &q);
-        if c < cb { (l, c) } else { (lb, cb) }
+        let (c, cg) = (cost_q(l, &q), cost_q(lg, &q));
+        if cg < c { (lg, cg) } else { (l, c) }
     };
-    let (nf, nz) = (24, 14);
+    let (nf, nz) = (16, 10);
     let fr_at = |i: u32| {
         fr_hz * FR_RANGE[0] * (FR_RANGE[1] / FR_RANGE[0]).powf(f64::from(i) / f64::from(nf))
     };
@@ -315,12 +329,24 @@ pub fn fit(
         (ZETA_RANGE[1] / ZETA_RANGE[0]).ln() / f64::from(nz),
     );
     for _ in 0..3 {
-        let f = golden_min(|x| best_l(x.exp(), zeta).1, fr.ln() - dfr, fr.ln() + dfr).exp();
+        let f = golden_min(
+            |x| best_l(x.exp(), zeta).1,
+            fr.ln() - dfr,
+            fr.ln() + dfr,
+            GOLDEN_STEPS,
+        )
+        .exp();
         let (lf, cf) = best_l(f, zeta);
         if cf < c {
             (c, l, fr) = (cf, lf, f);
         }
-        let z = golden_min(|x| best_l(fr, x.exp()).1, zeta.ln() - dz, zeta.ln() + dz).exp();
+        let z = golden_min(
+            |x| best_l(fr, x.exp()).1,
+            zeta.ln() - dz,
+            zeta.ln() + dz,
+            GOLDEN_STEPS,
+        )
+        .exp();
         let (lz, cz) = best_l(fr, z);
         if cz < c {
             (c, l, zeta) = (cz, lz, z);
@@ -343,14 +369,17 @@ pub fn fit(
     })
 }
 
-/// The minimum of `f` on [a, b] by golden section (unimodal assumed), 28 steps (the interval
-/// shrinks to 1.4·10⁻⁶ of itself).
-fn golden_min(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64) -> f64 {
+/// Golden-section steps of the fit's one-dimensional searches (each shrinks its interval to
+/// 0.618^16 = 4.6·10⁻⁴ of itself).
+const GOLDEN_STEPS: u32 = 16;
+
+/// The minimum of `f` on [a, b] by golden section (unimodal assumed), `steps` steps.
+fn golden_min(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64, steps: u32) -> f64 {
     let g = 0.5 * (5f64.sqrt() - 1.0);
     let mut x1 = b - g * (b - a);
     let mut x2 = a + g * (b - a);
     let (mut f1, mut f2) = (f(x1), f(x2));
-    for _ in 0..28 {
+    for _ in 0..steps {
         if f1 <= f2 {
             b = x2;
             x2 = x1;
@@ -402,7 +431,7 @@ mod tests {
                     }
                 })
                 .collect();
-            let f = fit(1.4, 0.0, &pts, 43.0, at_rest).unwrap();
+            let f = fit(1.4, 0.0, 3.5 * hal::TS_S, &pts, 43.0, at_rest).unwrap();
             assert!((f.model.fr_hz / 40.0 - 1.0).abs() < 0.005, "{f:?}");
             assert!((f.model.zeta / 0.04 - 1.0).abs() < 0.005, "{f:?}");
             assert!(

@@ -60,7 +60,8 @@ fn the_fitted_two_mass_model_matches_the_emulators_resonant_axes() {
                         })
                         .collect();
                     let fit =
-                        twomass::fit(lm.alpha, lm.beta.max(0.0), &pts, peak, None).expect("fit");
+                        twomass::fit(lm.alpha, lm.beta.max(0.0), lm.delay_s, &pts, peak, None)
+                            .expect("fit");
                     let s = SampledTwoMass::new(&fit.model, hal::TS_S).expect("sampled");
                     let (f180_m, k180_m) = s.phase_crossover().expect("model f180");
                     // A PI at a third of the rigid body's ultimate gain, Ti 4/ωc-ish.
