@@ -229,16 +229,22 @@ fn bisect(f: impl Fn(f64) -> f64, a: f64, b: f64) -> f64 {
 
 /// Maximiser of a unimodal f on [a, b] by golden-section search.
 pub(crate) fn golden_max(f: impl Fn(f64) -> f64, a: f64, b: f64) -> f64 {
+    golden_min(|x| -f(x), a, b, 100)
+}
+
+/// Minimiser of a unimodal f on [a, b] by golden-section search: at most `steps` steps (each
+/// shrinks the interval by 0.618), fewer once it is 10⁻¹² of |a| wide.
+pub(crate) fn golden_min(f: impl Fn(f64) -> f64, a: f64, b: f64, steps: u32) -> f64 {
     let g = 0.5 * (5f64.sqrt() - 1.0);
     let (mut a, mut b) = (a, b);
     let mut c = b - g * (b - a);
     let mut d = a + g * (b - a);
     let (mut fc, mut fd) = (f(c), f(d));
-    for _ in 0..100 {
+    for _ in 0..steps {
         if (b - a).abs() < 1e-12 * (1.0 + a.abs()) {
             break;
         }
-        if fc > fd {
+        if fc < fd {
             b = d;
             d = c;
             fd = fc;

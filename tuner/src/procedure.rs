@@ -3405,19 +3405,22 @@ mod tests {
         FraPoint::clean(f_hz, alpha / s)
     }
 
+    /// A scan point `excess_db` above (below, negative) α/s at `f_hz`.
+    fn point_off_model(alpha: f64, f_hz: f64, excess_db: f64) -> FraPoint {
+        let mut p = integrator_point(alpha, f_hz);
+        let k = 10f64.powf(excess_db / 20.0);
+        p.re *= k;
+        p.im *= k;
+        p
+    }
+
     /// The scan's second round: a first-round point 6 dB above the probe's model starts it,
     /// on the 4 % grid about that point (less the points already measured); points under
     /// the threshold do not.
     #[test]
     fn the_resonance_search_refines_around_a_point_above_the_model() {
         let model = FirstOrderDelay::new(3.0, 0.0, 3.0 / 512.0).unwrap();
-        let at = |f: f64, excess_db: f64| {
-            let mut p = integrator_point(3.0, f);
-            let k = 10f64.powf(excess_db / 20.0);
-            p.re *= k;
-            p.im *= k;
-            p
-        };
+        let at = |f: f64, excess_db: f64| point_off_model(3.0, f, excess_db);
         let probe_hz = 32.0;
         let freqs = resonance_search_hz(
             &[at(22.4, 0.5), at(40.0, 6.0), at(51.2, 1.0)],
@@ -3441,13 +3444,7 @@ mod tests {
     #[test]
     fn the_resonance_search_runs_where_the_probe_sits_on_a_peak() {
         let model = FirstOrderDelay::new(3.0, 0.0, 3.0 / 512.0).unwrap();
-        let at = |f: f64, excess_db: f64| {
-            let mut p = integrator_point(3.0, f);
-            let k = 10f64.powf(excess_db / 20.0);
-            p.re *= k;
-            p.im *= k;
-            p
-        };
+        let at = |f: f64, excess_db: f64| point_off_model(3.0, f, excess_db);
         let probe_hz = 32.0;
         let freqs = resonance_search_hz(
             &[at(22.4, -9.0), at(40.0, -3.0), at(51.2, -8.0)],

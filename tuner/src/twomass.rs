@@ -25,6 +25,7 @@
 //! modes of 30–60 Hz (`tests`). The tuner reports the resonant loop's K180, f180 and margins
 //! on it.
 
+use crate::analysis::golden_min;
 use crate::model::{FirstOrderDelay, FrequencyResponse, MAX_DELAY_SAMPLES, SampledFotd};
 use std::f64::consts::{PI, TAU};
 
@@ -372,30 +373,6 @@ pub fn fit(
 /// Golden-section steps of the fit's one-dimensional searches (each shrinks its interval to
 /// 0.618^16 = 4.6·10⁻⁴ of itself).
 const GOLDEN_STEPS: u32 = 16;
-
-/// The minimum of `f` on [a, b] by golden section (unimodal assumed), `steps` steps.
-fn golden_min(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64, steps: u32) -> f64 {
-    let g = 0.5 * (5f64.sqrt() - 1.0);
-    let mut x1 = b - g * (b - a);
-    let mut x2 = a + g * (b - a);
-    let (mut f1, mut f2) = (f(x1), f(x2));
-    for _ in 0..steps {
-        if f1 <= f2 {
-            b = x2;
-            x2 = x1;
-            f2 = f1;
-            x1 = b - g * (b - a);
-            f1 = f(x1);
-        } else {
-            a = x1;
-            x1 = x2;
-            f1 = f2;
-            x2 = a + g * (b - a);
-            f2 = f(x2);
-        }
-    }
-    0.5 * (a + b)
-}
 
 #[cfg(test)]
 mod tests {
