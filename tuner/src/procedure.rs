@@ -525,8 +525,9 @@ const TWO_MASS_REST_WB_HZ: f64 = 4.1;
 const TWO_MASS_REST_ZETA: f64 = 0.1;
 const TWO_MASS_REST_LOAD_FRACTION: f64 = 0.5;
 /// The pre-flight judges the two-mass model with its mode anywhere from this fraction of the
-/// fitted frequency up to it (the scan at rest reads the mode high: on the population of
-/// seed 1 by a median 2.5 % and up to 6 % below 40 Hz), and takes the least gain margin.
+/// fitted frequency up to it, and takes the least gain margin: the fit reads the mode high
+/// (on seed 1 a median +1.3 %, 10–90 % −0.9…+2.9 %; up to +6 % below 40 Hz before it
+/// modelled the axis at rest).
 const TWO_MASS_PREFLIGHT_FR_MIN_FACTOR: f64 = 0.9;
 /// ... where it reproduces the points within this many standard errors (rms).
 const TWO_MASS_PREFLIGHT_MAX_RMS: f64 = 3.0;
@@ -1720,8 +1721,10 @@ impl Context {
 
     /// The two-mass model ([`crate::twomass::fit`]) with the rigid body's `alpha` (the
     /// sliding point's) and `beta` fitted to the delay probe and the scan's points, the mode
-    /// searched around the scan's peak `fr_hz`; `None` where it does not reproduce them
-    /// within [`TWO_MASS_MAX_RMS`] standard errors.
+    /// searched around the scan's peak `fr_hz`, L from `delay_s`; `None` where it does not
+    /// reproduce them within [`TWO_MASS_MAX_RMS`] standard errors or does not explain them
+    /// [`TWO_MASS_MAX_RMS_RATIO`] times better than the rigid model (the fit is recorded in
+    /// `identified.two_mass` either way).
     fn fit_two_mass(
         &mut self,
         alpha: f64,
@@ -1777,8 +1780,9 @@ impl Context {
         used.then_some(fit.model)
     }
 
-    /// Every design's margins, and the chosen one's worst case over the α × L interval box,
-    /// on the two-mass model `tm` (the rigid model's margins miss the mode's lift and lag).
+    /// Every design's margins, and its worst case over the α × L interval box (the mode
+    /// held) where it has one, on the two-mass model `tm` (the rigid model's margins miss the
+    /// mode's lift and lag).
     fn report_on_two_mass(&mut self, tm: &TwoMassDelay, form: ControllerForm) {
         let grid = analysis::AnalysisGrid {
             points_per_decade: 200,
