@@ -643,7 +643,7 @@ impl Fra {
         self.take(y, u_applied, saturated)
     }
 
-    /// One sample into the current point (see [`handle_sample_flagged`]).
+    /// One sample into the current point (see [`Self::handle_sample_flagged`]).
     fn take(&mut self, y: f64, u_applied: f64, saturated: bool) -> f64 {
         let p = self.plan[self.idx];
         let win = p.settle..p.settle + p.n();
