@@ -321,6 +321,12 @@ impl<F: FrameIo> Hal for Timed<'_, F> {
         self.timing.on_write(tick);
         r
     }
+    fn virtual_time(&self) -> bool {
+        self.inner.virtual_time()
+    }
+    fn replayed_hold(&self, axis: Axis) -> Option<u32> {
+        self.inner.replayed_hold(axis)
+    }
 }
 
 #[cfg(test)]

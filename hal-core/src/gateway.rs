@@ -574,6 +574,14 @@ impl<F: FrameIo> Hal for Gateway<F> {
         let (frame, _) = CommandFrame::from_refs(axis, tick, &refs, alive);
         self.send_command(frame)
     }
+
+    fn virtual_time(&self) -> bool {
+        self.io.virtual_time()
+    }
+
+    fn replayed_hold(&self, axis: Axis) -> Option<u32> {
+        self.io.replayed_hold(axis)
+    }
 }
 
 /// The gateway's own API, beside the [`Hal`] the algorithms use.

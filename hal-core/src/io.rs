@@ -3,6 +3,7 @@
 use alloc::boxed::Box;
 use core::time::Duration;
 
+use crate::Axis;
 use crate::error::HalError;
 use crate::frame::CanFrame;
 use crate::time::Timestamp;
@@ -31,6 +32,21 @@ pub trait FrameIo {
     fn plant_time(&self) -> Option<Duration> {
         None
     }
+
+    /// Time advances only as frames are read: the in-process emulator (it has a plant time
+    /// of its own) or a log replayed. [`Hal::virtual_time`](crate::Hal::virtual_time) of a
+    /// gateway over it. Default: whether there is a [`FrameIo::plant_time`].
+    fn virtual_time(&self) -> bool {
+        self.plant_time().is_some()
+    }
+
+    /// A log replayed: how many ticks, from here, the live run answered on `axis` with zero
+    /// (drive enabled) while work ran between ticks — read off the log — so the replay holds
+    /// them too. `None` (default): not a replay.
+    fn replayed_hold(&self, axis: Axis) -> Option<u32> {
+        let _ = axis;
+        None
+    }
 }
 
 impl<T: FrameIo + ?Sized> FrameIo for &mut T {
@@ -43,6 +59,12 @@ impl<T: FrameIo + ?Sized> FrameIo for &mut T {
     fn plant_time(&self) -> Option<Duration> {
         T::plant_time(self)
     }
+    fn virtual_time(&self) -> bool {
+        T::virtual_time(self)
+    }
+    fn replayed_hold(&self, axis: Axis) -> Option<u32> {
+        T::replayed_hold(self, axis)
+    }
 }
 
 impl<T: FrameIo + ?Sized> FrameIo for Box<T> {
@@ -54,5 +76,11 @@ impl<T: FrameIo + ?Sized> FrameIo for Box<T> {
     }
     fn plant_time(&self) -> Option<Duration> {
         T::plant_time(self)
+    }
+    fn virtual_time(&self) -> bool {
+        T::virtual_time(self)
+    }
+    fn replayed_hold(&self, axis: Axis) -> Option<u32> {
+        T::replayed_hold(self, axis)
     }
 }

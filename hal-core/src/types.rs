@@ -219,6 +219,22 @@ pub trait Hal {
         self.write_axis(tick, Axis::Az, PhaseRefs::ZERO)?;
         self.write_axis(tick, Axis::El, PhaseRefs::ZERO)
     }
+
+    /// The plant's time advances only as ticks are read: the in-process emulator, in virtual
+    /// time, or a log replayed. The driver does work between ticks inline there; elsewhere
+    /// (hardware, an emulator on a link) time runs on, and it runs the work on a thread of
+    /// its own while it answers the ticks. `false` (provided).
+    fn virtual_time(&self) -> bool {
+        false
+    }
+
+    /// A log replayed: how many ticks, from here, the live run answered on `axis` with zero
+    /// while its work ran between ticks (the driver holds as many). `None` (provided): not a
+    /// replay.
+    fn replayed_hold(&self, axis: Axis) -> Option<u32> {
+        let _ = axis;
+        None
+    }
 }
 
 impl<T: Hal + ?Sized> Hal for &mut T {
@@ -230,6 +246,12 @@ impl<T: Hal + ?Sized> Hal for &mut T {
     }
     fn write_zero(&mut self, tick: u16) -> Result<(), HalError> {
         T::write_zero(self, tick)
+    }
+    fn virtual_time(&self) -> bool {
+        T::virtual_time(self)
+    }
+    fn replayed_hold(&self, axis: Axis) -> Option<u32> {
+        T::replayed_hold(self, axis)
     }
 }
 

@@ -222,6 +222,10 @@ impl<F: FrameIo> FrameIo for FaultIo<F> {
         self.inner.plant_time()
     }
 
+    fn virtual_time(&self) -> bool {
+        self.inner.virtual_time()
+    }
+
     fn send(&mut self, frame: &CanFrame) -> Result<(), HalError> {
         if let (Some(by), Ok(Message::Command(mut c))) = (self.shift, protocol::decode(frame)) {
             c.tick = c.tick.wrapping_add(by);

@@ -403,6 +403,10 @@ impl<F: FrameIo> FrameIo for Recorder<F> {
     fn plant_time(&self) -> Option<Duration> {
         self.inner.plant_time()
     }
+
+    fn virtual_time(&self) -> bool {
+        self.inner.virtual_time()
+    }
 }
 
 /// Append one candump log line, without the newline, to `out`: `(sec.usec) iface ID#DATA`

@@ -171,6 +171,31 @@ impl FrameIo for ReplayIo<'_> {
             timestamp: None,
         }))
     }
+
+    /// The log waits for the replayed tuner: work between ticks runs inline, and the driver
+    /// holds the ticks the live run held ([`FrameIo::replayed_hold`]).
+    fn virtual_time(&self) -> bool {
+        true
+    }
+
+    /// The logged commands on `axis` from here that are zero with the drive enabled, in a
+    /// row: the live run's hold while its work ran (on a link; none in virtual time, where
+    /// the next command is the next phase's). A command with enable cleared (the zero on
+    /// exit) ends the run.
+    fn replayed_hold(&self, axis: Axis) -> Option<u32> {
+        let held = self
+            .events
+            .get(self.pos..)
+            .unwrap_or_default()
+            .iter()
+            .filter_map(|e| match e.msg {
+                Some(Message::Command(c)) if c.axis == axis => Some(c),
+                _ => None,
+            })
+            .take_while(|c| c.enable && c.i_r_ref_raw == 0 && c.i_s_ref_raw == 0)
+            .count();
+        Some(u32::try_from(held).unwrap_or(u32::MAX))
+    }
 }
 
 /// The gateway as the live commands opened it (sensor check on, armed).
@@ -279,7 +304,7 @@ pub fn replay_tune(
 
 /// Replay one single experiment (`eodtune relay`, `step`, …) on `axis` over `events`; the
 /// run's error (the end of the log is one) is returned beside the comparison.
-pub fn replay_experiment<E: Experiment>(
+pub fn replay_experiment<E: Experiment + Send>(
     events: &[Event],
     axis: Axis,
     exp: &mut E,

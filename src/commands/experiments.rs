@@ -42,7 +42,7 @@ fn open_moving(iface: &IfaceArgs, what: &str) -> Result<Connection> {
 /// `duration_s` is the plant time the experiment was asked to run: the driver's time budget
 /// is raised to honour it (a duration that is accepted is never cut short by the budget).
 /// With `--timing-json` the loop is timed and the summary written, also after an abort.
-fn run_exp<E: Experiment>(
+fn run_exp<E: Experiment + Send>(
     mut conn: Connection,
     iface: &IfaceArgs,
     file: &TunerFile,

@@ -58,6 +58,48 @@ fn has_unidentified(axis: &serde_json::Value, key: &str) -> bool {
         .any(|u| u["key"] == key && u["reason"].as_str().is_some_and(|r| r.len() > 20))
 }
 
+/// A tune over a link (the emulator behind an SLCAN pty, lockstep) runs its design between
+/// ticks on a worker thread and answers the ticks meanwhile with zero; the replay runs it
+/// inline and holds the ticks the log shows held, so the whole tune — verification too —
+/// is reproduced.
+#[test]
+fn analyze_reproduces_a_tune_over_a_link_through_the_hold_of_its_design() {
+    let dir = util::tempdir();
+    let log = dir.path().join("tune.log");
+    let (mut sim, path) = util::spawn_serial_sim(&["--mode", "lockstep"]);
+    let out = logged(
+        &[
+            "tune",
+            "--iface",
+            &format!("slcan:{path}"),
+            "--arm",
+            "--axis",
+            "az",
+            "--log",
+            "tuner::driver=debug",
+        ],
+        &log,
+    );
+    sim.terminate(Duration::from_secs(10));
+    let held: Vec<u64> = out
+        .stderr
+        .lines()
+        .filter(|l| l.contains("work between ticks done"))
+        .filter_map(|l| l.split("held=").nth(1))
+        .filter_map(|h| h.split_whitespace().next()?.parse().ok())
+        .collect();
+    assert!(
+        held.len() == 1 && held[0] >= 1,
+        "the design held the link: {}",
+        out.stderr
+    );
+    let v = analyze_json(&log);
+    let run = &v["axes"]["az"]["runs"][0];
+    assert_eq!(run["experiment"], "tune", "{run}");
+    assert_eq!(run["reproduced"], true, "held {held:?}: {run}");
+    assert!(run["comparison"]["commands_compared"].as_u64().expect("n") > 1000);
+}
+
 #[test]
 fn analyze_reproduces_the_live_tune_from_its_frame_log() {
     let dir = util::tempdir();

@@ -322,7 +322,7 @@ fn next_tick<H: Hal>(
 }
 
 /// Run `exp` on `axis` until it is done or something aborts it; zero on every exit.
-pub fn run_experiment<H: Hal, E: Experiment>(
+pub fn run_experiment<H: Hal, E: Experiment + Send>(
     hal: &mut H,
     axis: Axis,
     exp: &mut E,
@@ -363,7 +363,118 @@ pub fn run_experiment<H: Hal, E: Experiment>(
     result.map(|()| stats)
 }
 
-fn run_inner<H: Hal, E: Experiment>(
+/// The elevation soft-limit state of one run.
+#[derive(Debug, Clone, Copy, Default)]
+struct Approach {
+    /// The resolver angle at the first tick (signed), rad.
+    start: Option<f64>,
+    band: Option<(f64, f64)>,
+    /// The excitation was reduced in this approach to a band edge.
+    reduced: bool,
+}
+
+/// The band checks on one tick of `axis` (elevation): the band from the start angle on the
+/// first tick; a trip — where the axis is, or would stop on the gyro's or the resolver's
+/// rate, outside the band — answered with the first brake command and returned as the
+/// soft-limit error the caller's brake follows (or a sensor fault where the two disagree
+/// on the motion); and whether the axis has just come near an edge (the caller reduces the
+/// excitation). Also the excursion from the start.
+#[allow(clippy::too_many_arguments)]
+fn check_band<H: Hal>(
+    hal: &mut H,
+    cfg: &DriverConfig,
+    run: &mut Run,
+    stats: &mut RunStats,
+    approach: &mut Approach,
+    axis: Axis,
+    tick: u16,
+    s: &AxisSample,
+) -> Result<bool, TuneError> {
+    let angle = signed_angle(s.resolver_rad);
+    let start = *approach.start.get_or_insert(angle);
+    stats.max_excursion_rad = stats.max_excursion_rad.max((angle - start).abs());
+    if axis != Axis::El {
+        return Ok(false);
+    }
+    let (lo, hi) = match approach.band {
+        Some(b) => b,
+        None => {
+            let b = cfg.soft_limits.band(start)?;
+            stats.band_rad = Some(b);
+            approach.band = Some(b);
+            b
+        }
+    };
+    // Where the axis would stop if the brake started now, on the gyro's rate and on the
+    // resolver's: the outermost counts (a dead gyro does not hide motion).
+    let decel = cfg.soft_limits.brake_decel_rad_s2.max(1e-3);
+    let stop_at = |rate: f64| angle + rate * rate.abs() / (2.0 * decel);
+    let gyro = run.guard.rate_rad_s();
+    let stops = [
+        stop_at(gyro),
+        stop_at(run.guard.resolver_rate_rad_s().unwrap_or(gyro)),
+    ];
+    let out = |x: f64| x < lo || x > hi;
+    if out(angle) || stops.iter().any(|&x| out(x)) {
+        let stop = if stops[0] < lo || stops[0] > hi {
+            stops[0]
+        } else {
+            stops[1]
+        };
+        if !run.guard.motion_confirmed() {
+            // The sensors disagree on the motion the trip is about: braking on either could
+            // drive the axis; zero current and say which.
+            return Err(TuneError::SensorFault(SensorFault {
+                check: SensorCheck::GyroVsResolver,
+                a_name: "gyro rad/s (window)",
+                a: run.guard.window_gyro_rate_rad_s().unwrap_or(gyro),
+                b_name: "resolver dφ/dt rad/s",
+                b: run.guard.resolver_rate_rad_s().unwrap_or(f64::NAN),
+                tol: cfg.guard[axis.index()].gyro_resolver_tol_rad_s,
+                ticks: 1,
+            }));
+        }
+        // Answer the trip tick with the first brake command (lockstep waits for it).
+        let u = (-cfg.brake_gain_v_per_rad_s * gyro).clamp(-10.0, 10.0);
+        command(hal, cfg, run, axis, tick, u, s.resolver_rad)?;
+        return Err(TuneError::SoftLimit {
+            angle_deg: angle.to_degrees(),
+            stop_deg: stop.to_degrees(),
+            lo_deg: lo.to_degrees(),
+            hi_deg: hi.to_degrees(),
+        });
+    }
+    // Fraction of the way from the start to the nearer band edge.
+    let frac = if angle >= start {
+        (angle - start) / (hi - start).max(1e-9)
+    } else {
+        (start - angle) / (start - lo).max(1e-9)
+    };
+    let mut near = false;
+    if frac > cfg.soft_limits.reduce_at_fraction {
+        near = !approach.reduced;
+        approach.reduced = true;
+    } else if frac < cfg.soft_limits.reduce_at_fraction / 2.0 {
+        approach.reduced = false;
+    }
+    Ok(near)
+}
+
+/// One more tick answered.
+fn count_tick(stats: &mut RunStats) {
+    stats.ticks += 1;
+    stats.plant_time_s = stats.ticks as f64 * TS_S;
+}
+
+/// The plant-time budget.
+fn check_budget(cfg: &DriverConfig, stats: &RunStats) -> Result<(), TuneError> {
+    if stats.plant_time_s > cfg.max_plant_time_s {
+        return Err(TuneError::TimeBudget(cfg.max_plant_time_s));
+    }
+    Ok(())
+}
+
+fn run_inner<H: Hal, E: Experiment + Send>(
     hal: &mut H,
     axis: Axis,
     exp: &mut E,
@@ -372,9 +483,7 @@ fn run_inner<H: Hal, E: Experiment>(
     stats: &mut RunStats,
     run: &mut Run,
 ) -> Result<(), TuneError> {
-    let mut start_angle = None;
-    let mut band = None;
-    let mut reduced_in_approach = false;
+    let mut approach = Approach::default();
     loop {
         if cfg.stop.load(Ordering::Relaxed) {
             return Err(TuneError::Interrupted);
@@ -382,80 +491,17 @@ fn run_inner<H: Hal, E: Experiment>(
         let Some((tick, s)) = next_checked(hal, cfg, run, axis)? else {
             continue;
         };
-        let angle = signed_angle(s.resolver_rad);
-        let start = *start_angle.get_or_insert(angle);
-        if axis == Axis::El {
-            let (lo, hi) = match band {
-                Some(b) => b,
-                None => {
-                    let b = cfg.soft_limits.band(start)?;
-                    stats.band_rad = Some(b);
-                    band = Some(b);
-                    b
-                }
-            };
-            // Where the axis would stop if the brake started now, on the gyro's rate and
-            // on the resolver's: the outermost counts (a dead gyro does not hide motion).
-            let decel = cfg.soft_limits.brake_decel_rad_s2.max(1e-3);
-            let stop_at = |rate: f64| angle + rate * rate.abs() / (2.0 * decel);
-            let gyro = run.guard.rate_rad_s();
-            let stops = [
-                stop_at(gyro),
-                stop_at(run.guard.resolver_rate_rad_s().unwrap_or(gyro)),
-            ];
-            let out = |x: f64| x < lo || x > hi;
-            if out(angle) || stops.iter().any(|&x| out(x)) {
-                let stop = if stops[0] < lo || stops[0] > hi {
-                    stops[0]
-                } else {
-                    stops[1]
-                };
-                if !run.guard.motion_confirmed() {
-                    // The sensors disagree on the motion the trip is about: braking on
-                    // either could drive the axis; zero current and say which.
-                    return Err(TuneError::SensorFault(SensorFault {
-                        check: SensorCheck::GyroVsResolver,
-                        a_name: "gyro rad/s (window)",
-                        a: run.guard.window_gyro_rate_rad_s().unwrap_or(gyro),
-                        b_name: "resolver dφ/dt rad/s",
-                        b: run.guard.resolver_rate_rad_s().unwrap_or(f64::NAN),
-                        tol: cfg.guard[axis.index()].gyro_resolver_tol_rad_s,
-                        ticks: 1,
-                    }));
-                }
-                // Answer the trip tick with the first brake command (lockstep waits for it).
-                let u = (-cfg.brake_gain_v_per_rad_s * gyro).clamp(-10.0, 10.0);
-                command(hal, cfg, run, axis, tick.tick, u, s.resolver_rad)?;
-                return Err(TuneError::SoftLimit {
-                    angle_deg: angle.to_degrees(),
-                    stop_deg: stop.to_degrees(),
-                    lo_deg: lo.to_degrees(),
-                    hi_deg: hi.to_degrees(),
-                });
-            }
-            // Fraction of the way from the start to the nearer band edge.
-            let frac = if angle >= start {
-                (angle - start) / (hi - start).max(1e-9)
-            } else {
-                (start - angle) / (start - lo).max(1e-9)
-            };
-            if frac > cfg.soft_limits.reduce_at_fraction {
-                if !reduced_in_approach && exp.reduce_excitation() {
-                    stats.excitation_reductions += 1;
-                    tracing::warn!(
-                        angle_deg = angle.to_degrees(),
-                        "near the soft limit: excitation reduced"
-                    );
-                }
-                reduced_in_approach = true;
-            } else if frac < cfg.soft_limits.reduce_at_fraction / 2.0 {
-                reduced_in_approach = false;
-            }
+        if check_band(hal, cfg, run, stats, &mut approach, axis, tick.tick, &s)?
+            && exp.reduce_excitation()
+        {
+            stats.excitation_reductions += 1;
+            tracing::warn!(
+                angle_deg = signed_angle(s.resolver_rad).to_degrees(),
+                "near the soft limit: excitation reduced"
+            );
         }
-        stats.max_excursion_rad = stats.max_excursion_rad.max((angle - start).abs());
         let control = exp.handle_sample(tick.tick, &s)?;
-        stats.ticks += 1;
-        stats.plant_time_s = stats.ticks as f64 * TS_S;
+        count_tick(stats);
         let u = match control {
             Control::Command { u_volts } if u_volts.is_finite() => u_volts,
             Control::Command { .. } => return Err(TuneError::NonFinite),
@@ -473,9 +519,131 @@ fn run_inner<H: Hal, E: Experiment>(
             u_volts: u,
         });
         command(hal, cfg, run, axis, tick.tick, u, s.resolver_rad)?;
-        if stats.plant_time_s > cfg.max_plant_time_s {
-            return Err(TuneError::TimeBudget(cfg.max_plant_time_s));
+        check_budget(cfg, stats)?;
+        if exp.has_work() {
+            run_work(hal, axis, exp, cfg, on_tick, stats, run, &mut approach)?;
         }
+    }
+}
+
+/// The experiment's work between ticks ([`Experiment::has_work`]). Where the plant waits for
+/// the tuner ([`Hal::virtual_time`]: the in-process emulator, a log replayed) it runs inline
+/// and no tick passes. On a link (hardware, an emulator over a pty or CAN) it runs on a
+/// thread of its own while this one answers every tick with zero current until it is done,
+/// under every guard of a tick — the sensor checks, tick gaps and restarts, the soft limits,
+/// Ctrl-C, the plant-time budget — at the plant's rate on the wall clock (a lockstep link,
+/// which sends the next tick at once, holds as long as a real-time one). A design takes
+/// 5–15 ms against the 1.95 ms tick and the I/O node's 10 ms drive watchdog: run inside a
+/// tick, it left the axis unanswered that long, and the watchdog tripped. The hold is as
+/// short as the work: a fixed hold of 62.5 ms at zero current before every verification
+/// cost 2 % of the population's saved loops (high-friction axes, which stick).
+#[allow(clippy::too_many_arguments)]
+fn run_work<H: Hal, E: Experiment + Send>(
+    hal: &mut H,
+    axis: Axis,
+    exp: &mut E,
+    cfg: &DriverConfig,
+    on_tick: &mut dyn FnMut(&TickInfo<'_>),
+    stats: &mut RunStats,
+    run: &mut Run,
+    approach: &mut Approach,
+) -> Result<(), TuneError> {
+    let started = Instant::now();
+    let mut hold = Hold {
+        phase: exp.phase_name(),
+        ticks: 0,
+        started: None,
+    };
+    if hal.virtual_time() {
+        exp.work()?;
+        // A replayed log: the live run's hold, as long as it was.
+        return match hal.replayed_hold(axis) {
+            Some(n) if n > 0 => hold.run(hal, axis, cfg, on_tick, stats, run, approach, &|held| {
+                held >= n
+            }),
+            _ => Ok(()),
+        };
+    }
+    hold.started = Some(started);
+    let (work, held) = std::thread::scope(|scope| {
+        let worker = scope.spawn(|| exp.work());
+        let held = hold.run(hal, axis, cfg, on_tick, stats, run, approach, &|_| {
+            worker.is_finished()
+        });
+        if let Err(e) = &held
+            && !matches!(e, TuneError::SoftLimit { .. })
+            && let Some(t) = run.ticks.newest
+        {
+            // Zero at once, not after the work: the caller's zero on exit waits for it. (A
+            // soft-limit trip answered its tick with the brake's first command; the brake
+            // follows once the work is done.)
+            let _ = hal.write_zero(t);
+        }
+        let work = worker
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        (work, held)
+    });
+    tracing::debug!(
+        ms = started.elapsed().as_secs_f64() * 1e3,
+        held = hold.ticks,
+        "work between ticks done, the axis held at zero meanwhile"
+    );
+    held.and(work)
+}
+
+/// The axis held at zero while work runs between ticks ([`run_work`]).
+struct Hold {
+    phase: &'static str,
+    /// Ticks held so far.
+    ticks: u32,
+    /// The hold runs at the plant's rate from this instant (`None`: as the ticks come, in
+    /// virtual time).
+    started: Option<Instant>,
+}
+
+impl Hold {
+    /// Answer ticks with zero until `done` (given the ticks held so far).
+    #[allow(clippy::too_many_arguments)]
+    fn run<H: Hal>(
+        &mut self,
+        hal: &mut H,
+        axis: Axis,
+        cfg: &DriverConfig,
+        on_tick: &mut dyn FnMut(&TickInfo<'_>),
+        stats: &mut RunStats,
+        run: &mut Run,
+        approach: &mut Approach,
+        done: &dyn Fn(u32) -> bool,
+    ) -> Result<(), TuneError> {
+        while !done(self.ticks) {
+            if cfg.stop.load(Ordering::Relaxed) {
+                return Err(TuneError::Interrupted);
+            }
+            let Some((tick, s)) = next_checked(hal, cfg, run, axis)? else {
+                continue;
+            };
+            check_band(hal, cfg, run, stats, approach, axis, tick.tick, &s)?;
+            if let Some(t0) = self.started {
+                let due = t0 + Duration::from_secs_f64(f64::from(self.ticks) * TS_S);
+                if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(wait);
+                }
+            }
+            count_tick(stats);
+            on_tick(&TickInfo {
+                ticks: stats.ticks,
+                plant_time_s: stats.plant_time_s,
+                phase: self.phase,
+                tick: tick.tick,
+                sample: &s,
+                u_volts: 0.0,
+            });
+            command(hal, cfg, run, axis, tick.tick, 0.0, s.resolver_rad)?;
+            self.ticks += 1;
+            check_budget(cfg, stats)?;
+        }
+        Ok(())
     }
 }
 

@@ -29,6 +29,21 @@ pub trait Experiment {
 
     /// A short name of the current phase, for progress output.
     fn phase_name(&self) -> &'static str;
+
+    /// The experiment has work to do before its next tick that is too long for a tick (a
+    /// design: milliseconds to tens of them, against 1.95 ms). The driver then calls
+    /// [`Experiment::work`] between ticks: inline where the plant waits for the tuner (the
+    /// in-process emulator), on a worker thread elsewhere, answering every tick meanwhile
+    /// with zero current under its guards. An experiment whose work nobody runs does it at
+    /// its next tick.
+    fn has_work(&self) -> bool {
+        false
+    }
+
+    /// Do the work [`Experiment::has_work`] announced; an error ends the experiment.
+    fn work(&mut self) -> Result<(), TuneError> {
+        Ok(())
+    }
 }
 
 impl<E: Experiment + ?Sized> Experiment for &mut E {
@@ -40,6 +55,12 @@ impl<E: Experiment + ?Sized> Experiment for &mut E {
     }
     fn phase_name(&self) -> &'static str {
         E::phase_name(self)
+    }
+    fn has_work(&self) -> bool {
+        E::has_work(self)
+    }
+    fn work(&mut self) -> Result<(), TuneError> {
+        E::work(self)
     }
 }
 

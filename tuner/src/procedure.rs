@@ -295,8 +295,21 @@ enum Phase {
     },
     /// On an axis the scan found resonant: one FRA point far below f180 on the sliding axis.
     Slide(Box<SlideState>),
+    /// The identification is over and the design waits to be run: work between ticks
+    /// ([`AxisTuning::work`]), too long for one.
+    Design(Box<DesignJob>),
     Verify(Box<VerifyState>),
     Done,
+}
+
+/// What the design reads of the identification phases that end before it (their phases
+/// are gone when it runs).
+#[derive(Debug, Clone)]
+struct DesignJob {
+    relay: RelayResult,
+    rls: RlsResult,
+    /// The RLS data's length (the phase that ended), s.
+    t_data_s: f64,
 }
 
 impl Phase {
@@ -308,6 +321,7 @@ impl Phase {
             Phase::Scan(_) => "scan",
             Phase::Rls { .. } => "rls",
             Phase::Slide(_) => "slide",
+            Phase::Design(_) => "design",
             Phase::Verify(_) => "verify",
             Phase::Done => "done",
         }
@@ -1127,7 +1141,7 @@ impl Context {
             if let Some(slide) = self.start_slide(relay0, &result, s)? {
                 return Ok(Tick::enter(Phase::Slide(slide)));
             }
-            return self.design_and_verify(relay0, &result);
+            return Ok(self.design_next(relay0, &result));
         }
         Ok(Tick::stay(u))
     }
@@ -1145,18 +1159,30 @@ impl Context {
         }
     }
 
-    /// The design, then its verification (or, configured so, the outcome at once).
-    fn design_and_verify(
-        &mut self,
-        relay0: &RelayResult,
-        rls: &RlsResult,
-    ) -> Result<Tick, TuneError> {
-        let verify = self.design(relay0, rls)?;
+    /// The identification is over: zero for this tick, and the design next, as work between
+    /// ticks (the phase that ends here is the RLS data the design's β test reads).
+    fn design_next(&self, relay0: &RelayResult, rls: &RlsResult) -> Tick {
+        Tick::enter(Phase::Design(Box::new(DesignJob {
+            relay: relay0.clone(),
+            rls: rls.clone(),
+            t_data_s: self.phase_ticks as f64 * TS_S,
+        })))
+    }
+
+    /// The design, then the phase it leads to: its verification, or (configured so) the
+    /// outcome at once.
+    fn design_and_verify(&mut self, job: &DesignJob) -> Result<Phase, TuneError> {
+        let started = std::time::Instant::now();
+        let verify = self.design(&job.relay, &job.rls, job.t_data_s)?;
+        tracing::debug!(
+            ms = started.elapsed().as_secs_f64() * 1e3,
+            "design and pre-flight done"
+        );
         if self.cfg.skip_verification {
             self.finish(&verify.pid, Vec::new())?;
-            return Ok(Tick::done());
+            return Ok(Phase::Done);
         }
-        Ok(Tick::enter(Phase::Verify(verify)))
+        Ok(Phase::Verify(verify))
     }
 
     /// The sliding point, where the scan found a resonance: `None` (the design follows at
@@ -1414,7 +1440,7 @@ impl Context {
 
     /// The slide is over (measured or not): the design and its verification follow.
     fn end_slide(&mut self, sl: &SlideState) -> Result<Tick, TuneError> {
-        self.design_and_verify(&sl.relay, &sl.rls)
+        Ok(self.design_next(&sl.relay, &sl.rls))
     }
 
     /// Identified model → every design, loop analysis, prediction: the verification to run.
@@ -1422,6 +1448,7 @@ impl Context {
         &mut self,
         relay0: &RelayResult,
         rls: &RlsResult,
+        t_data: f64,
     ) -> Result<Box<VerifyState>, TuneError> {
         // β (≈ 0.04 1/s in azimuth, 0.2 in elevation: time constants of 5–25 s) cannot be
         // identified from a few seconds of data, and (4.31)'s β absorbs whatever
@@ -1432,7 +1459,6 @@ impl Context {
         // 5.3, the thesis' own small-β form (docs/MODEL.md §7.3) — unless (4.31) sees a time
         // constant five times shorter than the RLS data, where β is a real, fast pole.
         // Dropping the director's true β costs < 2 % on AMIGO (β·L ≈ 0.001).
-        let t_data = self.phase_ticks as f64 * TS_S;
         let beta = if rls.beta.is_finite()
             && rls.beta > 3.0 * rls.beta_std
             && rls.beta * t_data > 5.0
@@ -2652,6 +2678,19 @@ impl Context {
         check: &MeasuredMargins,
         g_fc_db: f64,
     ) -> Result<Option<Box<VerifyState>>, TuneError> {
+        let started = std::time::Instant::now();
+        let r = self.redesign_inner(r, v, check, g_fc_db);
+        tracing::debug!(ms = started.elapsed().as_secs_f64() * 1e3, "redesign done");
+        r
+    }
+
+    fn redesign_inner(
+        &mut self,
+        r: &RedesignInputs,
+        v: &VerifyState,
+        check: &MeasuredMargins,
+        g_fc_db: f64,
+    ) -> Result<Option<Box<VerifyState>>, TuneError> {
         let old = *v.pid.gains();
         // Raising K by |g| lowers the measured gain margin by as much.
         let Some(gm_after) = check.gm_db.map(|gm| gm + g_fc_db) else {
@@ -2749,6 +2788,16 @@ impl Context {
 
 impl Experiment for AxisTuning {
     fn handle_sample(&mut self, tick: u16, sample: &AxisSample) -> Result<Control, TuneError> {
+        if self.has_work() {
+            // Nobody ran the work between the ticks: run it now, and answer with zero.
+            let r = self.work().map(|()| match self.phase {
+                Phase::Done => Control::Done,
+                _ => Control::Command { u_volts: 0.0 },
+            });
+            self.ctx.ticks += 1;
+            self.ctx.phase_ticks += 1;
+            return r;
+        }
         let ctx = &mut self.ctx;
         let r = match &mut self.phase {
             Phase::Rest(noise) => ctx.step_rest(noise, sample),
@@ -2757,6 +2806,8 @@ impl Experiment for AxisTuning {
             Phase::Scan(scan) => ctx.step_scan(scan, tick, sample),
             Phase::Rls { rls, relay } => ctx.step_rls(rls, relay, tick, sample),
             Phase::Slide(sl) => ctx.step_slide(sl, tick, sample),
+            // Run above.
+            Phase::Design(_) => Ok(Tick::stay(0.0)),
             Phase::Verify(v) => ctx.step_verify(v, tick, sample),
             Phase::Done => Ok(Tick {
                 control: Control::Done,
@@ -2781,6 +2832,31 @@ impl Experiment for AxisTuning {
         self.ctx.ticks += 1;
         self.ctx.phase_ticks += 1;
         r
+    }
+
+    fn has_work(&self) -> bool {
+        matches!(self.phase, Phase::Design(_))
+    }
+
+    /// The design (every rule, the worst case across the intervals, the two-mass fit, the
+    /// pre-flight: 5–25 ms), once the identification is over; then the verification, or
+    /// the outcome.
+    fn work(&mut self) -> Result<(), TuneError> {
+        let Phase::Design(job) = &self.phase else {
+            return Ok(());
+        };
+        let job = job.clone();
+        match self.ctx.design_and_verify(&job) {
+            Ok(next) => {
+                self.enter(next);
+                Ok(())
+            }
+            // A refused design, or a failed outcome: the tune is over.
+            Err(e) => {
+                self.enter(Phase::Done);
+                Err(e)
+            }
+        }
     }
 
     fn reduce_excitation(&mut self) -> bool {

@@ -20,7 +20,7 @@ use hal::protocol::CommandFrame;
 use hal::{Axis, AxisSample, Hal, HalError, PhaseRefs, TickSample};
 use tuner::design::Rule;
 use tuner::driver::{DriverConfig, run_experiment, signed_angle, tune_axis};
-use tuner::experiment::TuneError;
+use tuner::experiment::{Control, Experiment, TuneError};
 use tuner::experiments::{ClosedLoop, OpenLoop, Reference, Waveform};
 use tuner::pid::PidConfig;
 use tuner::procedure::{TuneConfig, VerifyCriteria};
@@ -41,6 +41,8 @@ struct FakeHal {
     writes: Vec<(u16, Axis, PhaseRefs)>,
     /// Fail the write with this index (0-based) once.
     fail_write: Option<usize>,
+    /// What [`Hal::virtual_time`] says.
+    virtual_time: bool,
 }
 
 /// A tick with the axes at rest at 0.3 rad (gyro zero, a little offset-free).
@@ -65,6 +67,7 @@ impl FakeHal {
             reads: 0,
             writes: Vec::new(),
             fail_write: None,
+            virtual_time: false,
         }
     }
 }
@@ -83,6 +86,10 @@ impl Hal for FakeHal {
         }
         self.writes.push((tick, axis, refs));
         Ok(())
+    }
+
+    fn virtual_time(&self) -> bool {
+        self.virtual_time
     }
 }
 
@@ -250,6 +257,145 @@ fn fake_write_error_is_hal_error_and_zero() {
     );
     assert_fake_zeroed("write error", &hal, 280);
     assert_eq!(hal.writes.len(), 2 * 280 + 2, "nothing after the zeros");
+}
+
+// ---------------------------------------------------------------------------------------
+// Work between ticks (a design: 5-25 ms against the 1.95 ms tick and the node's 10 ms
+// drive watchdog).
+
+/// Commands 0.5 V; after its 50th tick it has `work_ms` of work; done after 100 ticks.
+struct SlowWork {
+    ticks: u32,
+    worked: bool,
+    work_ms: u64,
+}
+
+impl Experiment for SlowWork {
+    fn handle_sample(&mut self, _tick: u16, _s: &AxisSample) -> Result<Control, TuneError> {
+        self.ticks += 1;
+        Ok(if self.ticks >= 100 {
+            Control::Done
+        } else {
+            Control::Command { u_volts: 0.5 }
+        })
+    }
+    fn phase_name(&self) -> &'static str {
+        "slow"
+    }
+    fn has_work(&self) -> bool {
+        self.ticks == 50 && !self.worked
+    }
+    fn work(&mut self) -> Result<(), TuneError> {
+        std::thread::sleep(Duration::from_millis(self.work_ms));
+        self.worked = true;
+        Ok(())
+    }
+}
+
+/// A fake node producing a tick every 1/512 s of wall time (`fault` rewrites tick `n`).
+fn paced_hal(fault: impl Fn(u64, &mut TickSample) + 'static) -> FakeHal {
+    let t0 = std::time::Instant::now();
+    FakeHal::new(move |n| {
+        let due = t0 + Duration::from_nanos(1_953_125 * n);
+        if let Some(wait) = due.checked_duration_since(std::time::Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        let mut t = rest_tick(n as u16);
+        fault(n, &mut t);
+        Ok(t)
+    })
+}
+
+/// The azimuth commands written, in order: (tick answered, volts).
+fn az_writes(hal: &FakeHal) -> Vec<(u16, f64)> {
+    hal.writes
+        .iter()
+        .filter(|(_, a, _)| *a == Axis::Az)
+        .map(|(t, _, r)| (*t, r.i_r_ref_volts.hypot(r.i_s_ref_volts)))
+        .collect()
+}
+
+/// Runs [`SlowWork`] with `work_ms` on `hal`: the azimuth writes and the ticks held at zero
+/// after the experiment's 50th tick. Every tick read was answered, once, in order (no gap
+/// for the node's watchdog), the experiment's own 99 commands are its 0.5 V, the held
+/// ones count as plant time, and the run ends in zero.
+fn run_slow_work(mut hal: FakeHal, work_ms: u64) -> (Vec<(u16, f64)>, usize) {
+    let mut exp = SlowWork {
+        ticks: 0,
+        worked: false,
+        work_ms,
+    };
+    let st = run_experiment(&mut hal, Axis::Az, &mut exp, &fake_config(), &mut |_| {})
+        .expect("the experiment ends");
+    assert!(exp.worked);
+    let w = az_writes(&hal);
+    let ticks: Vec<u16> = w.iter().map(|(t, _)| *t).collect();
+    let expected: Vec<u16> = (0..hal.reads as u16).collect();
+    assert_eq!(ticks[..ticks.len() - 1], expected[..], "{ticks:?}");
+    let held = w[50..].iter().take_while(|(_, v)| *v == 0.0).count();
+    assert!(w[..50].iter().all(|(_, v)| *v > 0.0));
+    assert!(w[50 + held..w.len() - 2].iter().all(|(_, v)| *v > 0.0));
+    assert_eq!(
+        st.ticks,
+        100 + held as u64,
+        "held ticks count as plant time"
+    );
+    assert_fake_zeroed("work", &hal, u16::MAX);
+    (w, held)
+}
+
+#[test]
+fn work_between_ticks_holds_the_axis_at_zero_while_it_runs_on_a_real_time_link() {
+    // 40 ms of work on a worker thread, every tick answered meanwhile: about 20 held.
+    let (_, held) = run_slow_work(paced_hal(|_, _| {}), 40);
+    assert!((10..=60).contains(&held), "held {held}");
+    // 150 ms: about 77.
+    let (_, held) = run_slow_work(paced_hal(|_, _| {}), 150);
+    assert!((60..=250).contains(&held), "held {held}");
+}
+
+#[test]
+fn work_between_ticks_is_inline_where_the_plant_waits_and_paced_on_a_lockstep_link() {
+    // Virtual time (the in-process emulator, a replay): inline, no tick passes.
+    let mut hal = FakeHal::new(|n| Ok(rest_tick(n as u16)));
+    hal.virtual_time = true;
+    let (_, held) = run_slow_work(hal, 40);
+    assert_eq!(held, 0);
+    // A lockstep link (the next tick at once, not virtual): the hold runs at the plant's
+    // rate, so it lasts as long as the work, as on a real-time link (unpaced it would have
+    // answered thousands of ticks, seconds of plant time at zero).
+    let (_, held) = run_slow_work(FakeHal::new(|n| Ok(rest_tick(n as u16))), 40);
+    assert!((10..=60).contains(&held), "held {held}");
+}
+
+#[test]
+fn a_sensor_fault_during_the_work_is_caught_and_zeroed_at_once() {
+    // Tick 60 (ten ticks into the 200 ms of work) carries a NaN gyro.
+    let mut hal = paced_hal(|n, t| {
+        if n == 60 {
+            t.az.gyro_fine_rad_s = f64::NAN;
+        }
+    });
+    let mut exp = SlowWork {
+        ticks: 0,
+        worked: false,
+        work_ms: 200,
+    };
+    let r = run_experiment(&mut hal, Axis::Az, &mut exp, &fake_config(), &mut |_| {});
+    assert!(matches!(r, Err(TuneError::NonFinite)), "{r:?}");
+    assert_eq!(hal.reads, 61, "nothing is read after the fault");
+    assert!(
+        exp.worked,
+        "the work ran to its end before the driver returned"
+    );
+    // Zero on both axes answering tick 60 right away, then once more on exit.
+    let tail: Vec<_> = hal.writes[hal.writes.len() - 4..].to_vec();
+    assert!(
+        tail.iter()
+            .all(|(t, _, r)| *t == 60 && *r == PhaseRefs::ZERO),
+        "{tail:?}"
+    );
+    assert_fake_zeroed("fault during work", &hal, 60);
 }
 
 // ---------------------------------------------------------------------------------------
