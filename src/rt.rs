@@ -233,7 +233,53 @@ fn set_fifo(priority: i32) -> Result<(), RtError> {
     Ok(())
 }
 
+/// The CPUs the process could run on before `--cpu` pinned the loop's thread.
+static UNPINNED: std::sync::OnceLock<libc::cpu_set_t> = std::sync::OnceLock::new();
+
+/// For a thread the 512 Hz loop starts beside it (the design, run between ticks): normal
+/// scheduling, and the CPUs the process had before `--cpu`. Created from the loop's thread
+/// it inherits SCHED_FIFO at the loop's priority and its one CPU, and would keep the loop
+/// from answering ticks until it is done. Nothing without realtime mode; a refusal is only
+/// logged (the work still runs, at worst as before).
+pub fn demote_worker_thread() {
+    if state().is_none() {
+        return;
+    }
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: `param` is a valid sched_param that outlives the call; pid 0 is the calling
+    // thread.
+    #[allow(unsafe_code)]
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+    if rc != 0 {
+        tracing::debug!(error = %io::Error::last_os_error(), "worker thread: SCHED_OTHER refused");
+    }
+    if let Some(set) = UNPINNED.get() {
+        // SAFETY: `set` is a valid cpu_set_t read by sched_getaffinity; the kernel only
+        // reads it.
+        #[allow(unsafe_code)]
+        let rc = unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set) };
+        if rc != 0 {
+            tracing::debug!(error = %io::Error::last_os_error(), "worker thread: affinity refused");
+        }
+    }
+}
+
+/// The calling thread's CPU set.
+fn current_affinity() -> Option<libc::cpu_set_t> {
+    // SAFETY: `set` is a plain bit set owned by this frame; sched_getaffinity writes at most
+    // its size.
+    #[allow(unsafe_code)]
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        (libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) == 0)
+            .then_some(set)
+    }
+}
+
 fn pin(cpu: usize) -> Result<(), RtError> {
+    if let Some(set) = current_affinity() {
+        let _ = UNPINNED.set(set);
+    }
     // SAFETY: `set` is a zeroed cpu_set_t owned by this frame, `cpu` was checked to be below
     // CPU_SETSIZE (it is one of the allowed CPUs), and the kernel only reads the set.
     #[allow(unsafe_code)]

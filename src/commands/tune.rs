@@ -246,6 +246,7 @@ pub fn axes_of(a: AxesArg) -> Vec<Axis> {
 pub fn driver_config(is_sim: bool, file: &TunerFile) -> Result<DriverConfig> {
     let mut cfg = DriverConfig {
         stop: stop_flag(),
+        worker_init: Some(crate::rt::demote_worker_thread),
         ..DriverConfig::default()
     };
     file.validate()

@@ -721,3 +721,68 @@ fn a_real_time_tune_over_the_pty_answers_every_tick_through_the_design() {
         return;
     }
 }
+
+/// With `--realtime --cpu 0` the loop's thread runs SCHED_FIFO on one CPU, and a thread it
+/// starts inherits both: the design's worker would hold the loop off its CPU until it is
+/// done (it answered 1 tick during a 6.5 ms design). The worker drops to normal scheduling
+/// on every CPU first (`rt::demote_worker_thread`), so the loop answers the ticks during
+/// the design (6–12 with the machine loaded). Where the OS refuses SCHED_FIFO (no
+/// privilege) only the hold itself is checked.
+#[test]
+fn in_realtime_mode_the_design_runs_beside_the_loop_not_in_its_way() {
+    let dir = util::tempdir();
+    for attempt in 1..=3 {
+        let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime"]);
+        let timing = dir.path().join(format!("timing-{attempt}.json"));
+        let out = util::run(
+            &[
+                "tune",
+                "--iface",
+                &format!("slcan:{path}"),
+                "--arm",
+                "--axis",
+                "az",
+                "--realtime",
+                "--cpu",
+                "0",
+                "--log",
+                "tuner::driver=debug",
+                "--timing-json",
+                timing.to_str().expect("utf-8"),
+            ],
+            Duration::from_secs(120),
+        );
+        stop_sim(sim);
+        if out.code != Some(0) && out.stderr.contains("no sensor data") && attempt < 3 {
+            eprintln!(
+                "attempt {attempt}: the host starved the link, once more: {}",
+                out.stderr
+            );
+            continue;
+        }
+        assert_eq!(out.code, Some(0), "{}", out.stderr);
+        let held: Vec<u64> = out
+            .stderr
+            .lines()
+            .filter(|l| l.contains("work between ticks done"))
+            .filter_map(|l| l.split("held=").nth(1))
+            .filter_map(|h| h.split_whitespace().next()?.parse().ok())
+            .collect();
+        assert_eq!(held.len(), 1, "{}", out.stderr);
+        let t = util::json(&std::fs::read_to_string(&timing).expect("timing json"));
+        let fifo = t["realtime"]["fifo_priority"].as_i64();
+        eprintln!(
+            "realtime mode {}: the design held {} ticks",
+            t["realtime"], held[0]
+        );
+        if fifo.is_some() {
+            assert!(
+                held[0] >= 2,
+                "the loop was held off during the design: {held:?}"
+            );
+        } else {
+            assert!(held[0] >= 1, "{held:?}");
+        }
+        return;
+    }
+}

@@ -54,6 +54,11 @@ pub struct DriverConfig {
     /// Start-up probe of the commutation before a tune (`None`: skipped), per axis
     /// (index 0 azimuth, 1 elevation).
     pub probe: Option<[ProbeConfig; 2]>,
+    /// Called first on the thread that runs an experiment's work between ticks on a link
+    /// ([`Experiment::work`]). The binary's realtime mode gives that thread normal
+    /// scheduling and every CPU back there: a thread inheriting the loop's SCHED_FIFO
+    /// priority and CPU would keep the loop from answering its ticks until the work is done.
+    pub worker_init: Option<fn()>,
 }
 
 impl Default for DriverConfig {
@@ -78,6 +83,7 @@ impl Default for DriverConfig {
                 ProbeConfig::for_axis(Axis::Az),
                 ProbeConfig::for_axis(Axis::El),
             ]),
+            worker_init: None,
         }
     }
 }
@@ -566,7 +572,12 @@ fn run_work<H: Hal, E: Experiment + Send>(
     }
     hold.started = Some(started);
     let (work, held) = std::thread::scope(|scope| {
-        let worker = scope.spawn(|| exp.work());
+        let worker = scope.spawn(|| {
+            if let Some(init) = cfg.worker_init {
+                init();
+            }
+            exp.work()
+        });
         let held = hold.run(hal, axis, cfg, on_tick, stats, run, approach, &|_| {
             worker.is_finished()
         });
