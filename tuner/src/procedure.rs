@@ -299,7 +299,33 @@ enum Phase {
     /// ([`AxisTuning::work`]), too long for one.
     Design(Box<DesignJob>),
     Verify(Box<VerifyState>),
+    /// The verification read the loop slower than designed: one redesign on what it
+    /// measured waits to be run, as work between ticks.
+    Redesign(Box<RedesignJob>),
     Done,
+}
+
+/// A redesign waiting to be run, and the verdict it replaces if it does not come.
+#[derive(Debug, Clone)]
+struct RedesignJob {
+    inputs: RedesignInputs,
+    /// The controller verified.
+    pid: Pid,
+    /// What its check measured.
+    check: MeasuredMargins,
+    /// Its gain at the design's crossover, dB (< 0).
+    g_fc_db: f64,
+    /// The verdict without a redesign.
+    reasons: Vec<String>,
+    verification: Verification,
+}
+
+/// How a verification ended.
+enum Verdict {
+    /// Passed (the outcome is built), or failed (the error carries the reasons).
+    Done,
+    /// Slower than designed: redesign first.
+    Redesign(Box<RedesignJob>),
 }
 
 /// What the design reads of the identification phases that end before it (their phases
@@ -323,6 +349,7 @@ impl Phase {
             Phase::Slide(_) => "slide",
             Phase::Design(_) => "design",
             Phase::Verify(_) => "verify",
+            Phase::Redesign(_) => "redesign",
             Phase::Done => "done",
         }
     }
@@ -2489,18 +2516,16 @@ impl Context {
         // rest: a quarter of a hold.
         if v.k >= 2 * n + n / 4 {
             return Ok(match self.finish_verify(v)? {
-                Some(again) => Tick::enter(Phase::Verify(again)),
-                None => Tick::done(),
+                Verdict::Redesign(job) => Tick::enter(Phase::Redesign(job)),
+                Verdict::Done => Tick::done(),
             });
         }
         Ok(Tick::stay(u))
     }
 
-    /// Judge the verification; `Some` is a redesign to verify in its place.
-    fn finish_verify(
-        &mut self,
-        v: &mut VerifyState,
-    ) -> Result<Option<Box<VerifyState>>, TuneError> {
+    /// Judge the verification: done (passed, or failed as an error), or a redesign to try
+    /// first.
+    fn finish_verify(&mut self, v: &mut VerifyState) -> Result<Verdict, TuneError> {
         let step = self.cfg.verify_step_rad_s;
         let meas = measure_step(&v.measured, step, TS_S);
         let rms_of = |p: &[f64]| {
@@ -2599,12 +2624,10 @@ impl Context {
         let margins = margin_reasons(&judged, sliding);
         // Slower than designed and nothing else wrong with the margins: the check measured
         // the missing gain at the crossover; design once more on it.
-        if let Some(g) = slow_at_fc(&judged, sliding).filter(|_| margins.len() == 1)
-            && let Some(r) = v.redesign.take()
-            && let Some(again) = self.redesign(&r, v, &judged, g)?
-        {
-            return Ok(Some(again));
-        }
+        // (Work between ticks: the verdict if it does not come is made first.)
+        let redesign = slow_at_fc(&judged, sliding)
+            .filter(|_| margins.len() == 1)
+            .and_then(|g| v.redesign.take().map(|r| (r, g)));
         reasons.extend(margins);
         // A step the drive could not follow: name the cause, not only its symptoms.
         let saturated = v.saturated_ticks as f64 / v.n_hold.max(1) as f64;
@@ -2643,7 +2666,7 @@ impl Context {
                 ));
             }
         }
-        self.verification = Verification {
+        let verification = Verification {
             passed: reasons.is_empty(),
             step_rad_s: step,
             overshoot_pct: meas.overshoot_pct,
@@ -2660,7 +2683,28 @@ impl Context {
             measured_gain_at_fc_db: check.gain_at_fc_db,
             measured_sliding: sliding,
         };
-        self.finish(&v.pid, reasons).map(|()| None)
+        if let Some((inputs, g_fc_db)) = redesign {
+            return Ok(Verdict::Redesign(Box::new(RedesignJob {
+                inputs: *inputs,
+                pid: v.pid,
+                check: judged,
+                g_fc_db,
+                reasons,
+                verification,
+            })));
+        }
+        self.verification = verification;
+        self.finish(&v.pid, reasons).map(|()| Verdict::Done)
+    }
+
+    /// The redesign, as work between ticks: its verification, or the verdict it replaces.
+    fn redesign_and_verify(&mut self, job: &RedesignJob) -> Result<Phase, TuneError> {
+        if let Some(again) = self.redesign(&job.inputs, &job.pid, &job.check, job.g_fc_db)? {
+            return Ok(Phase::Verify(again));
+        }
+        self.verification = job.verification;
+        self.finish(&job.pid, job.reasons.clone())?;
+        Ok(Phase::Done)
     }
 
     /// One redesign where the check measured the loop `g_fc_db` (< 0) below 0 dB at the
@@ -2674,24 +2718,11 @@ impl Context {
     fn redesign(
         &mut self,
         r: &RedesignInputs,
-        v: &VerifyState,
+        pid: &Pid,
         check: &MeasuredMargins,
         g_fc_db: f64,
     ) -> Result<Option<Box<VerifyState>>, TuneError> {
-        let started = std::time::Instant::now();
-        let r = self.redesign_inner(r, v, check, g_fc_db);
-        tracing::debug!(ms = started.elapsed().as_secs_f64() * 1e3, "redesign done");
-        r
-    }
-
-    fn redesign_inner(
-        &mut self,
-        r: &RedesignInputs,
-        v: &VerifyState,
-        check: &MeasuredMargins,
-        g_fc_db: f64,
-    ) -> Result<Option<Box<VerifyState>>, TuneError> {
-        let old = *v.pid.gains();
+        let old = *pid.gains();
         // Raising K by |g| lowers the measured gain margin by as much.
         let Some(gm_after) = check.gm_db.map(|gm| gm + g_fc_db) else {
             return Ok(None);
@@ -2746,7 +2777,7 @@ impl Context {
         self.traces.bode_mag_db.clear();
         self.traces.bode_phase_deg.clear();
         self.record_bode(&model, &gains, form);
-        self.start_verify(&model, gains, *v.pid.config(), props)
+        self.start_verify(&model, gains, *pid.config(), props)
             .map(Some)
     }
 
@@ -2807,7 +2838,7 @@ impl Experiment for AxisTuning {
             Phase::Rls { rls, relay } => ctx.step_rls(rls, relay, tick, sample),
             Phase::Slide(sl) => ctx.step_slide(sl, tick, sample),
             // Run above.
-            Phase::Design(_) => Ok(Tick::stay(0.0)),
+            Phase::Design(_) | Phase::Redesign(_) => Ok(Tick::stay(0.0)),
             Phase::Verify(v) => ctx.step_verify(v, tick, sample),
             Phase::Done => Ok(Tick {
                 control: Control::Done,
@@ -2835,18 +2866,26 @@ impl Experiment for AxisTuning {
     }
 
     fn has_work(&self) -> bool {
-        matches!(self.phase, Phase::Design(_))
+        matches!(self.phase, Phase::Design(_) | Phase::Redesign(_))
     }
 
     /// The design (every rule, the worst case across the intervals, the two-mass fit, the
-    /// pre-flight: 5–25 ms), once the identification is over; then the verification, or
-    /// the outcome.
+    /// pre-flight: 7.7 ms on average, 15 ms at most), once the identification is over, then
+    /// the verification or the outcome; or the one redesign after a verification that read
+    /// the loop slow (up to 4 ms), then its verification or the verdict it replaces.
     fn work(&mut self) -> Result<(), TuneError> {
-        let Phase::Design(job) = &self.phase else {
-            return Ok(());
+        let next = match &self.phase {
+            Phase::Design(job) => {
+                let job = job.clone();
+                self.ctx.design_and_verify(&job)
+            }
+            Phase::Redesign(job) => {
+                let job = job.clone();
+                self.ctx.redesign_and_verify(&job)
+            }
+            _ => return Ok(()),
         };
-        let job = job.clone();
-        match self.ctx.design_and_verify(&job) {
+        match next {
             Ok(next) => {
                 self.enter(next);
                 Ok(())
