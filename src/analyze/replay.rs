@@ -212,18 +212,31 @@ fn replay_driver(mut drv: DriverConfig) -> DriverConfig {
     drv
 }
 
-/// Skip what a hardware link's resync discarded: start at the first sensor frame of the tick
-/// the first logged command answers (the sim's first tick is the log's first: nothing skipped).
+/// Skip what a hardware link's resync discarded: start at the sensor frames of the tick the
+/// first logged command answers ([`tick_start`]; the sim's first tick is the log's first:
+/// nothing skipped).
 pub fn start_index(events: &[Event]) -> usize {
-    let first_cmd_tick = events.iter().find_map(|e| match e.msg {
-        Some(Message::Command(c)) => Some(c.tick),
+    let first_cmd = events.iter().enumerate().find_map(|(i, e)| match e.msg {
+        Some(Message::Command(c)) => Some((i, c.tick)),
         _ => None,
     });
-    let Some(t) = first_cmd_tick else { return 0 };
-    events
-        .iter()
-        .position(|e| matches!(e.msg, Some(Message::Sensor(s)) if s.tick == t))
-        .unwrap_or(0)
+    let Some((at, t)) = first_cmd else { return 0 };
+    tick_start(events, at, t).unwrap_or(0)
+}
+
+/// Where the tick `tick`, which the command at `cmd` answers, starts in the log: at the last
+/// sensor frame of each axis for that tick before the command, the earlier of the two. A
+/// lockstep node resends a tick's frames while it waits for the client (a loaded machine
+/// logged tick 0 twice before the tuner's first command), and a link's resync discards
+/// some: the live gateway delivered the tick on its last frames. `None` without both.
+fn tick_start(events: &[Event], cmd: usize, tick: u16) -> Option<usize> {
+    let before = events.get(..cmd)?;
+    let last = |axis: Axis| {
+        before.iter().rposition(
+            |e| matches!(e.msg, Some(Message::Sensor(s)) if s.tick == tick && s.axis == axis),
+        )
+    };
+    Some(last(Axis::Az)?.min(last(Axis::El)?))
 }
 
 /// One axis of a replayed tune.
@@ -257,13 +270,15 @@ impl TuneReplay {
 /// command answers (the probe's rest sends u = 0 with the drive enabled; the other axis is
 /// held with enable cleared).
 pub fn axis_start(events: &[Event], axis: Axis) -> Option<usize> {
-    let tick = events.iter().find_map(|e| match e.msg {
-        Some(Message::Command(c)) if c.axis == axis && c.enable => Some(c.tick),
+    let (at, tick) = events.iter().enumerate().find_map(|(i, e)| match e.msg {
+        Some(Message::Command(c)) if c.axis == axis && c.enable => Some((i, c.tick)),
         _ => None,
     })?;
-    events
-        .iter()
-        .position(|e| matches!(e.msg, Some(Message::Sensor(s)) if s.tick == tick))
+    tick_start(events, at, tick).or_else(|| {
+        events
+            .iter()
+            .position(|e| matches!(e.msg, Some(Message::Sensor(s)) if s.tick == tick))
+    })
 }
 
 /// Replay a `tune` on `axes` over `events`: each axis from its own start ([`axis_start`]),
