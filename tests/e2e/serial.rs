@@ -661,7 +661,9 @@ fn a_second_client_after_a_pause_never_starts_on_stale_ticks() {
 fn a_real_time_tune_over_the_pty_answers_every_tick_through_the_design() {
     let dir = util::tempdir();
     for attempt in 1..=3 {
-        let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime"]);
+        // Both ends in realtime mode, as on a bench (where the OS grants it: CI runs as
+        // root), so the other tests' load does not hold either up.
+        let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime", "--realtime"]);
         let timing = dir.path().join(format!("timing-{attempt}.json"));
         let out = util::run(
             &[
@@ -669,6 +671,7 @@ fn a_real_time_tune_over_the_pty_answers_every_tick_through_the_design() {
                 "--iface",
                 &format!("slcan:{path}"),
                 "--arm",
+                "--realtime",
                 "--json",
                 "--axis",
                 "az",
@@ -732,7 +735,7 @@ fn a_real_time_tune_over_the_pty_answers_every_tick_through_the_design() {
 fn in_realtime_mode_the_design_runs_beside_the_loop_not_in_its_way() {
     let dir = util::tempdir();
     for attempt in 1..=3 {
-        let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime"]);
+        let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime", "--realtime"]);
         let timing = dir.path().join(format!("timing-{attempt}.json"));
         let out = util::run(
             &[
