@@ -81,13 +81,7 @@ fn analyze_reproduces_a_tune_over_a_link_through_the_hold_of_its_design() {
         &log,
     );
     sim.terminate(Duration::from_secs(10));
-    let held: Vec<u64> = out
-        .stderr
-        .lines()
-        .filter(|l| l.contains("work between ticks done"))
-        .filter_map(|l| l.split("held=").nth(1))
-        .filter_map(|h| h.split_whitespace().next()?.parse().ok())
-        .collect();
+    let held = util::held_ticks(&out.stderr);
     assert!(
         held.len() == 1 && held[0] >= 1,
         "the design held the link: {}",

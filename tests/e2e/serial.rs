@@ -648,40 +648,32 @@ fn a_second_client_after_a_pause_never_starts_on_stale_ticks() {
     stop_sim(sim);
 }
 
-/// The design (5–15 ms: every rule, the worst case across the intervals, the two-mass fit,
-/// the pre-flight) runs between ticks on a worker thread while the driver answers every tick
-/// with zero: a real-time tune over the pty leaves no tick unanswered for the node's 10 ms
-/// drive watchdog (run inside the tick it did: the sensor-to-command latency peaked at
-/// 7.0–7.9 ms on an idle machine, 2 late commands a tune, and the watchdog tripped at the
-/// design in 5 of 9 tunes with the machine loaded). The tune's `--timing-json` is the
-/// controller's own view, the emulator's summary the node's. A run the host starves (the
-/// emulator's tick 10 ms late: "no sensor data") says nothing of the design and runs once
-/// more; a watchdog trip is never retried.
-#[test]
-fn a_real_time_tune_over_the_pty_answers_every_tick_through_the_design() {
+/// One `eodtune tune --axis az` over the real-time SLCAN pty, both ends in realtime mode as on
+/// a bench (where the OS grants it: CI runs as root), so the other tests' load holds neither
+/// up; `extra` goes to the tune. Runs once more (up to three times) where the host starved
+/// the link (the emulator's tick 10 ms late: "no sensor data"), which says nothing of the
+/// tuner; a watchdog trip is never retried. The tune's output, the driver's held ticks and
+/// its `--timing-json`.
+fn real_time_pty_tune(extra: &[&str]) -> (util::Output, Vec<u64>, serde_json::Value) {
     let dir = util::tempdir();
+    let timing = dir.path().join("timing.json");
     for attempt in 1..=3 {
-        // Both ends in realtime mode, as on a bench (where the OS grants it: CI runs as
-        // root), so the other tests' load does not hold either up.
         let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime", "--realtime"]);
-        let timing = dir.path().join(format!("timing-{attempt}.json"));
-        let out = util::run(
-            &[
-                "tune",
-                "--iface",
-                &format!("slcan:{path}"),
-                "--arm",
-                "--realtime",
-                "--json",
-                "--axis",
-                "az",
-                "--log",
-                "tuner::driver=debug",
-                "--timing-json",
-                timing.to_str().expect("utf-8"),
-            ],
-            Duration::from_secs(120),
-        );
+        let iface = format!("slcan:{path}");
+        let mut args = vec![
+            "tune",
+            "--iface",
+            &iface,
+            "--arm",
+            "--axis",
+            "az",
+            "--log",
+            "tuner::driver=debug",
+            "--timing-json",
+            timing.to_str().expect("utf-8"),
+        ];
+        args.extend_from_slice(extra);
+        let out = util::run(&args, Duration::from_secs(120));
         let stderr = stop_sim(sim);
         assert_eq!(
             summary_number(&stderr, "watchdog trips "),
@@ -697,32 +689,39 @@ fn a_real_time_tune_over_the_pty_answers_every_tick_through_the_design() {
             continue;
         }
         assert_eq!(out.code, Some(0), "{}", out.stderr);
-        let held: Vec<u64> = out
-            .stderr
-            .lines()
-            .filter(|l| l.contains("work between ticks done"))
-            .filter_map(|l| l.split("held=").nth(1))
-            .filter_map(|h| h.split_whitespace().next()?.parse().ok())
-            .collect();
+        let held = util::held_ticks(&out.stderr);
         assert_eq!(
             held.len(),
             1,
             "one design, held on the link: {}",
             out.stderr
         );
-        assert!(held[0] >= 1, "{held:?}");
         let t = util::json(&std::fs::read_to_string(&timing).expect("timing json"));
-        let max_us = t["latency_us"]["max"].as_f64().expect("latency max");
-        eprintln!(
-            "real-time tune over the pty: design held {} ticks at zero; sensor-to-command \
-             latency max {max_us:.0} µs, late commands {}",
-            held[0], t["missed_deadlines"]["late_commands"]
-        );
-        // Every tick answered well inside the watchdog (0.1–0.2 ms idle, up to 4.6 ms with
-        // both cores busy elsewhere; the design in the tick took 6–10 ms idle).
-        assert!(max_us < 9000.0, "{t}");
-        return;
+        return (out, held, t);
     }
+    unreachable!("the third attempt returns or fails")
+}
+
+/// The design (5–15 ms: every rule, the worst case across the intervals, the two-mass fit,
+/// the pre-flight) runs between ticks on a worker thread while the driver answers every tick
+/// with zero: a real-time tune over the pty leaves no tick unanswered for the node's 10 ms
+/// drive watchdog (run inside the tick it did: the sensor-to-command latency peaked at
+/// 7.0–7.9 ms on an idle machine, 2 late commands a tune, and the watchdog tripped at the
+/// design in 5 of 9 tunes with the machine loaded). The tune's `--timing-json` is the
+/// controller's own view, the emulator's summary the node's.
+#[test]
+fn a_real_time_tune_over_the_pty_answers_every_tick_through_the_design() {
+    let (_, held, t) = real_time_pty_tune(&["--realtime"]);
+    assert!(held[0] >= 1, "{held:?}");
+    let max_us = t["latency_us"]["max"].as_f64().expect("latency max");
+    eprintln!(
+        "real-time tune over the pty: design held {} ticks at zero; sensor-to-command \
+         latency max {max_us:.0} µs, late commands {}",
+        held[0], t["missed_deadlines"]["late_commands"]
+    );
+    // Every tick answered well inside the watchdog (0.1–0.2 ms idle, up to 4.6 ms with both
+    // cores busy elsewhere; the design in the tick took 6–10 ms idle).
+    assert!(max_us < 9000.0, "{t}");
 }
 
 /// With `--realtime --cpu 0` the loop's thread runs SCHED_FIFO on one CPU, and a thread it
@@ -733,59 +732,17 @@ fn a_real_time_tune_over_the_pty_answers_every_tick_through_the_design() {
 /// privilege) only the hold itself is checked.
 #[test]
 fn in_realtime_mode_the_design_runs_beside_the_loop_not_in_its_way() {
-    let dir = util::tempdir();
-    for attempt in 1..=3 {
-        let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime", "--realtime"]);
-        let timing = dir.path().join(format!("timing-{attempt}.json"));
-        let out = util::run(
-            &[
-                "tune",
-                "--iface",
-                &format!("slcan:{path}"),
-                "--arm",
-                "--axis",
-                "az",
-                "--realtime",
-                "--cpu",
-                "0",
-                "--log",
-                "tuner::driver=debug",
-                "--timing-json",
-                timing.to_str().expect("utf-8"),
-            ],
-            Duration::from_secs(120),
+    let (_, held, t) = real_time_pty_tune(&["--realtime", "--cpu", "0"]);
+    eprintln!(
+        "realtime mode {}: the design held {} ticks",
+        t["realtime"], held[0]
+    );
+    if t["realtime"]["fifo_priority"].as_i64().is_some() {
+        assert!(
+            held[0] >= 2,
+            "the loop was held off during the design: {held:?}"
         );
-        stop_sim(sim);
-        if out.code != Some(0) && out.stderr.contains("no sensor data") && attempt < 3 {
-            eprintln!(
-                "attempt {attempt}: the host starved the link, once more: {}",
-                out.stderr
-            );
-            continue;
-        }
-        assert_eq!(out.code, Some(0), "{}", out.stderr);
-        let held: Vec<u64> = out
-            .stderr
-            .lines()
-            .filter(|l| l.contains("work between ticks done"))
-            .filter_map(|l| l.split("held=").nth(1))
-            .filter_map(|h| h.split_whitespace().next()?.parse().ok())
-            .collect();
-        assert_eq!(held.len(), 1, "{}", out.stderr);
-        let t = util::json(&std::fs::read_to_string(&timing).expect("timing json"));
-        let fifo = t["realtime"]["fifo_priority"].as_i64();
-        eprintln!(
-            "realtime mode {}: the design held {} ticks",
-            t["realtime"], held[0]
-        );
-        if fifo.is_some() {
-            assert!(
-                held[0] >= 2,
-                "the loop was held off during the design: {held:?}"
-            );
-        } else {
-            assert!(held[0] >= 1, "{held:?}");
-        }
-        return;
+    } else {
+        assert!(held[0] >= 1, "{held:?}");
     }
 }

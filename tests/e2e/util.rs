@@ -226,6 +226,17 @@ pub fn run(args: &[&str], timeout: Duration) -> Output {
     }
 }
 
+/// The ticks the driver held at zero during each run of work between ticks, from its debug
+/// log (`--log tuner::driver=debug`: "work between ticks done … held=N").
+pub fn held_ticks(stderr: &str) -> Vec<u64> {
+    stderr
+        .lines()
+        .filter(|l| l.contains("work between ticks done"))
+        .filter_map(|l| l.split("held=").nth(1))
+        .filter_map(|h| h.split_whitespace().next()?.parse().ok())
+        .collect()
+}
+
 /// A scratch directory removed at the end of the test.
 pub fn tempdir() -> tempfile::TempDir {
     tempfile::tempdir().expect("temp dir")
