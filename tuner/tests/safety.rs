@@ -398,6 +398,39 @@ fn a_sensor_fault_during_the_work_is_caught_and_zeroed_at_once() {
     assert_fake_zeroed("fault during work", &hal, 60);
 }
 
+#[test]
+fn ctrl_c_during_the_work_is_interrupted_and_zeroed_at_once() {
+    let cfg = fake_config();
+    let stop = cfg.stop.clone();
+    let mut hal = paced_hal(|_, _| {});
+    let mut exp = SlowWork {
+        ticks: 0,
+        worked: false,
+        work_ms: 200,
+    };
+    // Ctrl-C at the fifth tick held (the 55th answered), 190 ms before the work ends.
+    let mut on_tick = |t: &tuner::driver::TickInfo<'_>| {
+        if t.ticks == 55 {
+            stop.store(true, Ordering::Relaxed);
+        }
+    };
+    let r = run_experiment(&mut hal, Axis::Az, &mut exp, &cfg, &mut on_tick);
+    assert!(matches!(r, Err(TuneError::Interrupted)), "{r:?}");
+    assert_eq!(hal.reads, 55, "no tick is read after Ctrl-C");
+    assert!(
+        exp.worked,
+        "the work ran to its end before the driver returned"
+    );
+    // Zero on both axes answering tick 54 at once, then once more on exit.
+    let tail: Vec<_> = hal.writes[hal.writes.len() - 4..].to_vec();
+    assert!(
+        tail.iter()
+            .all(|(t, _, r)| *t == 54 && *r == PhaseRefs::ZERO),
+        "{tail:?}"
+    );
+    assert_fake_zeroed("Ctrl-C during work", &hal, 55);
+}
+
 // ---------------------------------------------------------------------------------------
 // The emulator.
 
