@@ -368,6 +368,28 @@ fn work_between_ticks_is_inline_where_the_plant_waits_and_paced_on_a_lockstep_li
     assert!((10..=60).contains(&held), "held {held}");
 }
 
+/// A run stopped at tick `last` while [`SlowWork`]'s work ran: nothing read after it, the
+/// work joined before the driver returned, zero on both axes answering `last` at once and
+/// once more on exit.
+fn assert_stopped_during_work(name: &str, hal: &FakeHal, exp: &SlowWork, last: u16) {
+    assert_eq!(
+        hal.reads,
+        u64::from(last) + 1,
+        "{name}: nothing is read after it"
+    );
+    assert!(
+        exp.worked,
+        "{name}: the work ran to its end before the driver returned"
+    );
+    let tail: Vec<_> = hal.writes[hal.writes.len() - 4..].to_vec();
+    assert!(
+        tail.iter()
+            .all(|(t, _, r)| *t == last && *r == PhaseRefs::ZERO),
+        "{name}: {tail:?}"
+    );
+    assert_fake_zeroed(name, hal, last + 1);
+}
+
 #[test]
 fn a_sensor_fault_during_the_work_is_caught_and_zeroed_at_once() {
     // Tick 60 (ten ticks into the 200 ms of work) carries a NaN gyro.
@@ -383,19 +405,7 @@ fn a_sensor_fault_during_the_work_is_caught_and_zeroed_at_once() {
     };
     let r = run_experiment(&mut hal, Axis::Az, &mut exp, &fake_config(), &mut |_| {});
     assert!(matches!(r, Err(TuneError::NonFinite)), "{r:?}");
-    assert_eq!(hal.reads, 61, "nothing is read after the fault");
-    assert!(
-        exp.worked,
-        "the work ran to its end before the driver returned"
-    );
-    // Zero on both axes answering tick 60 right away, then once more on exit.
-    let tail: Vec<_> = hal.writes[hal.writes.len() - 4..].to_vec();
-    assert!(
-        tail.iter()
-            .all(|(t, _, r)| *t == 60 && *r == PhaseRefs::ZERO),
-        "{tail:?}"
-    );
-    assert_fake_zeroed("fault during work", &hal, 60);
+    assert_stopped_during_work("fault during work", &hal, &exp, 60);
 }
 
 #[test]
@@ -416,19 +426,7 @@ fn ctrl_c_during_the_work_is_interrupted_and_zeroed_at_once() {
     };
     let r = run_experiment(&mut hal, Axis::Az, &mut exp, &cfg, &mut on_tick);
     assert!(matches!(r, Err(TuneError::Interrupted)), "{r:?}");
-    assert_eq!(hal.reads, 55, "no tick is read after Ctrl-C");
-    assert!(
-        exp.worked,
-        "the work ran to its end before the driver returned"
-    );
-    // Zero on both axes answering tick 54 at once, then once more on exit.
-    let tail: Vec<_> = hal.writes[hal.writes.len() - 4..].to_vec();
-    assert!(
-        tail.iter()
-            .all(|(t, _, r)| *t == 54 && *r == PhaseRefs::ZERO),
-        "{tail:?}"
-    );
-    assert_fake_zeroed("Ctrl-C during work", &hal, 55);
+    assert_stopped_during_work("Ctrl-C during work", &hal, &exp, 54);
 }
 
 // ---------------------------------------------------------------------------------------
