@@ -143,11 +143,14 @@ struct Ticks {
     stale_run: u32,
 }
 
-/// What the driver carries through a run besides the experiment.
+/// What the driver carries through a run besides the experiment: the ticks, the sensor
+/// guard, the soft band's state and the counters it returns.
 #[derive(Debug)]
 struct Run {
     ticks: Ticks,
     guard: SensorGuard,
+    approach: Approach,
+    stats: RunStats,
 }
 
 impl Run {
@@ -155,6 +158,8 @@ impl Run {
         Run {
             ticks: Ticks::default(),
             guard: SensorGuard::new(cfg.guard[axis.index()]),
+            approach: Approach::default(),
+            stats: RunStats::default(),
         }
     }
 }
@@ -336,16 +341,16 @@ pub fn run_experiment<H: Hal, E: Experiment + Send>(
     on_tick: &mut dyn FnMut(&TickInfo<'_>),
 ) -> Result<RunStats, TuneError> {
     let started = Instant::now();
-    let mut stats = RunStats::default();
     let mut run = Run::new(cfg, axis);
-    let mut result = run_inner(hal, axis, exp, cfg, on_tick, &mut stats, &mut run);
+    let mut result = run_inner(hal, axis, exp, cfg, on_tick, &mut run);
     if let Err(TuneError::SoftLimit { .. }) = &result {
         // The guard tripped because the axis is moving towards an end stop (on motion both
         // sensors confirm): zero current alone lets it coast (≈2 rad/s² of friction in
         // elevation: from 0.9 rad/s that is 12°, into the +85° stop). Hold the rate at zero
         // first, for a bounded time, while it works.
-        match brake(hal, axis, cfg, &mut run, stats.band_rad) {
-            Ok(ticks) => stats.brake_ticks = ticks,
+        let band = run.stats.band_rad;
+        match brake(hal, axis, cfg, &mut run, band) {
+            Ok(ticks) => run.stats.brake_ticks = ticks,
             Err(e) => {
                 tracing::warn!(error = %e, "brake after the soft limit failed");
                 let soft = result.as_ref().err().map(ToString::to_string);
@@ -365,8 +370,8 @@ pub fn run_experiment<H: Hal, E: Experiment + Send>(
     {
         tracing::warn!(error = %e, "could not write zero references on exit");
     }
-    stats.wall_time_s = started.elapsed().as_secs_f64();
-    result.map(|()| stats)
+    run.stats.wall_time_s = started.elapsed().as_secs_f64();
+    result.map(|()| run.stats)
 }
 
 /// The elevation soft-limit state of one run.
@@ -385,29 +390,27 @@ struct Approach {
 /// soft-limit error the caller's brake follows (or a sensor fault where the two disagree
 /// on the motion); and whether the axis has just come near an edge (the caller reduces the
 /// excitation). Also the excursion from the start.
-#[allow(clippy::too_many_arguments)]
 fn check_band<H: Hal>(
     hal: &mut H,
     cfg: &DriverConfig,
     run: &mut Run,
-    stats: &mut RunStats,
-    approach: &mut Approach,
     axis: Axis,
     tick: u16,
     s: &AxisSample,
 ) -> Result<bool, TuneError> {
     let angle = signed_angle(s.resolver_rad);
-    let start = *approach.start.get_or_insert(angle);
+    let start = *run.approach.start.get_or_insert(angle);
+    let stats = &mut run.stats;
     stats.max_excursion_rad = stats.max_excursion_rad.max((angle - start).abs());
     if axis != Axis::El {
         return Ok(false);
     }
-    let (lo, hi) = match approach.band {
+    let (lo, hi) = match run.approach.band {
         Some(b) => b,
         None => {
             let b = cfg.soft_limits.band(start)?;
             stats.band_rad = Some(b);
-            approach.band = Some(b);
+            run.approach.band = Some(b);
             b
         }
     };
@@ -456,6 +459,7 @@ fn check_band<H: Hal>(
     } else {
         (start - angle) / (start - lo).max(1e-9)
     };
+    let approach = &mut run.approach;
     let mut near = false;
     if frac > cfg.soft_limits.reduce_at_fraction {
         near = !approach.reduced;
@@ -486,10 +490,8 @@ fn run_inner<H: Hal, E: Experiment + Send>(
     exp: &mut E,
     cfg: &DriverConfig,
     on_tick: &mut dyn FnMut(&TickInfo<'_>),
-    stats: &mut RunStats,
     run: &mut Run,
 ) -> Result<(), TuneError> {
-    let mut approach = Approach::default();
     loop {
         if cfg.stop.load(Ordering::Relaxed) {
             return Err(TuneError::Interrupted);
@@ -497,17 +499,15 @@ fn run_inner<H: Hal, E: Experiment + Send>(
         let Some((tick, s)) = next_checked(hal, cfg, run, axis)? else {
             continue;
         };
-        if check_band(hal, cfg, run, stats, &mut approach, axis, tick.tick, &s)?
-            && exp.reduce_excitation()
-        {
-            stats.excitation_reductions += 1;
+        if check_band(hal, cfg, run, axis, tick.tick, &s)? && exp.reduce_excitation() {
+            run.stats.excitation_reductions += 1;
             tracing::warn!(
                 angle_deg = signed_angle(s.resolver_rad).to_degrees(),
                 "near the soft limit: excitation reduced"
             );
         }
         let control = exp.handle_sample(tick.tick, &s)?;
-        count_tick(stats);
+        count_tick(&mut run.stats);
         let u = match control {
             Control::Command { u_volts } if u_volts.is_finite() => u_volts,
             Control::Command { .. } => return Err(TuneError::NonFinite),
@@ -517,17 +517,17 @@ fn run_inner<H: Hal, E: Experiment + Send>(
             }
         };
         on_tick(&TickInfo {
-            ticks: stats.ticks,
-            plant_time_s: stats.plant_time_s,
+            ticks: run.stats.ticks,
+            plant_time_s: run.stats.plant_time_s,
             phase: exp.phase_name(),
             tick: tick.tick,
             sample: &s,
             u_volts: u,
         });
         command(hal, cfg, run, axis, tick.tick, u, s.resolver_rad)?;
-        check_budget(cfg, stats)?;
+        check_budget(cfg, &run.stats)?;
         if exp.has_work() {
-            run_work(hal, axis, exp, cfg, on_tick, stats, run, &mut approach)?;
+            run_work(hal, axis, exp, cfg, on_tick, run)?;
         }
     }
 }
@@ -543,34 +543,29 @@ fn run_inner<H: Hal, E: Experiment + Send>(
 /// tick, it left the axis unanswered that long, and the watchdog tripped. The hold is as
 /// short as the work: a fixed hold of 62.5 ms at zero current before every verification
 /// cost 2 % of the population's saved loops (high-friction axes, which stick).
-#[allow(clippy::too_many_arguments)]
 fn run_work<H: Hal, E: Experiment + Send>(
     hal: &mut H,
     axis: Axis,
     exp: &mut E,
     cfg: &DriverConfig,
     on_tick: &mut dyn FnMut(&TickInfo<'_>),
-    stats: &mut RunStats,
     run: &mut Run,
-    approach: &mut Approach,
 ) -> Result<(), TuneError> {
     let started = Instant::now();
+    let virtual_time = hal.virtual_time();
     let mut hold = Hold {
         phase: exp.phase_name(),
         ticks: 0,
-        started: None,
+        started: (!virtual_time).then_some(started),
     };
-    if hal.virtual_time() {
+    if virtual_time {
         exp.work()?;
         // A replayed log: the live run's hold, as long as it was.
         return match hal.replayed_hold(axis) {
-            Some(n) if n > 0 => hold.run(hal, axis, cfg, on_tick, stats, run, approach, &|held| {
-                held >= n
-            }),
+            Some(n) if n > 0 => hold.run(hal, axis, cfg, on_tick, run, &|held| held >= n),
             _ => Ok(()),
         };
     }
-    hold.started = Some(started);
     let (work, held) = std::thread::scope(|scope| {
         let worker = scope.spawn(|| {
             if let Some(init) = cfg.worker_init {
@@ -578,9 +573,7 @@ fn run_work<H: Hal, E: Experiment + Send>(
             }
             exp.work()
         });
-        let held = hold.run(hal, axis, cfg, on_tick, stats, run, approach, &|_| {
-            worker.is_finished()
-        });
+        let held = hold.run(hal, axis, cfg, on_tick, run, &|_| worker.is_finished());
         if let Err(e) = &held
             && !matches!(e, TuneError::SoftLimit { .. })
             && let Some(t) = run.ticks.newest
@@ -615,16 +608,13 @@ struct Hold {
 
 impl Hold {
     /// Answer ticks with zero until `done` (given the ticks held so far).
-    #[allow(clippy::too_many_arguments)]
     fn run<H: Hal>(
         &mut self,
         hal: &mut H,
         axis: Axis,
         cfg: &DriverConfig,
         on_tick: &mut dyn FnMut(&TickInfo<'_>),
-        stats: &mut RunStats,
         run: &mut Run,
-        approach: &mut Approach,
         done: &dyn Fn(u32) -> bool,
     ) -> Result<(), TuneError> {
         while !done(self.ticks) {
@@ -634,17 +624,17 @@ impl Hold {
             let Some((tick, s)) = next_checked(hal, cfg, run, axis)? else {
                 continue;
             };
-            check_band(hal, cfg, run, stats, approach, axis, tick.tick, &s)?;
+            check_band(hal, cfg, run, axis, tick.tick, &s)?;
             if let Some(t0) = self.started {
                 let due = t0 + Duration::from_secs_f64(f64::from(self.ticks) * TS_S);
                 if let Some(wait) = due.checked_duration_since(Instant::now()) {
                     std::thread::sleep(wait);
                 }
             }
-            count_tick(stats);
+            count_tick(&mut run.stats);
             on_tick(&TickInfo {
-                ticks: stats.ticks,
-                plant_time_s: stats.plant_time_s,
+                ticks: run.stats.ticks,
+                plant_time_s: run.stats.plant_time_s,
                 phase: self.phase,
                 tick: tick.tick,
                 sample: &s,
@@ -652,7 +642,7 @@ impl Hold {
             });
             command(hal, cfg, run, axis, tick.tick, 0.0, s.resolver_rad)?;
             self.ticks += 1;
-            check_budget(cfg, stats)?;
+            check_budget(cfg, &run.stats)?;
         }
         Ok(())
     }

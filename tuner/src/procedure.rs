@@ -2874,15 +2874,10 @@ impl Experiment for AxisTuning {
     /// the verification or the outcome; or the one redesign after a verification that read
     /// the loop slow (up to 4 ms), then its verification or the verdict it replaces.
     fn work(&mut self) -> Result<(), TuneError> {
+        // The job is the phase's; the context the work changes is another field.
         let next = match &self.phase {
-            Phase::Design(job) => {
-                let job = job.clone();
-                self.ctx.design_and_verify(&job)
-            }
-            Phase::Redesign(job) => {
-                let job = job.clone();
-                self.ctx.redesign_and_verify(&job)
-            }
+            Phase::Design(job) => self.ctx.design_and_verify(job),
+            Phase::Redesign(job) => self.ctx.redesign_and_verify(job),
             _ => return Ok(()),
         };
         match next {
