@@ -23,7 +23,7 @@ use tuner::driver::{DriverConfig, run_experiment, signed_angle, tune_axis};
 use tuner::experiment::{Control, Experiment, TuneError};
 use tuner::experiments::{ClosedLoop, OpenLoop, Reference, Waveform};
 use tuner::pid::PidConfig;
-use tuner::procedure::{TuneConfig, VerifyCriteria};
+use tuner::procedure::{AxisTuning, TuneConfig, VerifyCriteria};
 use vcan_sim::node::{Faults, NodeConfig};
 use vcan_sim::server::Mode;
 use vcan_sim::{Plant, PlantConfig};
@@ -427,6 +427,50 @@ fn ctrl_c_during_the_work_is_interrupted_and_zeroed_at_once() {
     let r = run_experiment(&mut hal, Axis::Az, &mut exp, &cfg, &mut on_tick);
     assert!(matches!(r, Err(TuneError::Interrupted)), "{r:?}");
     assert_stopped_during_work("Ctrl-C during work", &hal, &exp, 54);
+}
+
+/// The procedure without the driver's help: `has_work` hidden, so nobody runs the design
+/// between ticks and the procedure does it at its next tick (the sans-IO contract).
+struct NoWorkRun(AxisTuning);
+
+impl Experiment for NoWorkRun {
+    fn handle_sample(&mut self, tick: u16, s: &AxisSample) -> Result<Control, TuneError> {
+        self.0.handle_sample(tick, s)
+    }
+    fn phase_name(&self) -> &'static str {
+        self.0.phase_name()
+    }
+}
+
+#[test]
+fn a_procedure_whose_work_nobody_runs_does_it_at_its_next_tick() {
+    let plant = PlantConfig::default();
+    let tune = |hide: bool| {
+        let mut s = sim(&plant, 7);
+        let mut proc = AxisTuning::new(TuneConfig::default()).expect("tune config");
+        let r = if hide {
+            let mut e = NoWorkRun(proc);
+            let r = run_experiment(&mut s.gw, Axis::Az, &mut e, &driver_config(), &mut |_| {});
+            proc = e.0;
+            r
+        } else {
+            run_experiment(
+                &mut s.gw,
+                Axis::Az,
+                &mut proc,
+                &driver_config(),
+                &mut |_| {},
+            )
+        };
+        let st = r.expect("the tune passes");
+        (proc.take_outcome().expect("outcome"), st)
+    };
+    let (driven, _) = tune(false);
+    let (alone, _) = tune(true);
+    // The same design on the same identification, verified either way.
+    assert_eq!(driven.gains.k, alone.gains.k);
+    assert_eq!(driven.gains.ti_s, alone.gains.ti_s);
+    assert!(driven.verification.passed && alone.verification.passed);
 }
 
 // ---------------------------------------------------------------------------------------
