@@ -131,6 +131,50 @@ fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
     );
 }
 
+/// Gyro noise ×6–10 without resonances: the delay probe's α scatters more than its target
+/// there, and RLS's is worse (its regressors carry the noise; rms error 9.5 % against the
+/// probe's 3.6 % where the two were within 20 % at N = 500): the design keeps the probe's,
+/// with the interval from its own scatter. At N = 50 seed 1 that is α within 5 % on 89 of
+/// 100 loops (85 when the agreeing RLS was taken), α's interval on 98 loops (89) holding
+/// the truth on 93, the reported margins within 1 dB / 3° on 97 (94).
+#[test]
+fn at_high_gyro_noise_the_design_keeps_the_probes_alpha_and_its_interval() {
+    let dir = util::tempdir();
+    let dist = dir.path().join("noisy.toml");
+    std::fs::write(
+        &dist,
+        "gyro_noise = [6.0, 10.0]\nresonance_probability = 0.0\n",
+    )
+    .expect("write the distribution file");
+    let v = json(&[
+        "montecarlo",
+        "--n",
+        "50",
+        "--seed",
+        "1",
+        "--distribution",
+        dist.to_str().expect("utf-8"),
+        "--json",
+    ]);
+    let s = &v["summary"];
+    let (unstable, _) = count(s, "unstable");
+    assert_eq!(unstable, 0, "{s:#}");
+    assert_eq!(s["passed_bad_margins"], 0, "{s:#}");
+    let (n, of) = count(s, "alpha_5pct");
+    assert!(n * 100 >= 87 * of, "alpha within 5 %: {n}/{of}");
+    let (n, of) = count(s, "alpha_ci95_covers");
+    assert!(of >= 95, "loops with an α interval: {of}");
+    assert!(
+        n * 100 >= 90 * of && n < of,
+        "α intervals holding the truth: {n}/{of}"
+    );
+    let (n, of) = count(s, "reported_within");
+    assert!(
+        n * 100 >= 95 * of,
+        "reported margins within 1 dB / 3°: {n}/{of}"
+    );
+}
+
 /// Director i depends only on (seed, i): two slices merged give exactly the whole run.
 #[test]
 fn slices_merge_to_the_whole_run() {

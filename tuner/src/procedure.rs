@@ -226,8 +226,6 @@ pub fn excitation_for(
 
 /// The probe's target relative standard error of α: 5 % is 3 of them.
 pub const PROBE_TARGET_REL_SE: f64 = 0.015;
-/// A probe α at most this relative standard error is used over RLS's (see `design`).
-pub const PROBE_TRUSTED_REL_SE: f64 = 0.02;
 /// The probe's longest run: 6 s of correlation.
 pub const PROBE_MAX_SAMPLES: u32 = 3072;
 
@@ -243,9 +241,8 @@ const PROBE_US_CAP_VOLTS: f64 = 10.0;
 /// the integrating model into a lag, the PI zero moves to it (Ti 5.6 ms) and the loop that
 /// looks fine on the model is unstable on the plant, whose gain keeps rising as 1/ω below.
 const BETA_MAX_FRACTION_OF_W180: f64 = 0.1;
-/// RLS and probe α within this fraction of each other: the design takes the RLS α (the
-/// probe reads a few percent high on an axis in pre-sliding; where RLS converges it is
-/// within 3–4 % on the test plants).
+/// RLS and probe α further apart than this fraction are reported (the design takes the
+/// probe's either way).
 const ALPHA_AGREE_FRACTION: f64 = 0.20;
 /// A measured point this far above the identified model is reported as a likely resonance.
 const RESONANCE_EXCESS_DB: f64 = 2.0;
@@ -1552,14 +1549,14 @@ impl Context {
             .and_then(|p| spring_corrected_alpha(&p, self.low_scan_point(p.w_rad_s), beta, delay));
         let alpha_probe = probe_alpha.map(|a| a.alpha);
         self.presliding_wn2 = probe_alpha.and_then(|a| a.wn2_per_s2);
-        // A precise probe (its batch-means standard error at most PROBE_TRUSTED_REL_SE) is
-        // taken over RLS: on the population without resonances at Table 2.1 noise it is
-        // within 5 % of the true α on 98.5 % of the axes, RLS on 58 % (friction, unbalance).
-        let probe_rel_se = self.probe_result.map_or(f64::NAN, |p| p.rel_se);
+        // The probe's α is the design's wherever the probe ran: on the population without
+        // resonances (`eodtune montecarlo --n 500 --seed 1`) it was within 5 % of the true α
+        // on 24 of the 28 axes where a noisy probe (standard error above 2 %) had let an RLS
+        // within 20 % of it be taken instead — RLS on 8 (rms error 9.5 % against the probe's
+        // 3.6 %: gyro noise in its regressors, friction, unbalance). RLS's α is the fallback
+        // where no probe ran.
         let alpha = match (alpha_rls, alpha_probe) {
-            (_, Some(p)) if probe_rel_se <= PROBE_TRUSTED_REL_SE => p,
-            (Some(r), Some(p)) if (r / p - 1.0).abs() <= ALPHA_AGREE_FRACTION => r,
-            (Some(r), Some(p)) => {
+            (Some(r), Some(p)) if (r / p - 1.0).abs() > ALPHA_AGREE_FRACTION => {
                 self.warnings.push(format!(
                     "RLS and the delay probe disagree on α: {r:.4} vs {p:.4} ({:+.1} %); using the \
                      probe's (RLS is biased by friction, unbalance or a long delay)",
@@ -1567,7 +1564,7 @@ impl Context {
                 ));
                 p
             }
-            (None, Some(p)) => p,
+            (_, Some(p)) => p,
             (Some(r), None) => r,
             (None, None) => relay.alpha_hat,
         };
