@@ -37,7 +37,6 @@ use tuner::relay::solve_w180;
 use vcan_sim::config::PlantConfig;
 use vcan_sim::node::{IoNode, NodeConfig};
 use vcan_sim::plant::{LinearModel, Plant};
-use vcan_sim::server;
 
 /// The seed `eodtune tune` uses by default (`--seed 1`).
 const DEFAULT_SEED: u64 = 1;
@@ -55,7 +54,9 @@ struct AxisRunResult {
 }
 
 /// Tune both axes (azimuth, then elevation) on a fresh emulator with `plant`, as
-/// `eodtune tune` does (src/connect.rs): lockstep in-process server, gateway, driver.
+/// `eodtune tune` does (src/connect.rs, `--iface sim`): the emulator stepped inside the
+/// HAL's calls (virtual time: the design between ticks runs inline, so a run does not depend
+/// on how fast the machine is), gateway, driver.
 fn tune_both(plant: &PlantConfig, seed: u64) -> [AxisRunResult; 2] {
     let node = IoNode::new(
         Plant::new(plant, seed).expect("valid plant"),
@@ -64,8 +65,7 @@ fn tune_both(plant: &PlantConfig, seed: u64) -> [AxisRunResult; 2] {
             ..NodeConfig::default()
         },
     );
-    let (io, handle) =
-        server::spawn_in_process(node, server::IN_PROCESS_LOCKSTEP, None).expect("emulator");
+    let io = vcan_sim::direct::DirectIo::new(node, None);
     let mut hal = Gateway::new(io, GatewayConfig { require_arm: false });
     hal.arm().expect("arm");
     let drv = DriverConfig {
@@ -91,7 +91,6 @@ fn tune_both(plant: &PlantConfig, seed: u64) -> [AxisRunResult; 2] {
         }
     });
     drop(hal);
-    let _ = handle.join();
     out
 }
 
