@@ -518,6 +518,8 @@ pub struct DiscreteFotd {
     /// Deflection of the bristles (elasto-plastic friction), rad.
     z: f64,
     friction: Friction,
+    /// A constant load on the input (what holds the axis at rest beyond its friction), V.
+    load_volts: f64,
     /// u(n−1), u(n−2), … ring buffer; `hist[head]` is the most recent input.
     hist: [f64; MAX_DELAY_SAMPLES + 2],
     head: usize,
@@ -572,6 +574,7 @@ impl DiscreteFotd {
             angle: 0.0,
             z: 0.0,
             friction: Friction::None,
+            load_volts: 0.0,
             hist: [0.0; MAX_DELAY_SAMPLES + 2],
             head: 0,
             u_limit: f64::INFINITY,
@@ -591,6 +594,35 @@ impl DiscreteFotd {
     /// Simulate `friction` (none by default).
     pub fn with_friction(mut self, friction: Friction) -> Self {
         self.friction = friction;
+        self
+    }
+
+    /// At rest, held there by a constant input `u_volts` that has filled the delay line: the
+    /// friction carries it up to u_f — the elasto-plastic bristles deflected to that force,
+    /// Coulomb stuck — and the rest is a constant load (an unbalance). Call after
+    /// [`with_friction`](Self::with_friction); a non-finite input leaves the plant as it is.
+    pub fn held_at_rest(mut self, u_volts: f64) -> Self {
+        if !u_volts.is_finite() {
+            return self;
+        }
+        let u = u_volts.clamp(-self.u_limit, self.u_limit);
+        let (uf, wn2) = match self.friction {
+            Friction::None => (0.0, 0.0),
+            Friction::Coulomb { uf_volts } => (uf_volts.max(0.0), 0.0),
+            Friction::ElastoPlastic {
+                uf_volts,
+                wn2_per_s2,
+            } => (uf_volts.max(0.0), wn2_per_s2),
+        };
+        let carried = u.clamp(-uf, uf);
+        self.load_volts = u - carried;
+        self.hist = [u; MAX_DELAY_SAMPLES + 2];
+        self.rate = 0.0;
+        self.z = if wn2 > 0.0 && self.alpha > 0.0 {
+            carried * self.alpha / wn2
+        } else {
+            0.0
+        };
         self
     }
 
@@ -618,8 +650,8 @@ impl DiscreteFotd {
         let u_d = self.hist[(self.head + len - d) % len];
         let u_d1 = self.hist[(self.head + len - d - 1) % len];
         let [s1, s2] = self.seg;
-        self.segment(u_d1, s1);
-        self.segment(u_d, s2);
+        self.segment(u_d1 - self.load_volts, s1);
+        self.segment(u_d - self.load_volts, s2);
         self.rate
     }
 
@@ -975,6 +1007,57 @@ mod tests {
             "{} vs {stop}",
             p.angle_rad()
         );
+    }
+
+    /// A plant held at rest by an input stays there under it: Coulomb stuck below u_f (with
+    /// the excess over u_f a constant load), the bristles deflected to carry it; more input
+    /// slides it from rest as ω = α(u − load − u_f)/β·(1 − e^(−βt)) (analytic).
+    #[test]
+    fn a_plant_held_at_rest_stays_there_and_slides_from_it() {
+        let ts = 1.0 / 512.0;
+        let (alpha, beta, uf) = (2.0, 0.5, 1.0);
+        let m = FirstOrderDelay::new(alpha, beta, 2.5 * ts).unwrap();
+        let plant = |friction, hold: f64| {
+            DiscreteFotd::new(&m, ts)
+                .unwrap()
+                .with_friction(friction)
+                .held_at_rest(hold)
+        };
+        let coulomb = Friction::Coulomb { uf_volts: uf };
+        let ep = Friction::ElastoPlastic {
+            uf_volts: uf,
+            wn2_per_s2: 400.0,
+        };
+        for (friction, hold) in [(coulomb, 0.9), (coulomb, -1.5), (ep, 0.6), (ep, 1.4)] {
+            let mut p = plant(friction, hold);
+            for _ in 0..200 {
+                p.advance(hold);
+            }
+            assert!(
+                p.output().abs() < 1e-12,
+                "{friction:?} held at {hold}: {}",
+                p.output()
+            );
+            assert!(p.angle_rad().abs() < 1e-12, "{friction:?} held at {hold}");
+        }
+        // Held at 1.5 against u_f = 1 (a load of 0.5), then 2.5 V: a net 1 V from rest once
+        // the delay line has passed it (L − T/2 = 2 samples: y(3) has had it for one).
+        let mut p = plant(coulomb, 1.5);
+        assert_eq!(p.advance(2.5), 0.0);
+        assert_eq!(p.advance(2.5), 0.0);
+        let y0 = p.advance(2.5);
+        let mut t = ts;
+        assert!((y0 - alpha / beta * (1.0 - (-beta * t).exp())).abs() < 1e-12);
+        for _ in 0..50 {
+            let y = p.advance(2.5);
+            t += ts;
+            assert!((y - alpha / beta * (1.0 - (-beta * t).exp())).abs() < 1e-12);
+        }
+        // Without friction the whole hold is load; a non-finite one changes nothing.
+        let mut p = plant(Friction::None, 3.0);
+        assert_eq!(p.advance(3.0), 0.0);
+        let p = plant(coulomb, f64::NAN);
+        assert_eq!(p.load_volts, 0.0);
     }
 
     /// The sampled model's phase is exactly −90° − ωL for β = 0 and φ = 1/2 (analytic).

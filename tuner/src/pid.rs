@@ -189,6 +189,17 @@ impl Pid {
         self.ui
     }
 
+    /// The same controller with its integral at `ui_volts` (the state it holds an axis at
+    /// rest with: the output at zero error), as if it had run to it.
+    pub fn with_integral_volts(mut self, ui_volts: f64) -> Self {
+        if ui_volts.is_finite() {
+            self.ui = ui_volts;
+            self.v_last = ui_volts;
+            self.u_last = ui_volts.clamp(-self.cfg.u_max_volts, self.cfg.u_max_volts);
+        }
+        self
+    }
+
     /// The last output (after the ±u_max clamp).
     pub fn last_output_volts(&self) -> f64 {
         self.u_last
@@ -278,6 +289,29 @@ mod tests {
             anti_windup: aw,
             u_max_volts: 10.0,
         }
+    }
+
+    /// A controller preloaded with an integral gives that integral at zero error and goes on
+    /// integrating from it as (5.5) does.
+    #[test]
+    fn a_preloaded_integral_is_the_output_at_zero_error() {
+        let g = PidGains::pi(2.0, 0.05);
+        let mut pid = Pid::new(g, cfg(true, f64::INFINITY))
+            .unwrap()
+            .with_integral_volts(3.0);
+        assert_eq!(pid.integral_volts(), 3.0);
+        let u = pid.update(0.1, 0.1);
+        assert!((u - 3.0).abs() < 1e-12, "{u}");
+        let u = pid.update(0.2, 0.1);
+        assert!(
+            (u - (3.0 + 2.0 * 0.1 * (1.0 + TS / 0.05))).abs() < 1e-12,
+            "{u}"
+        );
+        // A non-finite preload is refused: the controller stays at rest.
+        let rest = Pid::new(g, cfg(true, f64::INFINITY))
+            .unwrap()
+            .with_integral_volts(f64::NAN);
+        assert_eq!(rest.integral_volts(), 0.0);
     }
 
     /// (5.4): a P controller is u = K·e.

@@ -603,6 +603,12 @@ struct VerifyState {
     predicted_linear: Vec<f64>,
     /// Prediction with the pre-sliding spring (where the probe and scan measured it).
     predicted_presliding: Option<Vec<f64>>,
+    /// The identified model the predictions run on.
+    model: FirstOrderDelay,
+    /// The Coulomb and elasto-plastic predictions from the state the doublet starts in: the
+    /// integral the settle left, carried by the friction ([`predict_step_held`]). Made when
+    /// the doublet starts.
+    predicted_held: Vec<Vec<f64>>,
     /// Direction of the doublet's first half (+1 or −1).
     sign: f64,
     /// The chosen design's loop on the identified model (where the closed-loop check looks).
@@ -2273,6 +2279,8 @@ impl Context {
             predicted,
             predicted_linear,
             predicted_presliding,
+            model: *model,
+            predicted_held: Vec::new(),
             sign: 1.0,
             props,
             check: Check::Pending,
@@ -2292,6 +2300,40 @@ impl Context {
         self.traces.verify_pred_rad_s = vec_cap(cap);
         self.traces.verify_u_volts = vec_cap(cap);
         Ok(v)
+    }
+
+    /// The doublet's predictions from the state it starts in (see
+    /// [`VerifyState::predicted_held`]); none where the settle left no integral or the model
+    /// has no friction.
+    fn held_predictions(&self, v: &VerifyState) -> Result<Vec<Vec<f64>>, TuneError> {
+        let hold = v.sign * v.pid.integral_volts();
+        let uf = self.identified.uf_volts;
+        if !(hold.is_finite() && hold != 0.0 && uf.is_finite() && uf > 0.0) {
+            return Ok(Vec::new());
+        }
+        let mut frictions = vec![Friction::Coulomb { uf_volts: uf }];
+        if let Some(wn2) = self.presliding_wn2 {
+            frictions.push(Friction::ElastoPlastic {
+                uf_volts: uf,
+                wn2_per_s2: wn2,
+            });
+        }
+        frictions
+            .into_iter()
+            .map(|f| {
+                let mut out = vec![0.0; v.n_hold];
+                predict_step_held(
+                    &v.model,
+                    v.pid.gains(),
+                    v.pid.config(),
+                    f,
+                    self.cfg.verify_step_rad_s,
+                    hold,
+                    &mut out,
+                )?;
+                Ok(out)
+            })
+            .collect()
     }
 
     fn step_verify(
@@ -2438,6 +2480,15 @@ impl Context {
                 return Ok(Tick::stay(v.pid.update(0.0, y)));
             }
             v.sign = room_sign;
+            tracing::debug!(
+                integral_volts = v.pid.integral_volts(),
+                u_volts = v.pid.last_output_volts(),
+                rate_rad_s = y,
+                settle_ticks = v.settle_ticks,
+                sign = v.sign,
+                "verification doublet starts"
+            );
+            v.predicted_held = self.held_predictions(v)?;
         }
         let (k, n) = (v.k, v.n_hold);
         // Doublet: +step for n ticks, −step for n ticks (returns the angle), then 0 for n/4.
@@ -2549,9 +2600,11 @@ impl Context {
             Some(v.predicted.as_slice()),
             Some(v.predicted_linear.as_slice()),
             v.predicted_presliding.as_deref(),
-        ];
+        ]
+        .into_iter()
+        .chain(v.predicted_held.iter().map(|p| Some(p.as_slice())));
         let mut best: Option<(&[f64], f64, Vec<String>, StepMetrics)> = None;
-        for p in candidates.into_iter().flatten() {
+        for p in candidates.flatten() {
             let rms = rms_of(p);
             let metrics = measure_step(p, step, TS_S);
             let reasons = verify_reasons(&c, step, &meas, &metrics, rms, final_mean, &v.noise);
@@ -3472,7 +3525,26 @@ pub fn predict_step(
     step_rad_s: f64,
     out: &mut [f64],
 ) -> Result<(), TuneError> {
-    let mut pid = Pid::new(*gains, *cfg).map_err(|e| TuneError::Design(e.to_string()))?;
+    predict_step_held(model, gains, cfg, friction, step_rad_s, 0.0, out)
+}
+
+/// [`predict_step`] from an axis at rest that the controller holds with its integral at
+/// `hold_volts` (in the step's direction): the friction carries the hold up to u_f — the
+/// bristles loaded, the axis nearer to (or further from) breaking away in the step's
+/// direction — and any excess is a constant load ([`DiscreteFotd::held_at_rest`]). With a
+/// zero hold it is `predict_step`.
+pub fn predict_step_held(
+    model: &FirstOrderDelay,
+    gains: &PidGains,
+    cfg: &PidConfig,
+    friction: Friction,
+    step_rad_s: f64,
+    hold_volts: f64,
+    out: &mut [f64],
+) -> Result<(), TuneError> {
+    let mut pid = Pid::new(*gains, *cfg)
+        .map_err(|e| TuneError::Design(e.to_string()))?
+        .with_integral_volts(hold_volts);
     if model.delay_s > (crate::model::MAX_DELAY_SAMPLES as f64 + 0.5) * cfg.ts_s {
         return Err(TuneError::Design(format!(
             "delay {} s too long to predict",
@@ -3487,7 +3559,8 @@ pub fn predict_step(
     let mut plant = DiscreteFotd::new_clamped(model, cfg.ts_s)
         .ok_or_else(|| TuneError::Design(format!("cannot simulate the model {model:?}")))?
         .with_input_limit(limit)
-        .with_friction(friction);
+        .with_friction(friction)
+        .held_at_rest(hold_volts);
     for slot in out.iter_mut() {
         let y = plant.output();
         *slot = y;
@@ -3709,5 +3782,52 @@ mod tests {
         }
         let ma = measure_step(&a, 0.1, TS_S);
         assert!(ma.overshoot_pct > 10.0 && ma.overshoot_pct < 40.0, "{ma:?}");
+    }
+
+    /// From an axis held at rest by the integral h against Coulomb friction u_f, the PI
+    /// breaks it away when h + K·r + K·Ts/Ti·r·(n+1) first reaches u_f (the error is r while
+    /// it sticks, (5.5)): the tick of the first motion moves with h by (Δh)/(K·Ts/Ti·r)
+    /// ticks (analytic, within one tick); a zero hold is the prediction from rest.
+    #[test]
+    fn a_held_prediction_breaks_away_when_the_integral_reaches_the_friction() {
+        let m = FirstOrderDelay::new(1.3565, 0.0, 3.0 / 512.0).unwrap();
+        let (k, ti, r, uf) = (30.0, 0.06, 0.1, 5.0);
+        let g = PidGains::pi(k, ti);
+        let cfg = PidConfig::default();
+        let coulomb = Friction::Coulomb { uf_volts: uf };
+        let run = |hold: f64| {
+            let mut y = vec![0.0; 256];
+            predict_step_held(&m, &g, &cfg, coulomb, r, hold, &mut y).unwrap();
+            y
+        };
+        let mut rest = vec![0.0; 256];
+        predict_with_friction(&m, &g, &cfg, uf, r, &mut rest).unwrap();
+        assert_eq!(run(0.0), rest);
+        let first_motion = |y: &[f64]| y.iter().position(|v| *v != 0.0).unwrap() as f64;
+        let per_tick = k * TS_S / ti * r;
+        let breakaway = |hold: f64| ((uf - hold - k * r) / per_tick - 1.0).ceil();
+        let n0 = first_motion(&rest);
+        for hold in [-1.0, 1.5, 1.9] {
+            let y = run(hold);
+            let expect = n0 + breakaway(hold) - breakaway(0.0);
+            assert!(
+                (first_motion(&y) - expect).abs() <= 1.0,
+                "hold {hold}: first motion at {} vs {expect}",
+                first_motion(&y)
+            );
+        }
+        // Against the step the integral winds up longer while the axis sticks: more overshoot.
+        let (against, toward) = (
+            measure_step(&run(-1.0), r, TS_S),
+            measure_step(&run(1.5), r, TS_S),
+        );
+        assert!(
+            against.overshoot_pct > toward.overshoot_pct,
+            "{against:?} {toward:?}"
+        );
+        // Held without a step, the axis stays where it is.
+        let mut still = vec![1.0; 64];
+        predict_step_held(&m, &g, &cfg, coulomb, 0.0, -3.0, &mut still).unwrap();
+        assert!(still.iter().all(|v| *v == 0.0));
     }
 }

@@ -664,12 +664,15 @@ fn sim_unarmed_hardware_gateway_fails_at_the_first_command_with_zeros() {
 
 #[test]
 fn sim_failed_verification_zeroes_and_returns_the_outcome() {
-    // Criteria nobody can meet (the measured step must equal the prediction exactly): the
-    // verification fails after a complete identification and design.
+    // Criteria nobody can meet (outside the ranges `validate` accepts: the measured step
+    // must equal the prediction to within the sensor noise in every figure, with no margin
+    // of its own): the verification fails after a complete identification and design.
     let tune = TuneConfig {
         verify: VerifyCriteria {
+            max_overshoot_excess_pct: 0.0,
+            max_rise_time_ratio: 0.0,
             max_rms_error_fraction: 0.0,
-            ..VerifyCriteria::default()
+            max_final_error_fraction: 0.0,
         },
         ..TuneConfig::default()
     };
