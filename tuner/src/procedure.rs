@@ -1480,32 +1480,16 @@ impl Context {
         rls: &RlsResult,
         t_data: f64,
     ) -> Result<Box<VerifyState>, TuneError> {
-        // β (≈ 0.04 1/s in azimuth, 0.2 in elevation: time constants of 5–25 s) cannot be
-        // identified from a few seconds of data, and (4.31)'s β absorbs whatever
-        // velocity-dependent friction the gated samples still carry (1.3–4.7 1/s came out
-        // on 2 s of elevation data, with 3σ "significance" from the IV P matrix, true 0.2).
-        // AMIGO (Table 5.2) is sensitive to β·L (β = 4.7 moved the elevation Ti by −27 %).
-        // So the model used for design and analysis is the integrator limit β = 0 — Table
-        // 5.3, the thesis' own small-β form (docs/MODEL.md §7.3) — unless (4.31) sees a time
-        // constant five times shorter than the RLS data, where β is a real, fast pole.
-        // Dropping the director's true β costs < 2 % on AMIGO (β·L ≈ 0.001).
-        let beta = if rls.beta.is_finite()
-            && rls.beta > 3.0 * rls.beta_std
-            && rls.beta * t_data > 5.0
-            && rls.beta * rls.delay_s.max(TS_S) > 0.05
-            && rls.beta < BETA_MAX_FRACTION_OF_W180 * relay0.w180_rad_s
-        {
-            rls.beta
-        } else {
-            0.0
-        };
+        let beta = beta_for_design(rls, t_data, relay0.w180_rad_s);
         self.identified.beta_rls = rls.beta;
         self.identified.beta_rls_std = rls.beta_std;
         if beta == 0.0 {
             self.warnings.push(format!(
-                "β not identifiable in {t_data:.1} s of RLS data (RLS: {:.3} ± {:.3} 1/s); the \
-                 design uses the integrator limit β = 0 (Table 5.3)",
-                rls.beta, rls.beta_std
+                "β not identifiable in {t_data:.1} s of RLS data (RLS: {:.3} ± {:.3} 1/s{}); \
+                 the design uses the integrator limit β = 0 (Table 5.3)",
+                rls.beta,
+                rls.beta_std,
+                if rls.converged { "" } else { ", not converged" }
             ));
         }
         tracing::debug!(
@@ -3350,6 +3334,34 @@ fn margin_reasons(m: &MeasuredMargins, sliding: bool) -> Vec<String> {
     r
 }
 
+/// The β the design uses: the RLS's (4.31) β where it is a real, fast pole, else the
+/// integrator limit 0 (see the comments inside).
+fn beta_for_design(rls: &RlsResult, t_data: f64, w180_rad_s: f64) -> f64 {
+    // β (≈ 0.04 1/s in azimuth, 0.2 in elevation: time constants of 5–25 s) cannot be
+    // identified from a few seconds of data, and (4.31)'s β absorbs whatever
+    // velocity-dependent friction the gated samples still carry (1.3–4.7 1/s came out
+    // on 2 s of elevation data, with 3σ "significance" from the IV P matrix, true 0.2).
+    // AMIGO (Table 5.2) is sensitive to β·L (β = 4.7 moved the elevation Ti by −27 %).
+    // So the model used for design and analysis is the integrator limit β = 0 — Table
+    // 5.3, the thesis' own small-β form (docs/MODEL.md §7.3) — unless (4.31) sees a time
+    // constant five times shorter than the RLS data, where β is a real, fast pole.
+    // Dropping the director's true β costs < 2 % on AMIGO (β·L ≈ 0.001).
+    // And only from an RLS that converged: over the population every β taken from one that
+    // had not (6–28 1/s against a true 0.03–0.3) cost its loop 2–9° of true phase margin,
+    // one to 29.9°; its IV covariance does not see the bias of an unconverged estimate.
+    if rls.converged
+        && rls.beta.is_finite()
+        && rls.beta > 3.0 * rls.beta_std
+        && rls.beta * t_data > 5.0
+        && rls.beta * rls.delay_s.max(TS_S) > 0.05
+        && rls.beta < BETA_MAX_FRACTION_OF_W180 * w180_rad_s
+    {
+        rls.beta
+    } else {
+        0.0
+    }
+}
+
 /// Why a measured verification step `meas` fails against the prediction `pred` (empty:
 /// it passes). `rms` is the RMS of measured − predicted, `final_mean` the measured mean over
 /// the last 20 %. Each band is the criterion's own plus what the sensor noise alone does to
@@ -3765,6 +3777,34 @@ mod tests {
                 "{r:?}"
             );
         }
+    }
+
+    /// β reaches the design only as a significant, fast pole of a converged RLS: the same
+    /// estimate from one that did not converge, an insignificant one, or one too slow for
+    /// its data is the integrator limit 0.
+    #[test]
+    fn beta_reaches_the_design_only_from_a_converged_rls() {
+        let rls = |beta: f64, beta_std: f64, converged: bool| RlsResult {
+            alpha: 4.0,
+            beta,
+            beta_std,
+            uf_volts: 0.5,
+            uf_std_volts: 0.01,
+            alpha_431: 4.0,
+            uf_431_volts: 0.5,
+            converged,
+            ticks: 1024,
+            delay_s: 3.0 * TS_S,
+            delay_refined: true,
+            warning: None,
+            history: Vec::new(),
+        };
+        let w180 = std::f64::consts::TAU * 28.0;
+        assert_eq!(beta_for_design(&rls(12.0, 1.0, true), 2.0, w180), 12.0);
+        assert_eq!(beta_for_design(&rls(12.0, 1.0, false), 2.0, w180), 0.0);
+        assert_eq!(beta_for_design(&rls(12.0, 5.0, true), 2.0, w180), 0.0);
+        assert_eq!(beta_for_design(&rls(2.0, 0.1, true), 2.0, w180), 0.0);
+        assert_eq!(beta_for_design(&rls(f64::NAN, 0.1, true), 2.0, w180), 0.0);
     }
 
     /// Without friction the friction-aware prediction equals `model::predict_step`.
