@@ -1162,6 +1162,17 @@ impl Context {
         }
         if rls.is_done() {
             let result = rls.result();
+            for (gate, d, a, uf, var, n) in rls.candidates() {
+                tracing::trace!(
+                    gate_mrad = gate * 1e3,
+                    delay = d,
+                    alpha = a,
+                    uf,
+                    var,
+                    n,
+                    "RLS candidate"
+                );
+            }
             if !result.converged {
                 self.warnings.push(format!(
                     "RLS did not meet its convergence test in {} ticks; using its last estimate",

@@ -53,6 +53,18 @@
 //! stationary angle with RMS √3/(2π)·rms (see [`crate::excitation`]) — and the excitation
 //! can be sized for the elevation soft band. It changes the reference only; the regression
 //! (on u and y) is unaffected.
+//!
+//! **Friction fed forward** ([`RlsConfig::friction_feedforward`], on in the tune). Under the
+//! P controller alone an axis whose friction is a large part of what the drive can give
+//! sticks for most of the excitation, and its short strokes stay inside the pre-sliding
+//! range, where the friction torque is still below u_f: the gates long enough to leave it
+//! get too few samples to be chosen, and u_f reads low (−17 % in azimuth, −33 % in
+//! elevation, medians over emulated axes with friction ×1.6–2). So the chosen candidate's
+//! running u_f is added to the command in the direction of the excitation's rate (ramped
+//! in over a tenth of its RMS, smoothed over ≈ 20 ms, at most 0.8 of the command limit): the
+//! axis then slides along the excitation and the gates fill. The regression is on the
+//! command as issued, so the feed-forward is part of u_d; it depends on the excitation and
+//! on the estimate only, never directly on the measured rate.
 
 use nalgebra::{SMatrix, SVector};
 
@@ -85,6 +97,12 @@ const REFINE_MIN_CURVATURE: f64 = 4.0;
 /// The first updates of a candidate carry the start-up error of θ0; left out of its error
 /// variance.
 const ERR_WARMUP: u64 = 32;
+/// The friction feed-forward is at most this fraction of the command limit.
+const FF_MAX_FRACTION: f64 = 0.8;
+/// The feed-forward's first-order smoothing per tick (τ ≈ 20 ms).
+const FF_SMOOTHING: f64 = 0.1;
+/// The feed-forward ramps in over this fraction of the excitation's RMS rate.
+const FF_RAMP_FRACTION: f64 = 0.1;
 /// Longest step delay the experiment's command history supports, in samples.
 const U_HIST: usize = 32;
 /// Most history points kept (the history stops filling beyond).
@@ -228,6 +246,8 @@ pub struct RlsConfig {
     pub rate_deadband_rad_s: f64,
     /// Initial guess of α (from the relay), (rad/s²)/V.
     pub alpha0: f64,
+    /// Feed the running u_f estimate forward in the excitation's direction (module docs).
+    pub friction_feedforward: bool,
     /// Gain of the outer angle loop k_φ, 1/s (0: off; module docs).
     pub angle_hold_gain_per_s: f64,
     /// Initial covariance diagonal.
@@ -263,6 +283,7 @@ impl RlsConfig {
     pub fn for_tuning(relay: &RelayResult, excitation: ExcitationConfig) -> Self {
         RlsConfig {
             gain_v_per_rad_s: 0.25 / relay.k180,
+            friction_feedforward: true,
             window_ticks: 128,
             min_ticks: 384,
             max_ticks: 8 * 128,
@@ -283,6 +304,7 @@ impl RlsConfig {
             excitation_pole_rad_s: crate::excitation::POLE_RAD_S,
             rate_deadband_rad_s: 0.0,
             alpha0: relay.alpha_hat,
+            friction_feedforward: false,
             angle_hold_gain_per_s: 2.0,
             p0: 1e3,
             window_ticks: 256,
@@ -402,6 +424,8 @@ pub struct RlsExperiment {
     /// Displacement since the last stop or reversal, rad, and the sign of that motion.
     stroke_rad: f64,
     stroke_sign: f64,
+    /// The friction feed-forward as commanded (smoothed), V.
+    ff_volts: f64,
     /// ∫r and ∫y since the start, rad (outer angle loop).
     ref_angle_rad: f64,
     angle_rad: f64,
@@ -471,6 +495,7 @@ impl RlsExperiment {
             err_n: [0; NC],
             stroke_rad: 0.0,
             stroke_sign: 0.0,
+            ff_volts: 0.0,
             ref_angle_rad: 0.0,
             angle_rad: 0.0,
             window_count: 0,
@@ -526,7 +551,10 @@ impl RlsExperiment {
         self.ref_angle_rad += r * TS_S;
         self.angle_rad += y * TS_S;
         let lim = self.cfg.u_limit_volts;
-        let u = (self.cfg.gain_v_per_rad_s * (r_hold - y)).clamp(-lim, lim);
+        let ff_target = self.friction_feedforward_volts(r);
+        self.ff_volts += FF_SMOOTHING * (ff_target - self.ff_volts);
+        let ff = self.ff_volts;
+        let u = (self.cfg.gain_v_per_rad_s * (r_hold - y) + ff).clamp(-lim, lim);
         self.u_hist[(self.n % U_HIST as u64) as usize] = u;
         self.r_hist[(self.n % U_HIST as u64) as usize] = r;
         self.n += 1;
@@ -560,6 +588,26 @@ impl RlsExperiment {
             return 0.0;
         }
         u
+    }
+
+    /// The friction feed-forward for the excitation's rate `r` (without the angle hold), V:
+    /// the chosen candidate's u_f once it has `GATE_MIN_UPDATES` updates (at most
+    /// `FF_MAX_FRACTION` of the command limit), in the excitation's direction, ramped over
+    /// `FF_RAMP_FRACTION` of its RMS. It is a pure feed-forward: nothing measured on the
+    /// axis enters it but through u_f, so it closes no loop. (The caller smooths it with
+    /// `FF_SMOOTHING`: the unsmoothed swing of 2·u_f at the excitation's zero crossings rang
+    /// a resonant azimuth's load on its shaft at 17 Hz, the motor held by friction, until the
+    /// gyro/resolver guard stopped it.)
+    fn friction_feedforward_volts(&self, r: f64) -> f64 {
+        if !self.cfg.friction_feedforward || self.m433[self.best].updates() < GATE_MIN_UPDATES {
+            return 0.0;
+        }
+        let (_, uf) = self.params_433();
+        if !uf.is_finite() || uf <= 0.0 {
+            return 0.0;
+        }
+        let r0 = (FF_RAMP_FRACTION * self.exc_scale * self.cfg.excitation.rms_rad_s).max(1e-6);
+        uf.min(FF_MAX_FRACTION * self.cfg.u_limit_volts) * (r / r0).clamp(-1.0, 1.0)
     }
 
     fn update_models(&mut self, p: &Regressors, y1: f64) -> Result<(), RlsError> {

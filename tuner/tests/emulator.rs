@@ -476,6 +476,42 @@ fn default_plant_over_ten_seeds() {
     assert_all(fails);
 }
 
+/// Friction near the top of the population's range (×1.8 of the default in both axes:
+/// u_f ≈ 9.1 V in azimuth, 0.96 V in elevation), Table 2.1 noise, seeds 1–5: RLS's u_f is
+/// within 5 % of the true Coulomb level (−1.7 … −2.6 %). Under the P controller alone the
+/// axis stuck for most of the excitation and its short strokes stayed in pre-sliding, where
+/// the friction is less than u_f: −9 % in azimuth and −15 … −20 % in elevation here, and
+/// −17 % / −33 % (medians) over a population with friction ×1.6–2 (`eodtune montecarlo`
+/// with such a distribution file). The running u_f fed forward along the excitation lets the
+/// axis slide.
+#[test]
+fn rls_reads_a_high_coulomb_level_with_the_friction_fed_forward() {
+    let plant = PlantConfig::from_toml_str(
+        "[az]\ncoulomb_friction_nm = 37.08\n[el]\ncoulomb_friction_nm = 7.2\n",
+    )
+    .expect("plant file");
+    let mut lines = Vec::new();
+    let mut fails = Vec::new();
+    for seed in 1..=5 {
+        let runs = tune_both(&plant, seed);
+        for (axis, r) in [Axis::Az, Axis::El].into_iter().zip(&runs) {
+            let (lm, _, _) = truth(&plant, axis);
+            let uf = r.outcome.identified.uf_volts;
+            let e = uf / lm.coulomb_volts - 1.0;
+            lines.push(format!(
+                "seed {seed} {axis}: u_f {uf:.3} V (true {:.3}, {:+.1} %)",
+                lm.coulomb_volts,
+                100.0 * e
+            ));
+            if e.abs() > 0.05 {
+                fails.push(lines.last().cloned().unwrap_or_default());
+            }
+        }
+    }
+    eprintln!("        {}", lines.join("\n        "));
+    assert_all(fails);
+}
+
 /// The delay probe on the noise-free, frictionless emulator plant (driven directly, one
 /// axis, 0.5 V at 42.7 Hz) reads the true plant's effective delay at its frequency:
 /// `L + (arg of the (2.18) denominator − π/2)/ω`, i.e. the delay plus the electrical pole's
