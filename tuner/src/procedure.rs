@@ -247,8 +247,12 @@ const ALPHA_AGREE_FRACTION: f64 = 0.20;
 /// A measured point this far above the identified model is reported as a likely resonance.
 const RESONANCE_EXCESS_DB: f64 = 2.0;
 /// A probe delay shorter than the relay's by more than this many samples is an outlier
-/// of the probe's (the two usually differ by 1.0–1.3; see `design`).
-const PROBE_RELAY_GROSS_DELAY_SAMPLES: f64 = 1.6;
+/// of the probe's (the two usually differ by 1.0–1.3; see `design`). Over nine populations
+/// of 1000 loops (default, no resonances, Table 2.1 noise; seeds 1–3) 1622 of the 1694
+/// gaps the tune reported lay within 1.0–1.4 samples, the probe there within −0.3 of the
+/// true delay but for 9; between 1.5 and 1.6 three of eight probes were 0.5–1.35 samples
+/// short, one passing with a true PM of 29.6° at the 1.6 this was before.
+const PROBE_RELAY_GROSS_DELAY_SAMPLES: f64 = 1.5;
 /// The command limit, V: us is reported at most this (the D/A's full scale).
 const US_CAP_VOLTS: f64 = 10.0;
 /// The two-sided 95 % point of the normal distribution (estimators over thousands of
