@@ -269,6 +269,8 @@ pub struct Truth {
     pub k180: f64,
     #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub f180_hz: f64,
+    /// The Coulomb friction as the tuner's command must overcome it, V: the emulator's
+    /// level over cos ε (files written before this read the level itself, up to 1.5 % low).
     #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub uf_volts: f64,
     #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
@@ -470,7 +472,13 @@ pub fn truth(plant: &Plant, axis: Axis, tuner_offset_rad: f64) -> (Truth, Sample
             loop_delay_s: lm.delay_s,
             k180,
             f180_hz: f180,
-            uf_volts: lm.coulomb_volts,
+            // In the volts of the tuner's commands too: with the commutation error only
+            // cos ε of the command turns the axis, so it breaks away at u_f / cos ε.
+            uf_volts: if sm.input_gain > 0.0 {
+                lm.coulomb_volts / sm.input_gain
+            } else {
+                f64::INFINITY
+            },
             us_volts: lm.us_volts,
             commutation_gain: sm.input_gain,
             resonance_hz: c.resonance.enabled.then_some(c.resonance.freq_hz),
@@ -1128,6 +1136,29 @@ mod tests {
         assert_eq!(a, b);
         assert_ne!(draw(&d, 7, 43).config, a.config);
         assert_ne!(draw(&d, 8, 42).config, a.config);
+    }
+
+    /// The truth is in the tuner's command volts: with a commutation error ε the command
+    /// turns the axis by cos ε, so α reads α·cos ε and the break-away u_f / cos ε (2.10).
+    #[test]
+    fn the_truth_sees_the_commutation_error_as_the_commands_do() {
+        let mut cfg = PlantConfig::default();
+        let eps = 10f64.to_radians();
+        cfg.az.commutation_offset_rad = eps;
+        let (skew, _) = truth(&Plant::new(&cfg, 0).unwrap(), Axis::Az, 0.0);
+        let (nominal, _) = truth(
+            &Plant::new(&PlantConfig::default(), 0).unwrap(),
+            Axis::Az,
+            0.0,
+        );
+        assert!((skew.commutation_gain - eps.cos()).abs() < 1e-12);
+        assert!((skew.alpha / nominal.alpha - eps.cos()).abs() < 1e-12);
+        assert!((skew.uf_volts * eps.cos() / nominal.uf_volts - 1.0).abs() < 1e-12);
+        assert!(
+            nominal.uf_volts > 4.0 && nominal.uf_volts < 6.0,
+            "{}",
+            nominal.uf_volts
+        );
     }
 
     /// Every drawn plant is a valid plant file within the documented ranges.
