@@ -30,6 +30,21 @@ fn clean_distribution(dir: &std::path::Path) -> std::path::PathBuf {
     file
 }
 
+/// The summary of `eodtune montecarlo --n 50 --seed 1 --distribution FILE --json`.
+fn summary_of_50(distribution: &std::path::Path) -> serde_json::Value {
+    let v = json(&[
+        "montecarlo",
+        "--n",
+        "50",
+        "--seed",
+        "1",
+        "--distribution",
+        distribution.to_str().expect("utf-8"),
+        "--json",
+    ]);
+    v["summary"].clone()
+}
+
 fn count(s: &serde_json::Value, key: &str) -> (u64, u64) {
     let c = &s[key];
     (
@@ -83,23 +98,12 @@ fn a_population_of_fifty_directors_is_tuned_safely() {
 }
 
 /// N = 50 directors without resonances at Table 2.1 noise: the identification's 5 % targets
-/// and the calibration of its 95 % intervals (α 95.8 %, L 93.9 % at N = 500; here with
+/// and the calibration of its 95 % intervals (α 97.5 %, L 97.3 % at N = 500; here with
 /// room for 100 loops).
 #[test]
 fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
     let dir = util::tempdir();
-    let dist = clean_distribution(dir.path());
-    let v = json(&[
-        "montecarlo",
-        "--n",
-        "50",
-        "--seed",
-        "1",
-        "--distribution",
-        dist.to_str().expect("utf-8"),
-        "--json",
-    ]);
-    let s = &v["summary"];
+    let s = &summary_of_50(&clean_distribution(dir.path()));
     let (unstable, _) = count(s, "unstable");
     assert_eq!(unstable, 0, "{s:#}");
     // Every loop keeps its true margins and none passes without them (998/998 at N = 500,
@@ -113,12 +117,14 @@ fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
         ("k180_5pct", 93),
         ("alpha_ci95_covers", 90),
         ("delay_ci95_covers", 88),
-        // Derived from α's and L's: K180 97.4 %, f180 94.6 % at N = 500.
+        // Derived from α's and L's: K180 98.5 %, f180 97.6 % at N = 500.
         ("k180_ci95_covers", 90),
         ("f180_ci95_covers", 88),
-        // The true margins are at least the worst case over the α × L box (96.5 %).
-        ("worst_case_holds", 90),
-        ("reported_within", 93),
+        // The true margins are at least the worst case over the α × L box (99.5 %), and the
+        // reported ones within 1 dB / 3° of them (99.0 % at N = 500, 96.3 % before an RLS
+        // that did not converge stopped giving the design its β).
+        ("worst_case_holds", 96),
+        ("reported_within", 96),
     ] {
         let (n, of) = count(s, key);
         assert!(n * 100 >= pct * of, "{key}: {n}/{of} (at least {pct} %)");
@@ -134,9 +140,9 @@ fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
 /// Gyro noise ×6–10 without resonances: the delay probe's α scatters more than its target
 /// there, and RLS's is worse (its regressors carry the noise; rms error 9.5 % against the
 /// probe's 3.6 % where the two were within 20 % at N = 500): the design keeps the probe's,
-/// with the interval from its own scatter. At N = 50 seed 1 that is α within 5 % on 89 of
+/// with the interval from its own scatter. At N = 50 seed 1 that is α within 5 % on 88 of
 /// 100 loops (85 when the agreeing RLS was taken), α's interval on 98 loops (89) holding
-/// the truth on 93, the reported margins within 1 dB / 3° on 97 (94).
+/// the truth on 93, the reported margins within 1 dB / 3° on 98 (94).
 #[test]
 fn at_high_gyro_noise_the_design_keeps_the_probes_alpha_and_its_interval() {
     let dir = util::tempdir();
@@ -146,17 +152,7 @@ fn at_high_gyro_noise_the_design_keeps_the_probes_alpha_and_its_interval() {
         "gyro_noise = [6.0, 10.0]\nresonance_probability = 0.0\n",
     )
     .expect("write the distribution file");
-    let v = json(&[
-        "montecarlo",
-        "--n",
-        "50",
-        "--seed",
-        "1",
-        "--distribution",
-        dist.to_str().expect("utf-8"),
-        "--json",
-    ]);
-    let s = &v["summary"];
+    let s = &summary_of_50(&dist);
     let (unstable, _) = count(s, "unstable");
     assert_eq!(unstable, 0, "{s:#}");
     assert_eq!(s["passed_bad_margins"], 0, "{s:#}");
