@@ -648,16 +648,34 @@ fn a_second_client_after_a_pause_never_starts_on_stale_ticks() {
     stop_sim(sim);
 }
 
+/// The largest sensor-to-command latency a real-time tune over the pty may have, µs: well
+/// inside the node's 10 ms drive watchdog.
+const MAX_LATENCY_US: f64 = 9000.0;
+
+/// The largest sensor-to-command latency in a `--timing-json` file, µs (0 where it is
+/// missing: the run failed before writing it).
+fn timing_max_us(path: &std::path::Path) -> f64 {
+    std::fs::read_to_string(path)
+        .ok()
+        .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
+        .and_then(|t| t["latency_us"]["max"].as_f64())
+        .unwrap_or(0.0)
+}
+
 /// One `eodtune tune --axis az` over the real-time SLCAN pty, both ends in realtime mode as on
 /// a bench (where the OS grants it: CI runs as root), so the other tests' load holds neither
 /// up; `extra` goes to the tune. Runs once more (up to three times) where the host starved
-/// the link (the emulator's tick 10 ms late: "no sensor data"), which says nothing of the
-/// tuner; a watchdog trip is never retried. The tune's output, the driver's held ticks and
+/// the link (the emulator's tick 10 ms late: "no sensor data"; a watchdog trip, or a
+/// sensor-to-command latency of [`MAX_LATENCY_US`], in a run where the emulator overran its
+/// own deadlines), which says nothing of the tuner; a watchdog trip while the emulator kept
+/// its deadlines is never retried. The tune's output, the driver's held ticks and
 /// its `--timing-json`.
 fn real_time_pty_tune(extra: &[&str]) -> (util::Output, Vec<u64>, serde_json::Value) {
     let dir = util::tempdir();
     let timing = dir.path().join("timing.json");
     for attempt in 1..=3 {
+        // This attempt's timing only.
+        let _ = std::fs::remove_file(&timing);
         let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime", "--realtime"]);
         let iface = format!("slcan:{path}");
         let mut args = vec![
@@ -675,19 +693,29 @@ fn real_time_pty_tune(extra: &[&str]) -> (util::Output, Vec<u64>, serde_json::Va
         args.extend_from_slice(extra);
         let out = util::run(&args, Duration::from_secs(120));
         let stderr = stop_sim(sim);
-        assert_eq!(
-            summary_number(&stderr, "watchdog trips "),
-            0.0,
-            "attempt {attempt}: {stderr}\ntune: {}",
-            out.stderr
-        );
-        if out.code != Some(0) && out.stderr.contains("no sensor data") && attempt < 3 {
+        let trips = summary_number(&stderr, "watchdog trips ");
+        // A host that stalls the emulator past its deadlines (overruns it counts) holds back
+        // its sensor frames, so the tune sees none and cannot answer, and the drive watchdog
+        // trips on the emulator's own clock: that is the host's, not the tuner's (seen with
+        // 20 overruns, the latest 3.4 ms late, on a loaded 2-core VM). A trip while the
+        // emulator kept every deadline is the tuner answering late, and never retried.
+        let overran = summary_number(&stderr, "overruns ") >= 1.0;
+        let starved =
+            (out.code != Some(0) && out.stderr.contains("no sensor data") && trips == 0.0)
+                || (trips > 0.0 && overran)
+                || (overran && timing_max_us(&timing) >= MAX_LATENCY_US);
+        if starved && attempt < 3 {
             eprintln!(
-                "attempt {attempt}: the host starved the link, once more: {}",
+                "attempt {attempt}: the host starved the link, once more: {}\nemulator: {stderr}",
                 out.stderr
             );
             continue;
         }
+        assert_eq!(
+            trips, 0.0,
+            "attempt {attempt}: {stderr}\ntune: {}",
+            out.stderr
+        );
         assert_eq!(out.code, Some(0), "{}", out.stderr);
         let held = util::held_ticks(&out.stderr);
         assert_eq!(
@@ -720,8 +748,10 @@ fn a_real_time_tune_over_the_pty_answers_every_tick_through_the_design() {
         held[0], t["missed_deadlines"]["late_commands"]
     );
     // Every tick answered well inside the watchdog (0.1–0.2 ms idle, up to 4.6 ms with both
-    // cores busy elsewhere; the design in the tick took 6–10 ms idle).
-    assert!(max_us < 9000.0, "{t}");
+    // cores busy elsewhere; the design in the tick took 6–10 ms idle). A run in which the
+    // host also stalled the emulator past its deadlines (11 ms once, in a VM whose host was
+    // busy: the tuner's own ticks then arrived up to 11 ms apart) is run again.
+    assert!(max_us < MAX_LATENCY_US, "{t}");
 }
 
 /// With `--realtime --cpu 0` the loop's thread runs SCHED_FIFO on one CPU, and a thread it
