@@ -648,6 +648,9 @@ fn a_second_client_after_a_pause_never_starts_on_stale_ticks() {
     stop_sim(sim);
 }
 
+/// How many times a real-time pty tune runs where the host starved it.
+const ATTEMPTS: u32 = 5;
+
 /// The largest sensor-to-command latency a real-time tune over the pty may have, µs: well
 /// inside the node's 10 ms drive watchdog.
 const MAX_LATENCY_US: f64 = 9000.0;
@@ -664,7 +667,8 @@ fn timing_max_us(path: &std::path::Path) -> f64 {
 
 /// One `eodtune tune --axis az` over the real-time SLCAN pty, both ends in realtime mode as on
 /// a bench (where the OS grants it: CI runs as root), so the other tests' load holds neither
-/// up; `extra` goes to the tune. Runs once more (up to three times) where the host starved
+/// up; `extra` goes to the tune. Runs once more (up to five times, 2 s apart: a hypervisor
+/// that steals the CPU does so for seconds at a time) where the host starved
 /// the link (the emulator's tick 10 ms late: "no sensor data"; a watchdog trip, or a
 /// sensor-to-command latency of [`MAX_LATENCY_US`], in a run where the emulator overran its
 /// own deadlines), which says nothing of the tuner; a watchdog trip while the emulator kept
@@ -673,7 +677,7 @@ fn timing_max_us(path: &std::path::Path) -> f64 {
 fn real_time_pty_tune(extra: &[&str]) -> (util::Output, Vec<u64>, serde_json::Value) {
     let dir = util::tempdir();
     let timing = dir.path().join("timing.json");
-    for attempt in 1..=3 {
+    for attempt in 1..=ATTEMPTS {
         // This attempt's timing only.
         let _ = std::fs::remove_file(&timing);
         let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime", "--realtime"]);
@@ -704,11 +708,12 @@ fn real_time_pty_tune(extra: &[&str]) -> (util::Output, Vec<u64>, serde_json::Va
             (out.code != Some(0) && out.stderr.contains("no sensor data") && trips == 0.0)
                 || (trips > 0.0 && overran)
                 || (overran && timing_max_us(&timing) >= MAX_LATENCY_US);
-        if starved && attempt < 3 {
+        if starved && attempt < ATTEMPTS {
             eprintln!(
                 "attempt {attempt}: the host starved the link, once more: {}\nemulator: {stderr}",
                 out.stderr
             );
+            std::thread::sleep(Duration::from_secs(2));
             continue;
         }
         assert_eq!(
@@ -727,7 +732,7 @@ fn real_time_pty_tune(extra: &[&str]) -> (util::Output, Vec<u64>, serde_json::Va
         let t = util::json(&std::fs::read_to_string(&timing).expect("timing json"));
         return (out, held, t);
     }
-    unreachable!("the third attempt returns or fails")
+    unreachable!("the last attempt returns or fails")
 }
 
 /// The design (5–15 ms: every rule, the worst case across the intervals, the two-mass fit,
