@@ -465,6 +465,21 @@ pub enum Friction {
     ElastoPlastic { uf_volts: f64, wn2_per_s2: f64 },
 }
 
+impl Friction {
+    /// (u_f, ωn²): the Coulomb level (never negative) and the bristles' ωn² (0 without a
+    /// spring); (0, 0) without friction.
+    fn levels(&self) -> (f64, f64) {
+        match *self {
+            Friction::None => (0.0, 0.0),
+            Friction::Coulomb { uf_volts } => (uf_volts.max(0.0), 0.0),
+            Friction::ElastoPlastic {
+                uf_volts,
+                wn2_per_s2,
+            } => (uf_volts.max(0.0), wn2_per_s2),
+        }
+    }
+}
+
 /// What a constant input does over τ: `ω(τ) = decay·ω0 + α·h·u`, `φ(τ) = φ0 + h·ω0 + α·q·u`,
 /// with decay = e^(−βτ), h = ∫0^τ e^(−βs) ds, q = ∫0^τ h(s) ds (continuous at β = 0).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -606,14 +621,7 @@ impl DiscreteFotd {
             return self;
         }
         let u = u_volts.clamp(-self.u_limit, self.u_limit);
-        let (uf, wn2) = match self.friction {
-            Friction::None => (0.0, 0.0),
-            Friction::Coulomb { uf_volts } => (uf_volts.max(0.0), 0.0),
-            Friction::ElastoPlastic {
-                uf_volts,
-                wn2_per_s2,
-            } => (uf_volts.max(0.0), wn2_per_s2),
-        };
+        let (uf, wn2) = self.friction.levels();
         let carried = u.clamp(-uf, uf);
         self.load_volts = u - carried;
         self.hist = [u; MAX_DELAY_SAMPLES + 2];
@@ -666,14 +674,10 @@ impl DiscreteFotd {
         if seg.tau <= 0.0 {
             return;
         }
-        let (uf, wn2) = match self.friction {
-            Friction::None => return self.free(u, &seg),
-            Friction::Coulomb { uf_volts } => (uf_volts.max(0.0), 0.0),
-            Friction::ElastoPlastic {
-                uf_volts,
-                wn2_per_s2,
-            } => (uf_volts.max(0.0), wn2_per_s2),
-        };
+        if self.friction == Friction::None {
+            return self.free(u, &seg);
+        }
+        let (uf, wn2) = self.friction.levels();
         if wn2 > 0.0 && self.alpha > 0.0 {
             // Pre-sliding: the spring's force, saturating at u_f where the axis slides.
             let spring_v_per_rad = wn2 / self.alpha;

@@ -610,9 +610,11 @@ struct VerifyState {
     /// The identified model the predictions run on.
     model: FirstOrderDelay,
     /// The Coulomb and elasto-plastic predictions from the state the doublet starts in: the
-    /// integral the settle left, carried by the friction ([`predict_step_held`]). Made when
-    /// the doublet starts.
-    predicted_held: Vec<Vec<f64>>,
+    /// integral the settle left, carried by the friction ([`predict_step_held`]). The
+    /// buffers are allocated with the others; they are filled when the doublet starts
+    /// ([`VerifyState::predict_held`]), and judged only once `held_ready`.
+    predicted_held: Vec<(Friction, Vec<f64>)>,
+    held_ready: bool,
     /// Direction of the doublet's first half (+1 or −1).
     sign: f64,
     /// The chosen design's loop on the identified model (where the closed-loop check looks).
@@ -635,6 +637,31 @@ struct VerifyState {
     noise: VerifyNoise,
     /// What a redesign needs, while one may still be made (see [`Context::redesign`]).
     redesign: Option<Box<RedesignInputs>>,
+}
+
+impl VerifyState {
+    /// The doublet's predictions from the state it starts in ([`Self::predicted_held`]),
+    /// into their buffers (the tick allocates nothing); none where the settle left no
+    /// integral.
+    fn predict_held(&mut self, step_rad_s: f64) -> Result<(), TuneError> {
+        let hold = self.sign * self.pid.integral_volts();
+        self.held_ready = hold.is_finite() && hold != 0.0 && !self.predicted_held.is_empty();
+        if !self.held_ready {
+            return Ok(());
+        }
+        for (friction, out) in &mut self.predicted_held {
+            predict_step_held(
+                &self.model,
+                self.pid.gains(),
+                self.pid.config(),
+                *friction,
+                step_rad_s,
+                hold,
+                out,
+            )?;
+        }
+        Ok(())
+    }
 }
 
 /// The design's inputs, kept for one redesign on the gain the check measured at the
@@ -2233,23 +2260,37 @@ impl Context {
             self.cfg.verify_step_rad_s,
             &mut predicted_linear,
         )?;
-        let predicted_presliding = match self.presliding_wn2 {
-            Some(wn2) if self.identified.uf_volts > 0.0 => {
+        // The pre-sliding spring, where the probe and the scan measured it.
+        let uf = self.identified.uf_volts;
+        let spring = match self.presliding_wn2 {
+            Some(wn2) if uf > 0.0 => Some(Friction::ElastoPlastic {
+                uf_volts: uf,
+                wn2_per_s2: wn2,
+            }),
+            _ => None,
+        };
+        let predicted_presliding = spring
+            .map(|f| {
                 let mut out = vec![0.0; n_hold];
                 predict_step(
                     model,
                     &gains,
                     &pid_cfg,
-                    Friction::ElastoPlastic {
-                        uf_volts: self.identified.uf_volts,
-                        wn2_per_s2: wn2,
-                    },
+                    f,
                     self.cfg.verify_step_rad_s,
                     &mut out,
                 )?;
-                Some(out)
-            }
-            _ => None,
+                Ok::<_, TuneError>(out)
+            })
+            .transpose()?;
+        // The frictions the held predictions run with (none without a Coulomb level).
+        let predicted_held = if uf.is_finite() && uf > 0.0 {
+            std::iter::once(Friction::Coulomb { uf_volts: uf })
+                .chain(spring)
+                .map(|f| (f, vec![0.0; n_hold]))
+                .collect()
+        } else {
+            Vec::new()
         };
         let pid = Pid::new(gains, pid_cfg).map_err(|e| TuneError::Design(e.to_string()))?;
         let noise_var = self.identified.noise_var_fine;
@@ -2279,7 +2320,8 @@ impl Context {
             predicted_linear,
             predicted_presliding,
             model: *model,
-            predicted_held: Vec::new(),
+            predicted_held,
+            held_ready: false,
             sign: 1.0,
             props,
             check: Check::Pending,
@@ -2299,40 +2341,6 @@ impl Context {
         self.traces.verify_pred_rad_s = vec_cap(cap);
         self.traces.verify_u_volts = vec_cap(cap);
         Ok(v)
-    }
-
-    /// The doublet's predictions from the state it starts in (see
-    /// [`VerifyState::predicted_held`]); none where the settle left no integral or the model
-    /// has no friction.
-    fn held_predictions(&self, v: &VerifyState) -> Result<Vec<Vec<f64>>, TuneError> {
-        let hold = v.sign * v.pid.integral_volts();
-        let uf = self.identified.uf_volts;
-        if !(hold.is_finite() && hold != 0.0 && uf.is_finite() && uf > 0.0) {
-            return Ok(Vec::new());
-        }
-        let mut frictions = vec![Friction::Coulomb { uf_volts: uf }];
-        if let Some(wn2) = self.presliding_wn2 {
-            frictions.push(Friction::ElastoPlastic {
-                uf_volts: uf,
-                wn2_per_s2: wn2,
-            });
-        }
-        frictions
-            .into_iter()
-            .map(|f| {
-                let mut out = vec![0.0; v.n_hold];
-                predict_step_held(
-                    &v.model,
-                    v.pid.gains(),
-                    v.pid.config(),
-                    f,
-                    self.cfg.verify_step_rad_s,
-                    hold,
-                    &mut out,
-                )?;
-                Ok(out)
-            })
-            .collect()
     }
 
     fn step_verify(
@@ -2487,7 +2495,7 @@ impl Context {
                 sign = v.sign,
                 "verification doublet starts"
             );
-            v.predicted_held = self.held_predictions(v)?;
+            v.predict_held(step)?;
         }
         let (k, n) = (v.k, v.n_hold);
         // Doublet: +step for n ticks, −step for n ticks (returns the angle), then 0 for n/4.
@@ -2601,7 +2609,12 @@ impl Context {
             v.predicted_presliding.as_deref(),
         ]
         .into_iter()
-        .chain(v.predicted_held.iter().map(|p| Some(p.as_slice())));
+        .chain(
+            v.predicted_held
+                .iter()
+                .filter(|_| v.held_ready)
+                .map(|(_, p)| Some(p.as_slice())),
+        );
         let mut best: Option<(&[f64], f64, Vec<String>, StepMetrics)> = None;
         for p in candidates.flatten() {
             let rms = rms_of(p);

@@ -365,4 +365,27 @@ fn per_tick_paths_do_not_allocate() {
     }
     assert_eq!(allocs() - a0, 0);
     assert!((y - 0.1).abs() < 1e-6);
+    // The verification's predictions from the doublet's start state are made inside the
+    // tick the doublet starts at, into buffers allocated with the design.
+    let mut out = vec![0.0; 102];
+    let friction = tuner::model::Friction::ElastoPlastic {
+        uf_volts: 5.0,
+        wn2_per_s2: 800.0,
+    };
+    let a0 = allocs();
+    tuner::procedure::predict_step_held(
+        &m,
+        &PidGains::pi(60.0, 0.04),
+        &PidConfig::default(),
+        friction,
+        0.1,
+        -2.0,
+        &mut out,
+    )
+    .unwrap();
+    assert_eq!(allocs() - a0, 0);
+    assert!(
+        out.iter().any(|y| *y > 0.05),
+        "the step breaks away: {out:?}"
+    );
 }
