@@ -279,6 +279,18 @@ pub struct Truth {
     #[serde(deserialize_with = "tuner::serde_float::nan_if_null")]
     pub commutation_gain: f64,
     pub resonance_hz: Option<f64>,
+    /// The resonance's damping ratio and the load's share of the inertia (absent in files
+    /// written before they were recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resonance_damping: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resonance_load_fraction: Option<f64>,
+    /// The pre-sliding spring's natural frequency √(σ0/J)/2π, Hz (NaN in older files).
+    #[serde(
+        default = "tuner::serde_float::nan",
+        deserialize_with = "tuner::serde_float::nan_if_null"
+    )]
+    pub presliding_hz: f64,
     /// Gyro noise of this director over the nominal (std ratio, both channels); NaN in
     /// files written before it was recorded.
     #[serde(
@@ -482,6 +494,9 @@ pub fn truth(plant: &Plant, axis: Axis, tuner_offset_rad: f64) -> (Truth, Sample
             us_volts: lm.us_volts,
             commutation_gain: sm.input_gain,
             resonance_hz: c.resonance.enabled.then_some(c.resonance.freq_hz),
+            resonance_damping: c.resonance.enabled.then_some(c.resonance.damping_ratio),
+            resonance_load_fraction: c.resonance.enabled.then_some(c.resonance.load_fraction),
+            presliding_hz: (c.friction_stiffness_nm_per_rad / c.j_kg_m2).sqrt() / (2.0 * PI),
             gyro_noise_factor: (c.noise.fine_white_var_rad2_s2
                 / PlantConfig::default()
                     .axis(axis)
