@@ -427,9 +427,20 @@ const SCAN_PROBE_PEAK_RATIO: f64 = 1.08;
 /// f180 just below its peak and the first round's point above f180 (1.25·f180) on its
 /// falling side (on the population the point with the excess lay 1–10 % above the true
 /// resonance); a 5 %-damped peak is ±5 % wide at −3 dB, so 4 % steps find it within ≈ 1 dB.
-/// Seven points at 30–60 Hz cost ≈ 0.6 s, on the axes whose first round read a point above
-/// the model only.
+/// Seven points at 30–60 Hz cost ≈ 1.5 s with their settle
+/// ([`SCAN_REFINE_SETTLE_PERIODS`]), on the axes whose first round read a point above the
+/// model only.
 const SCAN_REFINE_MULTIPLES: [f64; 7] = [0.84, 0.874, 0.909, 0.945, 0.983, 1.022, 1.063];
+
+/// Periods the second round lets each of its frequencies settle before it correlates. Each
+/// step of the injected frequency starts a free oscillation of the P-held loop at the mode,
+/// which a 2–10 %-damped mode keeps for ≈ 1/(2π·ζ) periods; the round's points lie within
+/// ±16 % of the mode, too close for a three-period window to reject it. With the first
+/// round's two periods the fitted mode sat +1.2 % above the truth (median over 368 fitted
+/// loops of a clean resonant population, seed 1; +3 % at ζ ≈ 0.02) and 75 loops reported
+/// their gain margin more than 1 dB off; with 6 periods +0.27 % and 29; with 8, +0.24 % and
+/// 24; with 12, no better. It costs the resonant loops 0.85 s of plant time (median).
+const SCAN_REFINE_SETTLE_PERIODS: f64 = 8.0;
 
 /// How far a measured |G| = `g` at `w_rad_s` lies above `model` there, dB; `None` where
 /// either is not a positive finite gain.
@@ -1094,7 +1105,11 @@ impl Context {
         } else if let Some(freqs) = self.resonance_search(&sc.refined, &points) {
             // The first round saw a resonance: look for its peak under the same hold.
             self.resonance_seen = true;
-            if let Ok(fra) = Fra::with_frequencies(sc.cfg, &freqs) {
+            let cfg = FraConfig {
+                settle_periods: SCAN_REFINE_SETTLE_PERIODS,
+                ..sc.cfg
+            };
+            if let Ok(fra) = Fra::with_frequencies(cfg, &freqs) {
                 tracing::debug!(?freqs, "resonance scan: second round");
                 sc.fra = fra;
                 sc.first_round = Some(points);
