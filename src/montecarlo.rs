@@ -355,6 +355,9 @@ pub struct Ident {
     /// The two-mass mode it fitted, where it fitted one.
     #[serde(default)]
     pub two_mass: Option<tuner::outcome::TwoMassMode>,
+    /// The plant's input amplitude during the delay probe, V.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub probe_input_volts: Option<f64>,
 }
 
 impl From<&tuner::outcome::Identified> for Ident {
@@ -378,6 +381,7 @@ impl From<&tuner::outcome::Identified> for Ident {
             f180_ci95_hz: i.f180_ci95_hz,
             uf_ci95_volts: i.uf_ci95_volts,
             us_bounds_volts: i.us_bounds_volts,
+            probe_input_volts: i.probe_input_volts,
             two_mass: i.two_mass,
         }
     }

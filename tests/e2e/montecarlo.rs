@@ -502,6 +502,42 @@ fn a_noisy_elevation_finds_its_pwm_saturation() {
     keeps_true_margins(el);
 }
 
+/// Low-friction elevations whose delay probe drove the axis at about twice its Coulomb
+/// friction (directors 94, 289 and 379 of seed 1; u_f 0.27–0.31 V, true L 4.3–5.0 samples):
+/// the bristles slipped under the probe, which read L 1.9–2.5 samples short and α 29–32 %
+/// low, and the design reported its margins on that (GM 15.3–16.1 dB against a true
+/// 6.7–7.2, PM 59–61° against 40–42°). The probe now runs again at 0.35 of its amplitude,
+/// on the bristles, and the design takes the longer reading: L within 4 % and α within 2 %,
+/// the reported margins within 0.4 dB / 0.8°.
+#[test]
+fn a_probe_the_friction_slipped_under_runs_again_on_the_bristles() {
+    for index in [94, 289, 379] {
+        let el = &draw_loops("1", index)[1];
+        assert_eq!(el["axis"], "el");
+        let w = el["warnings"].as_array().unwrap();
+        assert!(
+            w.iter().any(|w| w
+                .as_str()
+                .is_some_and(|w| w.contains("the friction slipped under it")
+                    && w.contains("which the design takes"))),
+            "{index}: {w:?}"
+        );
+        let (id, truth) = (&el["identified"], &el["truth"]);
+        for (k, tol) in [("delay_s", 0.05), ("alpha", 0.05)] {
+            let (v, t) = (id[k].as_f64().unwrap(), truth[k].as_f64().unwrap());
+            assert!((v / t - 1.0).abs() < tol, "{index}: {k} {v} vs {t}");
+        }
+        let (r, t) = (&el["reported"], &el["true_margins"]);
+        let d = |k: &str| r[k].as_f64().unwrap() - t[k].as_f64().unwrap();
+        assert!(
+            d("gm_db").abs() < 1.0 && d("pm_deg").abs() < 3.0,
+            "{index}: {r} vs {t}"
+        );
+        assert_eq!(el["saved"], true, "{index}");
+        keeps_true_margins(el);
+    }
+}
+
 /// Azimuths whose friction is beyond the drive (true u_f 12.0 and 10.2 V; directors 4 and 272
 /// of seed 1) fail their verification naming the friction, not only its symptoms: the first
 /// because its sliding point held the command at ±10 V and the axis did not turn, the second

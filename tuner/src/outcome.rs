@@ -55,6 +55,10 @@ pub struct Identified {
     #[serde(default)]
     #[serde(deserialize_with = "crate::serde_float::nan_if_null")]
     pub alpha_probe: f64,
+    /// Amplitude of the plant's input during the delay probe, V (`None`: no probe). Against
+    /// `uf_volts` it says in which regime of the friction the probe read the plant.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub probe_input_volts: Option<f64>,
     /// Gain margin measured on the axis before the design was run: the chosen controller
     /// against the relay's and the probe's measured points of the plant, dB (`None`: no
     /// point measured near −180° of the loop).

@@ -253,6 +253,17 @@ const RESONANCE_EXCESS_DB: f64 = 2.0;
 /// true delay but for 9; between 1.5 and 1.6 three of eight probes were 0.5–1.35 samples
 /// short, one passing with a true PM of 29.6° at the 1.6 this was before.
 const PROBE_RELAY_GROSS_DELAY_SAMPLES: f64 = 1.5;
+/// A probe that reads the delay that short runs once more at this fraction of its
+/// amplitude. The probe holds the axis at rest on its friction's bristles, a linear spring,
+/// where its drive stays below the friction; far above it the axis slides and Coulomb acts
+/// as a damping 4·u_f/(π·A) on the rate A, which leads the phase and lowers the gain (the
+/// sliding axis α/(s + c)·e^(−sL)). Between the two the bristles slip in part of each
+/// period, and the probe reads both the delay and α far short: on a population elevation
+/// (director 289 of seed 1, u_f 0.27 V, true L 4.56 samples) the probe read 4.48 samples at
+/// 0.15 and 0.10 of us, 2.67 at the 0.25 it runs at (its drive 0.56 V, twice u_f), 3.51 at
+/// 0.40 and 3.91 at 0.60; the four such elevations of that population (drive 2.1–2.8 × u_f)
+/// read 1.9–2.5 samples short with α 18–32 % low.
+const PROBE_RETRY_AMPLITUDE_FRACTION: f64 = 0.35;
 /// The command limit, V: us is reported at most this (the D/A's full scale).
 const US_CAP_VOLTS: f64 = 10.0;
 /// The two-sided 95 % point of the normal distribution (estimators over thousands of
@@ -741,6 +752,9 @@ struct Context {
     fusion: Option<Fusion>,
     /// The delay probe's measurement, where the probe ran and gave a usable phase.
     probe_result: Option<ProbeResult>,
+    /// The first probe's measurement and delay, s, where it read far shorter than the relay
+    /// and ran again at a fraction of its amplitude ([`PROBE_RETRY_AMPLITUDE_FRACTION`]).
+    probe_first: Option<(ProbeResult, f64)>,
     /// The resonance scan's measured plant points (coherent ones only).
     scan_points: Vec<FraPoint>,
     /// Set by the pre-flight when a measured point is well above the model.
@@ -812,6 +826,7 @@ impl AxisTuning {
                 start_angle_rad: None,
                 fusion: None,
                 probe_result: None,
+                probe_first: None,
                 scan_points: Vec::new(),
                 resonance_note: None,
                 resonance_seen: false,
@@ -1017,7 +1032,51 @@ impl Context {
             );
         }
         let mut relay = relay0.clone();
-        match result.map(|p| (p, p.delay_s(relay.beta_rad_s))) {
+        let result = match result.map(|p| (p, p.delay_s(relay.beta_rad_s))) {
+            // Far short of the relay: the probe's drive slipped the friction's bristles
+            // (`PROBE_RETRY_AMPLITUDE_FRACTION`); once more below it, on the bristles.
+            Some((p, l))
+                if self.probe_first.is_none()
+                    && relay.delay_s - l > PROBE_RELAY_GROSS_DELAY_SAMPLES * TS_S =>
+            {
+                let amplitude = PROBE_RETRY_AMPLITUDE_FRACTION * p.amplitude_volts;
+                tracing::debug!(
+                    delay_samples = l / TS_S,
+                    relay_samples = relay.delay_s / TS_S,
+                    amplitude,
+                    "delay probe far short of the relay: once more at a smaller amplitude"
+                );
+                self.probe_first = Some((p, l));
+                *probe = probe.restarted_at(amplitude).map_err(TuneError::Relay)?;
+                return Ok(Tick::stay(u));
+            }
+            r => match (r, self.probe_first) {
+                // The friction only shortens the probe's delay: the longer reading is the
+                // one on the bristles.
+                (Some((p2, l2)), Some((p1, l1))) => {
+                    let second = l2.is_finite() && l2 > l1;
+                    self.warnings.push(format!(
+                        "the delay probe read {:.2} samples at {:.2} V into the plant, {:.2} \
+                         shorter than the relay: the friction slipped under it; at {:.2} V it \
+                         read {:.2}{}",
+                        l1 / TS_S,
+                        p1.input_amplitude_volts,
+                        (relay.delay_s - l1) / TS_S,
+                        p2.input_amplitude_volts,
+                        l2 / TS_S,
+                        if second {
+                            ", which the design takes"
+                        } else {
+                            "; the first reading stands"
+                        }
+                    ));
+                    Some(if second { (p2, l2) } else { (p1, l1) })
+                }
+                (None, Some(first)) => Some(first),
+                (r, None) => r,
+            },
+        };
+        match result {
             Some((p, l)) if (TS_S / 2.0..28.0 * TS_S).contains(&l) => {
                 if (l - relay.delay_s).abs() > TS_S {
                     self.warnings.push(format!(
@@ -1634,8 +1693,10 @@ impl Context {
         // friction-shortened one: the median over 231 loops of the population where the two
         // differ by more than a sample, the probe the closer in 223). A probe shorter by far
         // more than that is an outlier of the probe's (5 of 2000 loops, all elevation, the
-        // probe 1.5–2.5 samples short, their true PM 28–33°): its interval then reaches the
-        // relay's delay, which the worst-case design holds its margins up to.
+        // probe 1.5–2.5 samples short, their true PM 28–33°). Such a probe ran once more
+        // on the friction's bristles (`PROBE_RETRY_AMPLITUDE_FRACTION`); where that one is
+        // still this short its interval reaches the relay's delay, which the worst-case
+        // design holds its margins up to.
         if let (Some(pl), Some([lo, hi])) = (probe_delay, self.identified.delay_ci95_s) {
             let gap = relay0.delay_s - pl;
             if gap > PROBE_RELAY_GROSS_DELAY_SAMPLES * TS_S && relay0.delay_s > hi {
@@ -1651,6 +1712,7 @@ impl Context {
         }
         self.identified.alpha_rls = alpha_rls.unwrap_or(0.0);
         self.identified.alpha_probe = alpha_probe.unwrap_or(0.0);
+        self.identified.probe_input_volts = self.probe_result.map(|p| p.input_amplitude_volts);
         // K180 of the identified model at its ω180, both as the sampled loop sees them (the
         // relay's own K180 carries the describing function's and the PWM slew's biases).
         let k180 = crate::relay::unit_sampled_gain(beta, relay.delay_s, relay.w180_rad_s)

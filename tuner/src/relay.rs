@@ -1038,6 +1038,9 @@ pub struct ProbeResult {
     pub rel_se: f64,
     /// Batches it comes from.
     pub batches: u32,
+    /// Amplitude of the plant's input at the probe frequency (the injection less the P
+    /// hold's feedback), V: what the friction is to be compared with.
+    pub input_amplitude_volts: f64,
 }
 
 impl ProbeResult {
@@ -1150,6 +1153,16 @@ impl DelayProbe {
         self
     }
 
+    /// A fresh probe with this one's configuration (period, hold, settle, extension) but
+    /// the injection `amplitude_volts`.
+    pub fn restarted_at(&self, amplitude_volts: f64) -> Result<DelayProbe, RelayError> {
+        Ok(DelayProbe::new(ProbeConfig {
+            amplitude_volts,
+            ..self.cfg
+        })?
+        .extend_until(self.target_rel_se, self.max_periods))
+    }
+
     /// Relative standard error of |G| from the batch means so far (NaN with fewer than
     /// [`PROBE_MIN_BATCHES`]): the complex scatter of the batches' G about their mean, per
     /// component, over √B, relative to |mean|.
@@ -1249,6 +1262,10 @@ impl DelayProbe {
         let (gr, gi) = (g.re, g.im);
         let phase_lag_rad = (-gi.atan2(gr)).rem_euclid(2.0 * PI);
         let gain = gr.hypot(gi);
+        // Σ Δu·(sin + j·cos) over n samples of u = U·sin(ωk) has modulus n·U·sin(ω/2).
+        let w = self.reference.w_rad_per_sample();
+        let n = f64::from(self.used) * f64::from(self.cfg.period_samples);
+        let input_amplitude_volts = self.sum.u().norm() / (n * (0.5 * w).sin());
         (phase_lag_rad.is_finite() && gain.is_finite()).then_some(ProbeResult {
             w_rad_s: self.reference.w_rad_per_sample() * FS_HZ,
             phase_lag_rad,
@@ -1257,6 +1274,7 @@ impl DelayProbe {
             amplitude_volts: self.cfg.amplitude_volts,
             rel_se: self.rel_se(),
             batches: self.batches.len() as u32,
+            input_amplitude_volts,
         })
     }
 }
@@ -1370,6 +1388,15 @@ mod tests {
         let g = alpha * TS_S * (w / 2.0).cos() / (2.0 * (w / 2.0).sin());
         assert!((r.gain / g - 1.0).abs() < 1e-6, "gain {} vs {g}", r.gain);
         assert_eq!(r.periods, 16);
+        // The plant's input is the injection through the P hold's sensitivity 1/(1 + K·G),
+        // G = g·e^(−j(π/2 + 3ω)).
+        let gc = nalgebra::Complex::from_polar(g, -(FRAC_PI_2 + 3.0 * w));
+        let u = 0.8 / (gc * cfg.gain_v_per_rad_s + 1.0).norm();
+        assert!(
+            (r.input_amplitude_volts / u - 1.0).abs() < 1e-6,
+            "input {} V vs {u} V",
+            r.input_amplitude_volts
+        );
         // The probe's α inverts the sampled gain: exact here, where |G|·ω·sin(x)/x (the
         // hold alone, x = ωTs/2) would read α·cos x, 3.4 % low.
         assert!((r.alpha(0.0, r.delay_s(0.0)) / alpha - 1.0).abs() < 1e-6);
