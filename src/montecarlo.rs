@@ -806,6 +806,10 @@ pub struct Summary {
     pub worst_case_holds: Count,
     /// Of the designed: reported GM within 1 dB and PM within 3° of the true plant's.
     pub reported_within: Count,
+    /// The same of the loops whose gains were saved: the margins the tune stands behind
+    /// (a failed tune's report marks its design as not run to completion).
+    #[serde(default)]
+    pub reported_within_saved: Count,
     /// Of the designed with a closed-loop check: measured PM within 3° of the true plant's
     /// (and GM within 1 dB where it was measured).
     pub measured_within: Count,
@@ -911,6 +915,9 @@ pub fn summarize(draws: &[DrawResult]) -> Summary {
                 _ => false,
             };
             s.reported_within.add(within);
+            if l.saved {
+                s.reported_within_saved.add(within);
+            }
             if let (Some(w), Some(t)) = (l.worst_case, tm) {
                 let gm = match (w.gm_db, t.gm_db) {
                     (Some(w), Some(t)) => t >= w - 1.0,

@@ -43,6 +43,7 @@ pub fn summary_text(
         ("u_s bounds hold the truth", s.us_bounds_cover),
         ("true margins >= reported worst case", s.worst_case_holds),
         ("reported margins within 1 dB / 3 deg", s.reported_within),
+        ("  of the loops with saved gains", s.reported_within_saved),
         ("measured margins within 1 dB / 3 deg", s.measured_within),
         ("non-resonant loops with saved gains", s.saved_non_resonant),
         ("  of them with friction below 10 V", s.saved_drivable),
