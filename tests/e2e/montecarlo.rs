@@ -19,20 +19,32 @@ fn json(args: &[&str]) -> serde_json::Value {
     serde_json::from_str(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", out.stdout))
 }
 
-/// The clean population's distribution file in `dir`: Table 2.1 noise, no resonances.
-fn clean_distribution(dir: &std::path::Path) -> std::path::PathBuf {
-    let file = dir.join("clean.toml");
-    std::fs::write(
-        &file,
-        "gyro_noise = [1.0, 1.0]\nresonance_probability = 0.0\n",
-    )
-    .expect("write the distribution file");
+/// A distribution file `name` in `dir` with the fields `text`.
+fn distribution_file(dir: &std::path::Path, name: &str, text: &str) -> std::path::PathBuf {
+    let file = dir.join(name);
+    std::fs::write(&file, text).expect("write the distribution file");
     file
 }
 
-/// The summary of `eodtune montecarlo --n 50 --seed 1 --distribution FILE --json`.
-fn summary_of_50(distribution: &std::path::Path) -> serde_json::Value {
-    let v = json(&[
+/// A temporary directory holding the distribution file `name` with the fields `text`.
+fn temp_distribution(name: &str, text: &str) -> (tempfile::TempDir, std::path::PathBuf) {
+    let dir = util::tempdir();
+    let file = distribution_file(dir.path(), name, text);
+    (dir, file)
+}
+
+/// The clean population's distribution file in `dir`: Table 2.1 noise, no resonances.
+fn clean_distribution(dir: &std::path::Path) -> std::path::PathBuf {
+    distribution_file(
+        dir,
+        "clean.toml",
+        "gyro_noise = [1.0, 1.0]\nresonance_probability = 0.0\n",
+    )
+}
+
+/// `eodtune montecarlo --n 50 --seed 1 --distribution FILE` and `extra`.
+fn args_of_50<'a>(distribution: &'a std::path::Path, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec![
         "montecarlo",
         "--n",
         "50",
@@ -40,8 +52,14 @@ fn summary_of_50(distribution: &std::path::Path) -> serde_json::Value {
         "1",
         "--distribution",
         distribution.to_str().expect("utf-8"),
-        "--json",
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    args
+}
+
+/// The summary of `eodtune montecarlo --n 50 --seed 1 --distribution FILE --json`.
+fn summary_of_50(distribution: &std::path::Path) -> serde_json::Value {
+    let v = json(&args_of_50(distribution, &["--json"]));
     v["summary"].clone()
 }
 
@@ -145,13 +163,10 @@ fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
 /// the truth on 93, the reported margins within 1 dB / 3° on 98 (94).
 #[test]
 fn at_high_gyro_noise_the_design_keeps_the_probes_alpha_and_its_interval() {
-    let dir = util::tempdir();
-    let dist = dir.path().join("noisy.toml");
-    std::fs::write(
-        &dist,
+    let (_dir, dist) = temp_distribution(
+        "noisy.toml",
         "gyro_noise = [6.0, 10.0]\nresonance_probability = 0.0\n",
-    )
-    .expect("write the distribution file");
+    );
     let s = &summary_of_50(&dist);
     let (unstable, _) = count(s, "unstable");
     assert_eq!(unstable, 0, "{s:#}");
@@ -179,26 +194,13 @@ fn at_high_gyro_noise_the_design_keeps_the_probes_alpha_and_its_interval() {
 /// 1 dB; after eight periods +0.25 % and 86.
 #[test]
 fn the_fitted_mode_sits_at_the_resonance() {
-    let dir = util::tempdir();
-    let dist = dir.path().join("resonant.toml");
-    std::fs::write(
-        &dist,
+    let (dir, dist) = temp_distribution(
+        "resonant.toml",
         "gyro_noise = [1.0, 1.0]\nresonance_probability = 1.0\n",
-    )
-    .expect("write the distribution file");
+    );
     let out = dir.path().join("draws.json");
     let run = util::run(
-        &[
-            "montecarlo",
-            "--n",
-            "50",
-            "--seed",
-            "1",
-            "--distribution",
-            dist.to_str().expect("utf-8"),
-            "--out",
-            out.to_str().expect("utf-8"),
-        ],
+        &args_of_50(&dist, &["--out", out.to_str().expect("utf-8")]),
         T,
     );
     assert_eq!(run.code, Some(0), "{}", run.stderr);
@@ -456,19 +458,37 @@ fn a_resonant_loop_reports_its_margins_on_the_fitted_two_mass_model() {
             (fr / fr_true - 1.0).abs() < 0.02,
             "{index}: fr {fr} vs {fr_true}"
         );
-        for (k, tol) in [("k180", 0.04), ("f180_hz", 0.015)] {
-            let (v, t) = (id[k].as_f64().unwrap(), truth[k].as_f64().unwrap());
-            assert!((v / t - 1.0).abs() < tol, "{index}: {k} {v} vs {t}");
-        }
-        let (r, t) = (&el["reported"], &el["true_margins"]);
-        let d = |k: &str| r[k].as_f64().unwrap() - t[k].as_f64().unwrap();
-        assert!(
-            d("gm_db").abs() < 0.5 && d("pm_deg").abs() < 1.5,
-            "{index}: {r} vs {t}"
+        identified_and_reported_within(
+            el,
+            index,
+            &[("k180", 0.04), ("f180_hz", 0.015)],
+            (0.5, 1.5),
         );
-        assert_eq!(el["saved"], true, "{index}");
-        keeps_true_margins(el);
     }
+}
+
+/// Loop `el` of director `index`: each identified `(key, relative tolerance)` against its
+/// truth, the reported margins within `(dB, °)` of the true plant's, gains saved and the
+/// true margins kept.
+fn identified_and_reported_within(
+    el: &serde_json::Value,
+    index: u32,
+    params: &[(&str, f64)],
+    (gm_db, pm_deg): (f64, f64),
+) {
+    let (id, truth) = (&el["identified"], &el["truth"]);
+    for &(k, tol) in params {
+        let (v, t) = (id[k].as_f64().unwrap(), truth[k].as_f64().unwrap());
+        assert!((v / t - 1.0).abs() < tol, "{index}: {k} {v} vs {t}");
+    }
+    let (r, t) = (&el["reported"], &el["true_margins"]);
+    let d = |k: &str| r[k].as_f64().unwrap() - t[k].as_f64().unwrap();
+    assert!(
+        d("gm_db").abs() < gm_db && d("pm_deg").abs() < pm_deg,
+        "{index}: {r} vs {t}"
+    );
+    assert_eq!(el["saved"], true, "{index}");
+    keeps_true_margins(el);
 }
 
 /// An elevation at gyro noise ×1.6 (director 220 of seed 3) whose relay levels reach SNR 4.1,
@@ -522,19 +542,12 @@ fn a_probe_the_friction_slipped_under_runs_again_on_the_bristles() {
                     && w.contains("which the design takes"))),
             "{index}: {w:?}"
         );
-        let (id, truth) = (&el["identified"], &el["truth"]);
-        for (k, tol) in [("delay_s", 0.05), ("alpha", 0.05)] {
-            let (v, t) = (id[k].as_f64().unwrap(), truth[k].as_f64().unwrap());
-            assert!((v / t - 1.0).abs() < tol, "{index}: {k} {v} vs {t}");
-        }
-        let (r, t) = (&el["reported"], &el["true_margins"]);
-        let d = |k: &str| r[k].as_f64().unwrap() - t[k].as_f64().unwrap();
-        assert!(
-            d("gm_db").abs() < 1.0 && d("pm_deg").abs() < 3.0,
-            "{index}: {r} vs {t}"
+        identified_and_reported_within(
+            el,
+            index,
+            &[("delay_s", 0.05), ("alpha", 0.05)],
+            (1.0, 3.0),
         );
-        assert_eq!(el["saved"], true, "{index}");
-        keeps_true_margins(el);
     }
 }
 
