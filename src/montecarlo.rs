@@ -358,6 +358,24 @@ pub struct Ident {
     /// The plant's input amplitude during the delay probe, V.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub probe_input_volts: Option<f64>,
+    /// The effective delay at the identified model's f180 and its interval, where the
+    /// two-mass model gives f180 (`tuner::outcome::Identified::delay_at_f180_s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delay_at_f180_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delay_at_f180_ci95_s: Option<[f64; 2]>,
+}
+
+impl Ident {
+    /// The identified counterpart of the truth's L — the effective delay at the model's own
+    /// f180 — with its interval: the two-mass model's where it gives f180, else the
+    /// first-order model's L, which is that delay by construction.
+    pub fn effective_delay(&self) -> (f64, Option<[f64; 2]>) {
+        match self.delay_at_f180_s {
+            Some(l) => (l, self.delay_at_f180_ci95_s),
+            None => (self.delay_s, self.delay_ci95_s),
+        }
+    }
 }
 
 impl From<&tuner::outcome::Identified> for Ident {
@@ -382,6 +400,8 @@ impl From<&tuner::outcome::Identified> for Ident {
             uf_ci95_volts: i.uf_ci95_volts,
             us_bounds_volts: i.us_bounds_volts,
             probe_input_volts: i.probe_input_volts,
+            delay_at_f180_s: i.delay_at_f180_s,
+            delay_at_f180_ci95_s: i.delay_at_f180_ci95_s,
             two_mass: i.two_mass,
         }
     }
@@ -878,7 +898,7 @@ pub fn summarize(draws: &[DrawResult]) -> Summary {
         if let Some(id) = &l.identified {
             let (a, d, k) = (
                 rel(id.alpha, l.truth.alpha) <= 0.05,
-                rel(id.delay_s, l.truth.delay_s) <= 0.05,
+                rel(id.effective_delay().0, l.truth.delay_s) <= 0.05,
                 rel(id.k180, l.truth.k180) <= 0.05,
             );
             s.alpha_5pct.add(a);
@@ -888,7 +908,7 @@ pub fn summarize(draws: &[DrawResult]) -> Summary {
             if let Some([lo, hi]) = id.alpha_ci95 {
                 s.alpha_ci95_covers.add((lo..=hi).contains(&l.truth.alpha));
             }
-            if let Some([lo, hi]) = id.delay_ci95_s {
+            if let (_, Some([lo, hi])) = id.effective_delay() {
                 s.delay_ci95_covers
                     .add((lo..=hi).contains(&l.truth.delay_s));
             }
@@ -983,7 +1003,7 @@ pub fn worst(draws: &[DrawResult], n: usize) -> Vec<(u64, String, String, f64)> 
                 )
             } else if let Some(id) = &l.identified {
                 let e = rel(id.alpha, l.truth.alpha)
-                    .max(rel(id.delay_s, l.truth.delay_s))
+                    .max(rel(id.effective_delay().0, l.truth.delay_s))
                     .max(rel(id.k180, l.truth.k180));
                 if e <= 0.05 && l.error.is_none() {
                     continue;

@@ -145,7 +145,7 @@ fn write_report(
                 l.axis,
                 f(id.map(|i| i.alpha), 4),
                 l.truth.alpha,
-                f(id.map(|i| i.delay_s / hal::TS_S), 2),
+                f(id.map(|i| i.effective_delay().0 / hal::TS_S), 2),
                 l.truth.delay_s / hal::TS_S,
                 id.map_or("–".into(), |i| format!("{:.3e}", i.k180)),
                 l.truth.k180,

@@ -443,7 +443,8 @@ fn a_resonant_loop_is_designed_on_the_alpha_of_the_sliding_axis() {
 /// plant's; the fit puts the mode within 0.3 %, f180 within 0.8 % and the reported GM within
 /// 0.3 dB, and K180 within 3.3 % (the sliding point's α, which the fit holds, reads 3.1 %
 /// high in this draw's noise). Director 258 (42.5 Hz): K180 −4.4 % → −1.7 %, f180 +1.9 % →
-/// −1.0 %.
+/// −1.0 %. The effective delay at the fitted model's f180 is within 0.9 % of the truth's L
+/// on both.
 #[test]
 fn a_resonant_loop_reports_its_margins_on_the_fitted_two_mass_model() {
     for index in [96, 258] {
@@ -464,6 +465,17 @@ fn a_resonant_loop_reports_its_margins_on_the_fitted_two_mass_model() {
             &[("k180", 0.04), ("f180_hz", 0.015)],
             (0.5, 1.5),
         );
+        // The delay at the fitted model's f180 is the truth's L (the probe's, 3.67 and
+        // 4.10 samples, read the rigid body near the mode: 6.9 and 1.9 % short).
+        let l = id["delay_at_f180_s"].as_f64().unwrap();
+        let l_true = truth["delay_s"].as_f64().unwrap();
+        assert!(
+            (l / l_true - 1.0).abs() < 0.02,
+            "{index}: L {l} vs {l_true}"
+        );
+        let ci = id["delay_at_f180_ci95_s"].as_array().expect("an interval");
+        let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+        assert!(lo < l && l < hi, "{index}: [{lo}, {hi}] around {l}");
     }
 }
 

@@ -88,6 +88,15 @@ pub struct Identified {
     /// gain fell (§4.2.4), capped at the 10 V command limit.
     #[serde(default)]
     pub us_bounds_volts: Option<[f64; 2]>,
+    /// The effective delay at the identified model's f180: the L that puts the −180° point
+    /// of α/(s+β)·e^(−sL), sampled behind the D/A hold, at `f180_hz`, s, with its 95 %
+    /// interval (from f180's). Set where the two-mass model gives K180 and f180 (on a
+    /// first-order model it is `delay_s`): there the mode's lag near f180 is part of it,
+    /// while `delay_s` stays the rigid model's the design used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delay_at_f180_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delay_at_f180_ci95_s: Option<[f64; 2]>,
     /// The two-mass mode fitted to a resonant axis' scan (`tuner::twomass`), where the
     /// sliding point ran and the scan saw a peak.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -1787,6 +1787,20 @@ impl Context {
             id.f180_ci95_hz = id.f180_ci95_hz.map(|[lo, hi]| [lo * rf, hi * rf]);
             id.k180 = k180;
             id.f180_hz = f180;
+            let at = |f: f64| {
+                SampledFotd::delay_for_phase(
+                    beta.max(0.0),
+                    std::f64::consts::TAU * f,
+                    std::f64::consts::PI,
+                    TS_S,
+                )
+            };
+            id.delay_at_f180_s = at(f180);
+            // f180 falls as the delay grows: its interval's ends swap.
+            id.delay_at_f180_ci95_s = id
+                .f180_ci95_hz
+                .and_then(|[lo, hi]| at(hi).zip(at(lo)))
+                .map(|(lo, hi)| [lo, hi]);
         }
 
         // The margin-targeted PI holds its targets across the interval box: it is designed
