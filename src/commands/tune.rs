@@ -350,6 +350,15 @@ fn print_summary(axis: Axis, o: &AxisOutcome) {
             " (not reached: capped)"
         }
     );
+    if let (Some(tm), Some(l)) = (id.two_mass.filter(|m| m.used), id.delay_at_f180_s) {
+        println!(
+            "  two-mass mode {:.1} Hz (ζ {:.3}): K180 and f180 are its model's, whose \
+             effective delay at f180 is {:.2} samples (the rigid model's L above)",
+            tm.fr_hz,
+            tm.zeta,
+            l * hal::FS_HZ
+        );
+    }
     let pct = |ci: Option<[f64; 2]>, v: f64| {
         ci.map(|[lo, hi]| format!("±{:.1} %", 50.0 * (hi - lo) / v.abs()))
     };

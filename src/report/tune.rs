@@ -269,6 +269,20 @@ fn axis_section(md: &mut String, axis: Axis, out: &AxisOutcome, plots: &[PlotRes
     for (name, value) in rows {
         let _ = writeln!(md, "| {name} | {value} |");
     }
+    if let (Some(tm), Some(l)) = (id.two_mass.filter(|m| m.used), id.delay_at_f180_s) {
+        let _ = writeln!(
+            md,
+            "| two-mass mode (Hz, ζ): K180 and f180 are its model's | {} ({}) |",
+            num(tm.fr_hz),
+            num(tm.zeta)
+        );
+        let _ = writeln!(
+            md,
+            "| effective delay at that f180 | {} ms ({} samples) |",
+            with_ci(l, id.delay_at_f180_ci95_s, 1e3),
+            num(l * hal::FS_HZ)
+        );
+    }
     let _ = writeln!(md);
 
     let _ = writeln!(md, "### Designs\n");

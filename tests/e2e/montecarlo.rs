@@ -200,7 +200,11 @@ fn the_fitted_mode_sits_at_the_resonance() {
     );
     let out = dir.path().join("draws.json");
     let run = util::run(
-        &args_of_50(&dist, &["--out", out.to_str().expect("utf-8")]),
+        // One worker: the real-time tests beside it need a core.
+        &args_of_50(
+            &dist,
+            &["--jobs", "1", "--out", out.to_str().expect("utf-8")],
+        ),
         T,
     );
     assert_eq!(run.code, Some(0), "{}", run.stderr);
