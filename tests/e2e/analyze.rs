@@ -442,6 +442,7 @@ print(json.dumps({"missing": missing, "frames": frames}))
 
 #[test]
 fn analyze_counts_the_missing_ticks_of_a_lossy_realtime_capture_like_python_can() {
+    let _cores = util::exclusive_cores();
     // The emulator in real time, losing 5 % of its frames (docs/ARCHITECTURE.md T2), recorded
     // over its SLCAN pty for 2 s.
     let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime", "--fault", "loss=0.05"]);

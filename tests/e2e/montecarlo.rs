@@ -9,7 +9,10 @@ use crate::util;
 const T: Duration = Duration::from_secs(600);
 
 fn json(args: &[&str]) -> serde_json::Value {
-    let out = util::run(args, T);
+    let out = {
+        let _cores = util::exclusive_cores();
+        util::run(args, T)
+    };
     assert_eq!(
         out.code,
         Some(0),
@@ -199,14 +202,13 @@ fn the_fitted_mode_sits_at_the_resonance() {
         "gyro_noise = [1.0, 1.0]\nresonance_probability = 1.0\n",
     );
     let out = dir.path().join("draws.json");
-    let run = util::run(
-        // One worker: the real-time tests beside it need a core.
-        &args_of_50(
-            &dist,
-            &["--jobs", "1", "--out", out.to_str().expect("utf-8")],
-        ),
-        T,
-    );
+    let run = {
+        let _cores = util::exclusive_cores();
+        util::run(
+            &args_of_50(&dist, &["--out", out.to_str().expect("utf-8")]),
+            T,
+        )
+    };
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&out).expect("read --out")).unwrap();
@@ -295,10 +297,13 @@ fn slices_merge_to_the_whole_run() {
 fn the_report_writes_reproducible_worst_cases() {
     let dir = util::tempdir();
     let rep = dir.path().join("rep");
-    let out = util::run(
-        &["montecarlo", "--n", "8", "--report", rep.to_str().unwrap()],
-        T,
-    );
+    let out = {
+        let _cores = util::exclusive_cores();
+        util::run(
+            &["montecarlo", "--n", "8", "--report", rep.to_str().unwrap()],
+            T,
+        )
+    };
     assert_eq!(out.code, Some(0), "{}", out.stderr);
     assert!(
         out.stdout.contains("montecarlo: 8 directors (16 loops)"),

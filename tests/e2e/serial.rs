@@ -128,6 +128,7 @@ fn serial_sim_answers_like_an_slcan_adapter_in_lockstep() {
 
 #[test]
 fn serial_sim_answers_like_an_slcan_adapter_in_realtime() {
+    let _cores = util::exclusive_cores();
     check_adapter("realtime");
 }
 
@@ -293,6 +294,7 @@ fn tune_over_the_slcan_pty_in_lockstep_equals_in_process() {
 
 #[test]
 fn realtime_pty_streams_512_sensor_frames_per_second_and_reports_overruns() {
+    let _cores = util::exclusive_cores();
     let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime"]);
     let mut io = SlcanIo::open(&path, 115_200, SlcanConfig::default()).expect("open");
     // Skip the first 100 ms (open sequence, first deadlines).
@@ -356,6 +358,22 @@ fn realtime_pty_streams_512_sensor_frames_per_second_and_reports_overruns() {
 
 #[test]
 fn realtime_watchdog_over_the_pty_zeroes_the_current_and_recovers() {
+    let _cores = util::exclusive_cores();
+    // A host that stalls the emulator past its own deadlines (overruns it counts) moves the
+    // watchdog's knee and can trip it once more: that run is the host's, and runs again.
+    const ATTEMPTS: u32 = 3;
+    for attempt in 1..=ATTEMPTS {
+        if watchdog_over_the_pty(attempt == ATTEMPTS) {
+            return;
+        }
+        eprintln!("attempt {attempt}: the host stalled the emulator, once more");
+        std::thread::sleep(Duration::from_secs(2));
+    }
+}
+
+/// One run of the real-time watchdog test; `false` where the knee or the trip count was off
+/// in a run the emulator overran (never on the `last_attempt`, which asserts).
+fn watchdog_over_the_pty(last_attempt: bool) -> bool {
     let dir = util::tempdir();
     let plant = util::clean_plant(dir.path());
     let (sim, path) = util::spawn_serial_sim(&[
@@ -405,10 +423,6 @@ fn realtime_watchdog_over_the_pty_zeroes_the_current_and_recovers() {
         f64::from(knee) * 1e3 / hal::FS_HZ,
         fault_seen_after
     );
-    // Watchdog 10 ms → 6 ticks of silence, zero from the 7th (vcan-sim/tests/node.rs); up to
-    // two ticks of transport slack (a client reading a tick late answers it when the node is
-    // already one or two ticks further).
-    assert!((7..=9).contains(&knee), "knee at +{knee} ticks: {rates:?}");
     let status = gw.node_status().expect("status frames");
     assert!(status.fault_watchdog, "{status:?}");
     assert_eq!(status.state, hal::NodeState::Fault);
@@ -424,7 +438,17 @@ fn realtime_watchdog_over_the_pty_zeroes_the_current_and_recovers() {
     gw.write_axis(0, Axis::Az, PhaseRefs::ZERO).ok();
     drop(gw);
     let stderr = stop_sim(sim);
-    assert_eq!(summary_number(&stderr, "watchdog trips "), 2.0, "{stderr}");
+    let trips = summary_number(&stderr, "watchdog trips ");
+    // Watchdog 10 ms → 6 ticks of silence, zero from the 7th (vcan-sim/tests/node.rs); up to
+    // two ticks of transport slack (a client reading a tick late answers it when the node is
+    // already one or two ticks further).
+    let on_time = (7..=9).contains(&knee) && trips == 2.0;
+    if !on_time && !last_attempt && summary_number(&stderr, "overruns ") >= 1.0 {
+        return false;
+    }
+    assert!((7..=9).contains(&knee), "knee at +{knee} ticks: {rates:?}");
+    assert_eq!(trips, 2.0, "{stderr}");
+    true
 }
 
 #[test]
@@ -566,6 +590,7 @@ fn silence_after_aborts_the_tune_with_sensor_loss_and_leaves_zero_current() {
 
 #[test]
 fn a_client_killed_mid_stream_does_not_stall_the_realtime_emulator() {
+    let _cores = util::exclusive_cores();
     let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime"]);
     // python-can opens the channel, reads a little and dies without closing it: the node
     // keeps streaming into a pty nobody reads.
@@ -675,6 +700,7 @@ fn timing_max_us(path: &std::path::Path) -> f64 {
 /// its deadlines is never retried. The tune's output, the driver's held ticks and
 /// its `--timing-json`.
 fn real_time_pty_tune(extra: &[&str]) -> (util::Output, Vec<u64>, serde_json::Value) {
+    let _cores = util::exclusive_cores();
     let dir = util::tempdir();
     let timing = dir.path().join("timing.json");
     for attempt in 1..=ATTEMPTS {

@@ -237,6 +237,19 @@ pub fn held_ticks(stderr: &str) -> Vec<u64> {
         .collect()
 }
 
+/// Tests that load every core (the montecarlo populations) and tests that time the
+/// emulator's 512 Hz deadlines in real time never run at once in this binary: on a 2-core
+/// machine a population running beside a real-time tune starved the emulator 100 ms at a
+/// time (101 overruns, the latest tick 12.7 ms late, on each of five attempts). Each such
+/// test holds this for its whole run. (`cargo nextest` runs each test in its own process;
+/// `.config/nextest.toml` puts the same tests in one group there.)
+pub fn exclusive_cores() -> std::sync::MutexGuard<'static, ()> {
+    static CORES: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    CORES
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 /// A scratch directory removed at the end of the test.
 pub fn tempdir() -> tempfile::TempDir {
     tempfile::tempdir().expect("temp dir")
