@@ -266,22 +266,28 @@ fn axis_section(md: &mut String, axis: Axis, out: &AxisOutcome, plots: &[PlotRes
         ),
         ("gyro offset at rest (rad/s)", num(id.gyro_offset_rad_s)),
     ];
-    for (name, value) in rows {
+    let two_mass = id
+        .two_mass
+        .filter(|m| m.used)
+        .zip(id.delay_at_f180_s)
+        .map(|(tm, l)| {
+            [
+                (
+                    "two-mass mode (Hz, ζ): K180 and f180 are its model's",
+                    format!("{} ({})", num(tm.fr_hz), num(tm.zeta)),
+                ),
+                (
+                    "effective delay at that f180",
+                    format!(
+                        "{} ms ({} samples)",
+                        with_ci(l, id.delay_at_f180_ci95_s, 1e3),
+                        num(l * hal::FS_HZ)
+                    ),
+                ),
+            ]
+        });
+    for (name, value) in rows.into_iter().chain(two_mass.into_iter().flatten()) {
         let _ = writeln!(md, "| {name} | {value} |");
-    }
-    if let (Some(tm), Some(l)) = (id.two_mass.filter(|m| m.used), id.delay_at_f180_s) {
-        let _ = writeln!(
-            md,
-            "| two-mass mode (Hz, ζ): K180 and f180 are its model's | {} ({}) |",
-            num(tm.fr_hz),
-            num(tm.zeta)
-        );
-        let _ = writeln!(
-            md,
-            "| effective delay at that f180 | {} ms ({} samples) |",
-            with_ci(l, id.delay_at_f180_ci95_s, 1e3),
-            num(l * hal::FS_HZ)
-        );
     }
     let _ = writeln!(md);
 
