@@ -752,9 +752,9 @@ struct Context {
     fusion: Option<Fusion>,
     /// The delay probe's measurement, where the probe ran and gave a usable phase.
     probe_result: Option<ProbeResult>,
-    /// The first probe's measurement and delay, s, where it read far shorter than the relay
-    /// and ran again at a fraction of its amplitude ([`PROBE_RETRY_AMPLITUDE_FRACTION`]).
-    probe_first: Option<(ProbeResult, f64)>,
+    /// The first probe's measurement, where it read far shorter than the relay and ran
+    /// again at a fraction of its amplitude ([`PROBE_RETRY_AMPLITUDE_FRACTION`]).
+    probe_first: Option<ProbeResult>,
     /// The resonance scan's measured plant points (coherent ones only).
     scan_points: Vec<FraPoint>,
     /// Set by the pre-flight when a measured point is well above the model.
@@ -1032,49 +1032,47 @@ impl Context {
             );
         }
         let mut relay = relay0.clone();
-        let result = match result.map(|p| (p, p.delay_s(relay.beta_rad_s))) {
-            // Far short of the relay: the probe's drive slipped the friction's bristles
-            // (`PROBE_RETRY_AMPLITUDE_FRACTION`); once more below it, on the bristles.
-            Some((p, l))
-                if self.probe_first.is_none()
-                    && relay.delay_s - l > PROBE_RELAY_GROSS_DELAY_SAMPLES * TS_S =>
-            {
-                let amplitude = PROBE_RETRY_AMPLITUDE_FRACTION * p.amplitude_volts;
-                tracing::debug!(
-                    delay_samples = l / TS_S,
-                    relay_samples = relay.delay_s / TS_S,
-                    amplitude,
-                    "delay probe far short of the relay: once more at a smaller amplitude"
-                );
-                self.probe_first = Some((p, l));
-                *probe = probe.restarted_at(amplitude).map_err(TuneError::Relay)?;
-                return Ok(Tick::stay(u));
+        let beta = relay.beta_rad_s;
+        let reading = result.map(|p| (p, p.delay_s(beta)));
+        // Far short of the relay: the probe's drive slipped the friction's bristles
+        // (`PROBE_RETRY_AMPLITUDE_FRACTION`); once more below it, on the bristles.
+        if let Some((p, l)) = reading.filter(|&(_, l)| {
+            self.probe_first.is_none() && relay.delay_s - l > PROBE_RELAY_GROSS_DELAY_SAMPLES * TS_S
+        }) {
+            let amplitude = PROBE_RETRY_AMPLITUDE_FRACTION * p.amplitude_volts;
+            tracing::debug!(
+                delay_samples = l / TS_S,
+                relay_samples = relay.delay_s / TS_S,
+                amplitude,
+                "delay probe far short of the relay: once more at a smaller amplitude"
+            );
+            self.probe_first = Some(p);
+            *probe = probe.restarted_at(amplitude).map_err(TuneError::Relay)?;
+            return Ok(Tick::stay(u));
+        }
+        let result = match (reading, self.probe_first.map(|p| (p, p.delay_s(beta)))) {
+            // The friction only shortens the probe's delay: the longer reading is the one on
+            // the bristles.
+            (Some((p2, l2)), Some((p1, l1))) => {
+                let second = l2.is_finite() && l2 > l1;
+                self.warnings.push(format!(
+                    "the delay probe read {:.2} samples at {:.2} V into the plant, {:.2} \
+                     shorter than the relay: the friction slipped under it; at {:.2} V it \
+                     read {:.2}{}",
+                    l1 / TS_S,
+                    p1.input_amplitude_volts,
+                    (relay.delay_s - l1) / TS_S,
+                    p2.input_amplitude_volts,
+                    l2 / TS_S,
+                    if second {
+                        ", which the design takes"
+                    } else {
+                        "; the first reading stands"
+                    }
+                ));
+                Some(if second { (p2, l2) } else { (p1, l1) })
             }
-            r => match (r, self.probe_first) {
-                // The friction only shortens the probe's delay: the longer reading is the
-                // one on the bristles.
-                (Some((p2, l2)), Some((p1, l1))) => {
-                    let second = l2.is_finite() && l2 > l1;
-                    self.warnings.push(format!(
-                        "the delay probe read {:.2} samples at {:.2} V into the plant, {:.2} \
-                         shorter than the relay: the friction slipped under it; at {:.2} V it \
-                         read {:.2}{}",
-                        l1 / TS_S,
-                        p1.input_amplitude_volts,
-                        (relay.delay_s - l1) / TS_S,
-                        p2.input_amplitude_volts,
-                        l2 / TS_S,
-                        if second {
-                            ", which the design takes"
-                        } else {
-                            "; the first reading stands"
-                        }
-                    ));
-                    Some(if second { (p2, l2) } else { (p1, l1) })
-                }
-                (None, Some(first)) => Some(first),
-                (r, None) => r,
-            },
+            (r, first) => r.or(first),
         };
         match result {
             Some((p, l)) if (TS_S / 2.0..28.0 * TS_S).contains(&l) => {

@@ -1267,7 +1267,7 @@ impl DelayProbe {
         let n = f64::from(self.used) * f64::from(self.cfg.period_samples);
         let input_amplitude_volts = self.sum.u().norm() / (n * (0.5 * w).sin());
         (phase_lag_rad.is_finite() && gain.is_finite()).then_some(ProbeResult {
-            w_rad_s: self.reference.w_rad_per_sample() * FS_HZ,
+            w_rad_s: w * FS_HZ,
             phase_lag_rad,
             gain,
             periods: self.used,
@@ -1443,6 +1443,21 @@ mod tests {
         ] {
             assert!(DelayProbe::new(bad).is_err(), "{bad:?}");
         }
+        // A restart refuses the same bad amplitudes and keeps the rest of the configuration.
+        let first = DelayProbe::new(ok).unwrap().extend_until(0.01, 40);
+        for bad in [0.0, -0.1, f64::NAN, f64::INFINITY] {
+            assert!(first.restarted_at(bad).is_err(), "{bad}");
+        }
+        let again = first.restarted_at(0.2).unwrap();
+        assert_eq!(
+            again.cfg,
+            ProbeConfig {
+                amplitude_volts: 0.2,
+                ..ok
+            }
+        );
+        assert_eq!((again.target_rel_se, again.max_periods), (0.01, 40));
+        assert!(!again.is_done());
         let mut p = DelayProbe::new(ok).unwrap();
         assert!(p.handle_sample(0, 0.0).abs() <= 2.0);
         assert_eq!(p.handle_sample(1, f64::NAN), 0.0);
