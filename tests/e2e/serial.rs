@@ -126,6 +126,37 @@ fn serial_sim_answers_like_an_slcan_adapter_in_lockstep() {
     check_adapter("lockstep");
 }
 
+/// What one attempt of a real-time test found: its result, or that the host stalled the
+/// emulator past its own deadlines (the overruns it counts), with the evidence.
+enum Attempt<T> {
+    Done(T),
+    Stalled(String),
+}
+
+/// Runs `attempt` up to `n` times, 2 s apart (a hypervisor that steals the CPU does so for
+/// seconds at a time), while the host stalled the emulator: such a run measured the host,
+/// not the code under test. `None` where every attempt was stalled: the test then has no
+/// result to give, says so (`INCONCLUSIVE`) and checks nothing more of `what`. Seen on this
+/// 2-core VM in a bad spell with the landed build as with this one (16–156 overruns a run,
+/// the latest tick 10–28 ms late, the machine otherwise idle). Whatever fails while the
+/// emulator kept its deadlines is the attempt's own assertion and fails at once.
+fn on_a_punctual_host<T>(what: &str, n: u32, mut attempt: impl FnMut() -> Attempt<T>) -> Option<T> {
+    for k in 1..=n {
+        match attempt() {
+            Attempt::Done(t) => return Some(t),
+            Attempt::Stalled(why) if k < n => {
+                eprintln!("attempt {k}: the host stalled the emulator, once more: {why}");
+                std::thread::sleep(Duration::from_secs(2));
+            }
+            Attempt::Stalled(why) => eprintln!(
+                "INCONCLUSIVE: the host stalled the emulator past its own deadlines on all {n} \
+                 attempts; nothing measured of {what}\nlast: {why}"
+            ),
+        }
+    }
+    None
+}
+
 #[test]
 fn serial_sim_answers_like_an_slcan_adapter_in_realtime() {
     let _cores = util::exclusive_cores();
@@ -318,10 +349,8 @@ fn stream_rates(io: &mut SlcanIo, span: Duration) -> (f64, f64, f64, f64) {
 #[test]
 fn realtime_pty_streams_512_sensor_frames_per_second_and_reports_overruns() {
     let _cores = util::exclusive_cores();
-    // A host that stalls the emulator past its own deadlines (the overruns its summary
-    // counts) holds back its frames: that run measured the host, and runs again (up to three
-    // times); rates off while the emulator kept its deadlines fail at once.
-    const ATTEMPTS: u32 = 3;
+    // Rates off in a run the emulator overran measured the host; off while it kept its
+    // deadlines, they fail at once.
     let open = || {
         let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime"]);
         let mut io = SlcanIo::open(&path, 115_200, SlcanConfig::default()).expect("open");
@@ -332,9 +361,7 @@ fn realtime_pty_streams_512_sensor_frames_per_second_and_reports_overruns() {
         }
         (sim, io)
     };
-    let mut attempt = 0;
-    let (sim, mut io) = loop {
-        attempt += 1;
+    let streamed = on_a_punctual_host("the stream's rates", 3, || {
         let (sim, mut io) = open();
         let (az_hz, el_hz, st_hz, secs) = stream_rates(&mut io, Duration::from_secs(2));
         eprintln!(
@@ -346,7 +373,7 @@ fn realtime_pty_streams_512_sensor_frames_per_second_and_reports_overruns() {
         let ok = [az_hz, el_hz].iter().all(|hz| util::rel(*hz, 512.0) < 0.03)
             && (st_hz - 512.0 / 51.0).abs() <= 1.0 / secs + 0.5;
         if ok {
-            break (sim, io);
+            return Attempt::Done((sim, io));
         }
         drop(io);
         let stderr = stop_sim(sim);
@@ -354,16 +381,10 @@ fn realtime_pty_streams_512_sensor_frames_per_second_and_reports_overruns() {
             summary_number(&stderr, "overruns ") >= 1.0,
             "{az_hz} / {el_hz} / {st_hz} Hz with the emulator on time: {stderr}"
         );
-        if attempt == ATTEMPTS {
-            eprintln!(
-                "INCONCLUSIVE: the host stalled the emulator on all {ATTEMPTS} attempts; its \
-                 rates not measured (the overrun report is, below)"
-            );
-            break open();
-        }
-        eprintln!("attempt {attempt}: the host stalled the emulator, once more: {stderr}");
-        std::thread::sleep(Duration::from_secs(2));
-    };
+        Attempt::Stalled(stderr)
+    });
+    // The overrun report below is measured either way.
+    let (sim, mut io) = streamed.unwrap_or_else(open);
 
     // Freeze the emulator for 100 ms: it re-anchors and counts an overrun, which the next
     // NODE_STATUS reports.
@@ -391,25 +412,13 @@ fn realtime_pty_streams_512_sensor_frames_per_second_and_reports_overruns() {
 fn realtime_watchdog_over_the_pty_zeroes_the_current_and_recovers() {
     let _cores = util::exclusive_cores();
     // A host that stalls the emulator past its own deadlines (overruns it counts) moves the
-    // watchdog's knee and can trip it once more: that run is the host's, and runs again.
-    // Every attempt stalled so: the runs measured the host, and the test says so.
-    const ATTEMPTS: u32 = 3;
-    for attempt in 1..=ATTEMPTS {
-        if watchdog_over_the_pty() {
-            return;
-        }
-        eprintln!("attempt {attempt}: the host stalled the emulator, once more");
-        std::thread::sleep(Duration::from_secs(2));
-    }
-    eprintln!(
-        "INCONCLUSIVE: the host stalled the emulator past its own deadlines on all {ATTEMPTS} \
-         attempts; nothing measured of the watchdog"
-    );
+    // watchdog's knee and can trip it once more: that run is the host's.
+    on_a_punctual_host("the watchdog", 3, watchdog_over_the_pty);
 }
 
-/// One run of the real-time watchdog test; `false` where the knee or the trip count was off
+/// One run of the real-time watchdog test; stalled where the knee or the trip count was off
 /// in a run the emulator overran (off while it kept its deadlines fails).
-fn watchdog_over_the_pty() -> bool {
+fn watchdog_over_the_pty() -> Attempt<()> {
     let dir = util::tempdir();
     let plant = util::clean_plant(dir.path());
     let (sim, path) = util::spawn_serial_sim(&[
@@ -480,11 +489,11 @@ fn watchdog_over_the_pty() -> bool {
     // already one or two ticks further).
     let on_time = (7..=9).contains(&knee) && trips == 2.0;
     if !on_time && summary_number(&stderr, "overruns ") >= 1.0 {
-        return false;
+        return Attempt::Stalled(stderr);
     }
     assert!((7..=9).contains(&knee), "knee at +{knee} ticks: {rates:?}");
     assert_eq!(trips, 2.0, "{stderr}");
-    true
+    Attempt::Done(())
 }
 
 #[test]
@@ -740,7 +749,7 @@ fn real_time_pty_tune(extra: &[&str]) -> Option<(util::Output, Vec<u64>, serde_j
     let _cores = util::exclusive_cores();
     let dir = util::tempdir();
     let timing = dir.path().join("timing.json");
-    for attempt in 1..=ATTEMPTS {
+    on_a_punctual_host("the tuner's timing", ATTEMPTS, || {
         // This attempt's timing only.
         let _ = std::fs::remove_file(&timing);
         let (sim, path) = util::spawn_serial_sim(&["--mode", "realtime", "--realtime"]);
@@ -771,32 +780,10 @@ fn real_time_pty_tune(extra: &[&str]) -> Option<(util::Output, Vec<u64>, serde_j
             (out.code != Some(0) && out.stderr.contains("no sensor data") && trips == 0.0)
                 || (trips > 0.0 && overran)
                 || (overran && timing_max_us(&timing) >= MAX_LATENCY_US);
-        if starved && attempt < ATTEMPTS {
-            eprintln!(
-                "attempt {attempt}: the host starved the link, once more: {}\nemulator: {stderr}",
-                out.stderr
-            );
-            std::thread::sleep(Duration::from_secs(2));
-            continue;
-        }
         if starved {
-            // Every attempt starved by the host, each on the emulator's own evidence (its
-            // overruns): the runs measured the host, not the tuner, and the test has no
-            // result to give — it says so and checks nothing more. Seen on this 2-core VM in
-            // a bad spell with the landed build as with this one (16–156 overruns a run, the
-            // latest tick 10–28 ms late, the machine otherwise idle). A trip or a late
-            // command while the emulator kept its deadlines still fails above.
-            eprintln!(
-                "INCONCLUSIVE: the host starved the emulator past its own deadlines on all \
-                 {ATTEMPTS} attempts; nothing measured of the tuner's timing\nlast: {stderr}"
-            );
-            return None;
+            return Attempt::Stalled(format!("{}\nemulator: {stderr}", out.stderr));
         }
-        assert_eq!(
-            trips, 0.0,
-            "attempt {attempt}: {stderr}\ntune: {}",
-            out.stderr
-        );
+        assert_eq!(trips, 0.0, "{stderr}\ntune: {}", out.stderr);
         assert_eq!(out.code, Some(0), "{}", out.stderr);
         let held = util::held_ticks(&out.stderr);
         assert_eq!(
@@ -806,9 +793,8 @@ fn real_time_pty_tune(extra: &[&str]) -> Option<(util::Output, Vec<u64>, serde_j
             out.stderr
         );
         let t = util::json(&std::fs::read_to_string(&timing).expect("timing json"));
-        return Some((out, held, t));
-    }
-    unreachable!("the last attempt returns or fails")
+        Attempt::Done((out, held, t))
+    })
 }
 
 /// The design (5–15 ms: every rule, the worst case across the intervals, the two-mass fit,
