@@ -161,9 +161,13 @@ fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
 /// Gyro noise ×6–10 without resonances: the delay probe's α scatters more than its target
 /// there, and RLS's is worse (its regressors carry the noise; rms error 9.5 % against the
 /// probe's 3.6 % where the two were within 20 % at N = 500): the design keeps the probe's,
-/// with the interval from its own scatter. At N = 50 seed 1 that is α within 5 % on 88 of
-/// 100 loops (85 when the agreeing RLS was taken), α's interval on 98 loops (89) holding
-/// the truth on 93, the reported margins within 1 dB / 3° on 98 (94).
+/// with the interval from its own scatter. The scan's point below f180, which the spring
+/// correction extrapolates from, measures longer in proportion to the noise's variance
+/// (`scan_low_measure_periods`). At N = 50 seed 1 that is α within 5 % on 95 of 100 loops
+/// (88 with that point's 3 periods, 85 when the agreeing RLS was taken), α's interval
+/// holding the truth on 90 of 100 (95; at N = 500 90.3 against 89.9 %: the narrower
+/// interval of the better-read point, sampled), the reported margins within 1 dB / 3° on
+/// 100 (100).
 #[test]
 fn at_high_gyro_noise_the_design_keeps_the_probes_alpha_and_its_interval() {
     let (_dir, dist) = temp_distribution(
@@ -175,11 +179,11 @@ fn at_high_gyro_noise_the_design_keeps_the_probes_alpha_and_its_interval() {
     assert_eq!(unstable, 0, "{s:#}");
     assert_eq!(s["passed_bad_margins"], 0, "{s:#}");
     let (n, of) = count(s, "alpha_5pct");
-    assert!(n * 100 >= 87 * of, "alpha within 5 %: {n}/{of}");
+    assert!(n * 100 >= 93 * of, "alpha within 5 %: {n}/{of}");
     let (n, of) = count(s, "alpha_ci95_covers");
     assert!(of >= 95, "loops with an α interval: {of}");
     assert!(
-        n * 100 >= 90 * of && n < of,
+        n * 100 >= 88 * of && n < of,
         "α intervals holding the truth: {n}/{of}"
     );
     let (n, of) = count(s, "reported_within");
@@ -574,26 +578,34 @@ fn a_probe_the_friction_slipped_under_runs_again_on_the_bristles() {
 
 /// Azimuths whose friction is beyond the drive (true u_f 12.0 and 10.2 V; directors 4 and 272
 /// of seed 1) fail their verification naming the friction, not only its symptoms: the first
-/// because its sliding point held the command at ±10 V and the axis did not turn, the second
-/// because its doublet hardly moved the axis with the command at ±10 V. On the three
-/// populations of seeds 1–3 these messages named 28 loops, every one with u_f ≥ 9.7 V.
-/// (Director 84, u_f 10.4 V, was named so until RLS fed its friction forward; its doublet
-/// now jumps in stick-slip, 278 % overshoot, and fails on that alone.)
+/// because its step held the command at ±10 V for most of its length, the second because
+/// its doublet hardly moved the axis with the command at ±10 V. On the three populations of
+/// seeds 1–3 these messages, and the sliding point's that held ±10 V without the axis
+/// turning, named 28 loops, every one with u_f ≥ 9.7 V. (Director 4 was named by its
+/// sliding point until the scan's point below f180 measured longer on noisy axes: its
+/// scan no longer reads a resonance, so no sliding point runs. Director 84, u_f 10.4 V, was
+/// named until RLS fed its friction forward; its doublet now jumps in stick-slip, 278 %
+/// overshoot, and fails on that alone.)
 #[test]
 fn friction_beyond_the_drive_is_named() {
-    for (index, what) in [
-        (4, "the sliding point's command sat at its ±10 V limit"),
-        (272, "the axis hardly moved"),
+    for (index, what, why) in [
+        (
+            4,
+            "the command sat at its ±10.0 V limit",
+            "the drive cannot move the axis against its friction",
+        ),
+        (
+            272,
+            "the axis hardly moved",
+            "beyond what the drive can give",
+        ),
     ] {
         let az = &draw_loops("1", index)[0];
         assert_eq!(az["axis"], "az");
         assert!(az["truth"]["uf_volts"].as_f64().unwrap() >= 10.0, "{az}");
         assert_eq!(az["saved"], false);
         let e = az["error"].as_str().unwrap();
-        assert!(
-            e.contains(what) && e.contains("beyond what the drive can give"),
-            "{e}"
-        );
+        assert!(e.contains(what) && e.contains(why), "{e}");
     }
 }
 

@@ -462,7 +462,19 @@ impl Fra {
     /// Sweep the given frequencies (Hz, each in (0, 0.45·fs), in the given order) instead of
     /// the log-spaced list; `f_min_hz`, `f_max_hz` and `points` of `cfg` are ignored.
     pub fn with_frequencies(cfg: FraConfig, freqs_hz: &[f64]) -> Result<Self, FraError> {
-        if freqs_hz.is_empty() {
+        let periods = cfg.measure_periods.max(1);
+        let points: Vec<(f64, u32)> = freqs_hz.iter().map(|&f| (f, periods)).collect();
+        Self::with_windows(cfg, &points)
+    }
+
+    /// Like [`Fra::with_frequencies`], each frequency (Hz) with its own least number of
+    /// whole periods in the correlation window (`cfg.measure_periods` is ignored; the
+    /// window is still at least `measure_min_s` and `measure_s_per_hz`·f long).
+    pub fn with_windows(
+        cfg: FraConfig,
+        points_hz_periods: &[(f64, u32)],
+    ) -> Result<Self, FraError> {
+        if points_hz_periods.is_empty() {
             return Err(FraError::InvalidConfig {
                 name: "points",
                 value: 0.0,
@@ -480,8 +492,8 @@ impl Fra {
                 return Err(FraError::InvalidConfig { name, value: v });
             }
         }
-        let mut plan = Vec::with_capacity(freqs_hz.len());
-        for &f in freqs_hz {
+        let mut plan = Vec::with_capacity(points_hz_periods.len());
+        for &(f, periods) in points_hz_periods {
             if !(f.is_finite() && f > 0.0 && f < 0.45 * cfg.fs_hz) {
                 return Err(FraError::InvalidConfig {
                     name: "freq_hz",
@@ -489,7 +501,13 @@ impl Fra {
                 });
             }
             let min_s = cfg.measure_min_s.max(cfg.measure_s_per_hz * f);
-            let m = (cfg.measure_periods.max(1) as f64).max((min_s * f).ceil()) as u64;
+            if periods == 0 {
+                return Err(FraError::InvalidConfig {
+                    name: "measure_periods",
+                    value: 0.0,
+                });
+            }
+            let m = f64::from(periods).max((min_s * f).ceil()) as u64;
             let n = ((m as f64) * cfg.fs_hz / f).round().max(3.0) as u64;
             let reference = SineReference::new(m, n).ok_or(FraError::InvalidConfig {
                 name: "freq_hz",
@@ -918,6 +936,45 @@ mod tests {
         let r = |_f: f64| -700.0;
         unwrap_phase(&mut pts, Some(&r));
         assert!(pts[10].phase_deg < -540.0, "{}", pts[10].phase_deg);
+    }
+
+    /// Each point of `with_windows` measures at least its own number of periods (and the
+    /// config's least window); a point of zero periods is refused.
+    #[test]
+    fn with_windows_gives_each_point_its_window() {
+        let cfg = FraConfig {
+            settle_periods: 1.0,
+            settle_min_s: 0.0,
+            measure_periods: 3,
+            measure_min_s: 0.0,
+            ..FraConfig::default()
+        };
+        let mut fra = Fra::with_windows(cfg, &[(16.0, 12), (32.0, 3)]).unwrap();
+        let (mut u_prev, mut tick) = (0.0, 0u16);
+        while !fra.is_done() {
+            u_prev = fra.handle_sample(tick, 0.5 * u_prev, u_prev);
+            tick = tick.wrapping_add(1);
+        }
+        let r = fra.results();
+        assert_eq!(r.len(), 2);
+        // 16 Hz at 512 Hz: 12 periods = 0.75 s; 32 Hz: 3 periods = 0.094 s.
+        assert!((r[0].measure_s - 0.75).abs() < 1e-9, "{:?}", r[0]);
+        assert!((r[1].measure_s - 3.0 / 32.0).abs() < 1e-9, "{:?}", r[1]);
+        for p in r {
+            assert!((p.gain_db - 20.0 * 0.5f64.log10()).abs() < 1e-6, "{p:?}");
+        }
+        // The same frequencies through `with_frequencies` take the config's 3 periods.
+        let same = Fra::with_frequencies(cfg, &[16.0, 32.0]).unwrap();
+        let windows = Fra::with_windows(cfg, &[(16.0, 3), (32.0, 3)]).unwrap();
+        assert_eq!(same.total_ticks(), windows.total_ticks());
+        assert!(matches!(
+            Fra::with_windows(cfg, &[(16.0, 0)]),
+            Err(FraError::InvalidConfig {
+                name: "measure_periods",
+                ..
+            })
+        ));
+        assert!(Fra::with_windows(cfg, &[]).is_err());
     }
 
     /// A point whose response changes in the middle of its window has not settled; a

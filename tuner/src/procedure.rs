@@ -1106,21 +1106,29 @@ impl Context {
             return self.start_rls(relay, Some(&refined));
         };
         let f180 = probe.w_rad_s / (2.0 * std::f64::consts::PI);
-        let freqs: Vec<f64> = SCAN_F180_MULTIPLES
+        let low_periods = scan_low_measure_periods(&probe);
+        let plan: Vec<(f64, u32)> = SCAN_F180_MULTIPLES
             .iter()
-            .map(|m| m * f180)
-            .filter(|f| *f < 0.45 * hal::FS_HZ)
+            .map(|m| {
+                let periods = if *m < 1.0 {
+                    low_periods
+                } else {
+                    SCAN_MEASURE_PERIODS
+                };
+                (m * f180, periods)
+            })
+            .filter(|(f, _)| *f < 0.45 * hal::FS_HZ)
             .collect();
         let us = refined.us_volts.min(10.0);
         let cfg = FraConfig {
             amplitude_volts: probe.amplitude_volts,
             settle_periods: 2.0,
             settle_min_s: 0.03,
-            measure_periods: 3,
+            measure_periods: SCAN_MEASURE_PERIODS,
             measure_min_s: 0.04,
             ..FraConfig::default()
         };
-        match Fra::with_frequencies(cfg, &freqs) {
+        match Fra::with_windows(cfg, &plan) {
             Ok(fra) => Ok(Phase::Scan(Box::new(ScanState {
                 fra,
                 cfg,
@@ -3275,6 +3283,36 @@ fn measured_margins(points: &[FraPoint], g: &PidGains, props: &LoopProps) -> Mea
     m
 }
 
+/// The scan's correlation window at its points above f180 and, on a quiet axis, at its
+/// point below, whole periods.
+const SCAN_MEASURE_PERIODS: u32 = 3;
+/// The gyro noise against the probe's signal on the nominal director, as
+/// `rel_se·√periods` of its reading (the default plant of seeds 1–3: azimuth 0.010–0.018,
+/// elevation 0.035–0.064): up to this, [`SCAN_MEASURE_PERIODS`] at the point below f180.
+const SCAN_LOW_NOISE_REF: f64 = 0.08;
+/// The most periods the point below f180 measures on a noisy axis (a 24-period window
+/// at 0.7·f180 ≈ 21 Hz is 1.1 s; 48 did no better on the population).
+const SCAN_LOW_MEASURE_PERIODS_MAX: u32 = 24;
+
+/// The correlation window of the scan's point below f180 (0.7·f180), whole periods. The
+/// pre-sliding spring correction of α extrapolates from the probe and that point and
+/// amplifies its error about once (`spring_corrected_alpha`): at gyro noise ×4–10 three
+/// periods left it the largest term of α's error, where the probe had already run up to its
+/// cap. The window grows with the noise's variance as the probe read it — its relative
+/// standard error times √(its periods), which does not depend on how long it ran — from
+/// [`SCAN_MEASURE_PERIODS`] at the nominal director's noise ([`SCAN_LOW_NOISE_REF`]) up to
+/// [`SCAN_LOW_MEASURE_PERIODS_MAX`]. Without a standard error (fewer than four batches) the
+/// window stays short.
+fn scan_low_measure_periods(p: &crate::relay::ProbeResult) -> u32 {
+    let q = p.rel_se * f64::from(p.periods).sqrt();
+    let n = f64::from(SCAN_MEASURE_PERIODS) * (q / SCAN_LOW_NOISE_REF).powi(2);
+    if n.is_finite() {
+        (n.min(f64::from(SCAN_LOW_MEASURE_PERIODS_MAX)).ceil() as u32).max(SCAN_MEASURE_PERIODS)
+    } else {
+        SCAN_MEASURE_PERIODS
+    }
+}
+
 /// The probe's α, its relative standard error and the pre-sliding spring it corrected for.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct ProbeAlpha {
@@ -3748,6 +3786,40 @@ mod tests {
                 .all(|f| *f >= 0.84 * 40.0 - 1e-9 && *f <= 1.063 * 40.0 + 1e-9)
         );
         assert!(resonance_search_hz(&[at(22.4, 1.0), at(40.0, 1.5)], &model, probe_hz).is_none());
+    }
+
+    /// The scan's point below f180 measures 3 periods at the nominal director's noise and
+    /// longer in proportion to the noise's variance the probe read (rel_se·√periods, the
+    /// same for a probe twice as long), up to its cap; without a standard error, 3.
+    #[test]
+    fn the_scan_point_below_f180_measures_longer_on_a_noisy_axis() {
+        let probe = |rel_se: f64, periods: u32| crate::relay::ProbeResult {
+            w_rad_s: std::f64::consts::TAU * 30.0,
+            phase_lag_rad: 2.9,
+            gain: 0.01,
+            periods,
+            amplitude_volts: 0.5,
+            rel_se,
+            batches: 8,
+            input_amplitude_volts: 0.4,
+        };
+        // The default plant's elevation: q = 0.0143·√20 = 0.064.
+        assert_eq!(scan_low_measure_periods(&probe(0.0143, 20)), 3);
+        // Twice the reference noise: four times the variance, 12 periods, whether the
+        // probe stopped at its target or ran four times as long.
+        let q2 = 2.0 * SCAN_LOW_NOISE_REF;
+        assert_eq!(scan_low_measure_periods(&probe(q2 / 20f64.sqrt(), 20)), 12);
+        assert_eq!(scan_low_measure_periods(&probe(q2 / 80f64.sqrt(), 80)), 12);
+        assert_eq!(
+            scan_low_measure_periods(&probe(0.2, 100)),
+            SCAN_LOW_MEASURE_PERIODS_MAX
+        );
+        for bad in [f64::NAN, f64::INFINITY] {
+            assert_eq!(
+                scan_low_measure_periods(&probe(bad, 20)),
+                SCAN_MEASURE_PERIODS
+            );
+        }
     }
 
     /// The probe on a resonance's peak: no first-round point above its model, but the point
