@@ -580,8 +580,9 @@ fn a_probe_the_friction_slipped_under_runs_again_on_the_bristles() {
 /// of seed 1) fail their verification naming the friction, not only its symptoms: the first
 /// because its step held the command at ±10 V for most of its length, the second because
 /// its doublet hardly moved the axis with the command at ±10 V. On the three populations of
-/// seeds 1–3 these messages, and the sliding point's that held ±10 V without the axis
-/// turning, named 28 loops, every one with u_f ≥ 9.7 V. (Director 4 was named by its
+/// seeds 1–3 the step held at ±10 V named 30 loops and "beyond what the drive can give"
+/// (the doublet's, or the sliding point's that held ±10 V without the axis turning) 31,
+/// every one with u_f ≥ 9.7 V. (Director 4 was named by its
 /// sliding point until the scan's point below f180 measured longer on noisy axes: its
 /// scan no longer reads a resonance, so no sliding point runs. Director 84, u_f 10.4 V, was
 /// named until RLS fed its friction forward; its doublet now jumps in stick-slip, 278 %
