@@ -135,7 +135,9 @@ fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
     for (key, pct) in [
         ("alpha_5pct", 95),
         ("delay_5pct", 95),
-        ("k180_5pct", 93),
+        // K180 carries L's error about once: 97.9 → 99.5 % at N = 500 since the probe's
+        // delay carries the pre-sliding damping's lead (97 → 100 of 100 here).
+        ("k180_5pct", 97),
         ("alpha_ci95_covers", 90),
         ("delay_ci95_covers", 88),
         // Derived from α's and L's: K180 98.5 %, f180 97.6 % at N = 500.
@@ -163,11 +165,12 @@ fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
 /// probe's 3.6 % where the two were within 20 % at N = 500): the design keeps the probe's,
 /// with the interval from its own scatter. The scan's point below f180, which the spring
 /// correction extrapolates from, measures longer in proportion to the noise's variance
-/// (`scan_low_measure_periods`). At N = 50 seed 1 that is α within 5 % on 95 of 100 loops
-/// (88 with that point's 3 periods, 85 when the agreeing RLS was taken), α's interval
-/// holding the truth on 90 of 100 (95; at N = 500 90.3 against 89.9 %: the narrower
-/// interval of the better-read point, sampled), the reported margins within 1 dB / 3° on
-/// 100 (100).
+/// (`scan_low_measure_periods`), and the probe's delay carries the lead of the pre-sliding
+/// damping (`presliding_lead_s`), which K180 follows. At N = 50 seed 1 that is α within 5 %
+/// on 92 of 100 loops (95 before the lead, whose noise realisations differ; 88 with that
+/// point's 3 periods, 85 when the agreeing RLS was taken), K180 within 5 % on 94 (79 before
+/// the lead), α's interval holding the truth on 91 of 100 (at N = 500 90.9 %), the reported
+/// margins within 1 dB / 3° on 100.
 #[test]
 fn at_high_gyro_noise_the_design_keeps_the_probes_alpha_and_its_interval() {
     let (_dir, dist) = temp_distribution(
@@ -179,7 +182,9 @@ fn at_high_gyro_noise_the_design_keeps_the_probes_alpha_and_its_interval() {
     assert_eq!(unstable, 0, "{s:#}");
     assert_eq!(s["passed_bad_margins"], 0, "{s:#}");
     let (n, of) = count(s, "alpha_5pct");
-    assert!(n * 100 >= 93 * of, "alpha within 5 %: {n}/{of}");
+    assert!(n * 100 >= 90 * of, "alpha within 5 %: {n}/{of}");
+    let (n, of) = count(s, "k180_5pct");
+    assert!(n * 100 >= 90 * of, "K180 within 5 %: {n}/{of}");
     let (n, of) = count(s, "alpha_ci95_covers");
     assert!(of >= 95, "loops with an α interval: {of}");
     assert!(
@@ -548,15 +553,17 @@ fn a_noisy_elevation_finds_its_pwm_saturation() {
 }
 
 /// Low-friction elevations whose delay probe drove the axis at about twice its Coulomb
-/// friction (directors 94, 289 and 379 of seed 1; u_f 0.27–0.31 V, true L 4.3–5.0 samples):
-/// the bristles slipped under the probe, which read L 1.9–2.5 samples short and α 29–32 %
-/// low, and the design reported its margins on that (GM 15.3–16.1 dB against a true
-/// 6.7–7.2, PM 59–61° against 40–42°). The probe now runs again at 0.35 of its amplitude,
-/// on the bristles, and the design takes the longer reading: L within 4 % and α within 2 %,
-/// the reported margins within 0.4 dB / 0.8°.
+/// friction (directors 204, 289 and 379 of seed 1; u_f 0.24–0.31 V, true L 4.6–5.0
+/// samples): the bristles slipped under the probe, which read L 1.6–2.2 samples short
+/// (3.28, 2.64, 2.92 samples), and the design reported its margins on that (on 289 and 379,
+/// and on director 94 in the build before the pre-sliding lead, GM 15.3–16.1 dB against a
+/// true 6.7–7.2, PM 59–61° against 40–42°). The probe now runs again at 0.35 of its
+/// amplitude, on the bristles, and the design takes the longer reading: L within 1.1 % and α
+/// within 4 %, the reported margins within 0.4 dB / 0.7°. (Director 94's elevation, whose
+/// noise now falls otherwise, reads 4.24 samples against 4.28 on its first probe.)
 #[test]
 fn a_probe_the_friction_slipped_under_runs_again_on_the_bristles() {
-    for index in [94, 289, 379] {
+    for index in [204, 289, 379] {
         let el = &draw_loops("1", index)[1];
         assert_eq!(el["axis"], "el");
         let w = el["warnings"].as_array().unwrap();

@@ -1625,9 +1625,16 @@ impl Context {
         // and the −180° point of α/(s+β)·e^(−sL) at that delay.
         let mut relay = relay0.with_beta(beta);
         // The probe's delay with its standard error (statistical and model).
+        // The pre-sliding spring the probe and the scan's point below f180 measured (at the
+        // probe's own delay: the spring's ωn² is a ratio of gains, which the delay hardly
+        // moves), for the lead its damping gives the probe's phase.
+        let probe_wn2 = self.probe_result.and_then(|p| {
+            spring_corrected_alpha(&p, self.low_scan_point(p.w_rad_s), beta, p.delay_s(beta))
+                .and_then(|a| a.wn2_per_s2)
+        });
         let probe_delay_se = self
             .probe_result
-            .map(|p| self.probe_delay_with_se(&p, beta));
+            .map(|p| self.probe_delay_with_se(&p, beta, probe_wn2));
         let probe_delay = probe_delay_se.map(|d| d.0);
         tracing::debug!(
             probe_delay_samples = probe_delay.map(|l| l / TS_S),
@@ -2306,28 +2313,46 @@ impl Context {
     }
 
     /// The probe's effective delay and its standard error, s: the batch-means error, and the
-    /// model's own where the scan's point at ≈ 0.7·f180 disagrees. A first-order model has
-    /// one delay at every frequency; the sampled plant at rest does not (the pre-sliding
-    /// damping leads the phase by σ1/(J·ω), a delay short by ∝ 1/ω²: 0.02 samples at 2.5
-    /// samples of delay, 0.13 at 5 on the population), and the extrapolation of the two
-    /// points' delays to the sliding axis, c·|L1 − L2| with c = ω2²/(ω1² − ω2²), is taken as
-    /// two standard deviations of model error. It is not applied as a correction: on the
-    /// nominal plant it read 0.09 samples where the probe was already within 0.01 of the truth.
-    fn probe_delay_with_se(&self, p: &crate::relay::ProbeResult, beta: f64) -> (f64, f64) {
+    /// model's own where the scan's point at ≈ 0.7·f180 disagrees. The probe holds the axis
+    /// on its friction's pre-sliding spring, whose damping σ1 leads the phase: the axis at
+    /// rest is s/(J·s² + σ1·s + σ0), the sliding axis the judge's 1/(J·s), so the probe reads
+    /// the delay short by the lead's `presliding_lead_s` — with the spring `wn2` the probe
+    /// and that point measured (`spring_corrected_alpha`) and the pre-sliding mode's damping
+    /// ratio [`TWO_MASS_REST_ZETA`] (docs/MODEL.md §9.2), ≈ 0.06–0.12 samples. On the
+    /// population without resonances at Table 2.1 noise (N = 500, seed 1) the probe read
+    /// −0.05 samples in azimuth and −0.08 in elevation (medians; −0.10 / −0.13 at 4–5 samples of
+    /// delay), K180 (which carries L's error about once) −1.3 / −1.9 %; with the lead +0.04 /
+    /// 0.00 samples, K180 +1.0 / +0.2 %, and K180 within 5 % 97.9 → 99.5 % (the azimuth's
+    /// spring reads ≈ 20 % stiff from the two gains, σ1/J reads with it). Without a measured
+    /// spring no lead is added. The lead rests on an assumed damping ratio and a spring read
+    /// from two gains; what the two points' own delays say of it — the lead makes the delay
+    /// shorter at 0.7·f180 than at f180, and their difference extrapolated to the sliding
+    /// axis, c·|L1 − L2| with c = ω2²/(ω1² − ω2²), is of the lead's size — is taken as two
+    /// standard deviations of its error (a resonance or noise between the points widens it
+    /// too). With the lead-corrected delays in that difference the interval held the truth
+    /// on 79 % of the population at Table 2.1 noise: the two leads' difference is not the
+    /// lead's error.
+    fn probe_delay_with_se(
+        &self,
+        p: &crate::relay::ProbeResult,
+        beta: f64,
+        wn2: Option<f64>,
+    ) -> (f64, f64) {
+        let w1 = p.w_rad_s;
         let l1 = p.delay_s(beta);
+        let l = l1 + wn2.map_or(0.0, |wn2| presliding_lead_s(w1, wn2));
         let sd1 = p.rel_se / p.w_rad_s;
         let Some(s) = self.low_scan_point(p.w_rad_s) else {
-            return (l1, sd1);
+            return (l, sd1);
         };
         let w2 = 2.0 * std::f64::consts::PI * s.freq_hz;
         let lag2 = (-s.response().arg()).rem_euclid(2.0 * std::f64::consts::PI);
         let l2 = SampledFotd::delay_for_phase(beta.max(0.0), w2, lag2, TS_S).unwrap_or(f64::NAN);
-        let w1 = p.w_rad_s;
         let model_sd = 0.5 * w2 * w2 / (w1 * w1 - w2 * w2) * (l1 - l2).abs();
         if model_sd.is_finite() && model_sd <= DELAY_MODEL_SD_MAX_S {
-            (l1, sd1.hypot(model_sd))
+            (l, sd1.hypot(model_sd))
         } else {
-            (l1, sd1)
+            (l, sd1)
         }
     }
 
@@ -3313,6 +3338,20 @@ fn scan_low_measure_periods(p: &crate::relay::ProbeResult) -> u32 {
     }
 }
 
+/// The phase lead of the pre-sliding damping at ω, as a delay, s: the axis on its bristles is
+/// s/(J·s² + σ1·s + σ0), whose phase at ω exceeds the sliding axis' 1/(J·s) by
+/// atan(2ζ·ωn·ω/(ω² − ωn²)), ωn² = σ0/J (`wn2`, 1/s²) and ζ = [`TWO_MASS_REST_ZETA`]. Zero
+/// where that is not a lead (ω at or below ωn, or not finite).
+fn presliding_lead_s(w_rad_s: f64, wn2_per_s2: f64) -> f64 {
+    let w = w_rad_s;
+    let phi = (2.0 * TWO_MASS_REST_ZETA * wn2_per_s2.sqrt() * w / (w * w - wn2_per_s2)).atan();
+    if phi.is_finite() && phi > 0.0 && w * w > wn2_per_s2 {
+        phi / w
+    } else {
+        0.0
+    }
+}
+
 /// The probe's α, its relative standard error and the pre-sliding spring it corrected for.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct ProbeAlpha {
@@ -3820,6 +3859,30 @@ mod tests {
                 SCAN_MEASURE_PERIODS
             );
         }
+    }
+
+    /// The pre-sliding damping's lead is the phase of s/(s² + 2ζ·ωn·s + ωn²) over the
+    /// sliding axis' 1/s, as a delay: against the complex response directly, ≈ 2ζ·ωn/ω² far
+    /// above ωn (0.076 samples for the nominal azimuth's √(2000/3) rad/s at 30 Hz), and
+    /// nothing at or below ωn.
+    #[test]
+    fn the_presliding_lead_is_the_phase_of_the_damped_spring() {
+        use nalgebra::Complex;
+        let wn2 = 2000.0 / 3.0;
+        for f in [20.0, 30.0, 45.0] {
+            let w = std::f64::consts::TAU * f;
+            let s = Complex::new(0.0, w);
+            let rest = s / (s * s + 2.0 * TWO_MASS_REST_ZETA * f64::sqrt(wn2) * s + wn2);
+            let want = (rest / (1.0 / s)).arg() / w;
+            let got = presliding_lead_s(w, wn2);
+            assert!((got - want).abs() < 1e-12, "{f} Hz: {got} vs {want}");
+        }
+        let w30 = std::f64::consts::TAU * 30.0;
+        let samples = presliding_lead_s(w30, wn2) / TS_S;
+        assert!((samples - 0.076).abs() < 0.002, "{samples}");
+        assert_eq!(presliding_lead_s(w30, w30 * w30), 0.0);
+        assert_eq!(presliding_lead_s(0.5 * w30, w30 * w30), 0.0);
+        assert_eq!(presliding_lead_s(w30, f64::NAN), 0.0);
     }
 
     /// The probe on a resonance's peak: no first-round point above its model, but the point
