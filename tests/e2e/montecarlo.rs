@@ -617,6 +617,24 @@ fn friction_beyond_the_drive_is_named() {
     }
 }
 
+/// A step held at the tune's own limit is not the drive's: on a resonant azimuth whose relay
+/// read the PWM level us at 2.2 V (director 136 of seed 2, mode at 54 Hz, true us 10 V, u_f
+/// 8.9 V) the step's command sat at ±2.2 V, and the message says that limit is us, not
+/// that the drive cannot move the axis (which it did before, on this loop and two others).
+#[test]
+fn a_step_held_at_the_tunes_own_limit_names_us_not_the_drive() {
+    let az = &draw_loops("2", 136)[0];
+    assert_eq!(az["axis"], "az");
+    assert_eq!(az["saved"], false);
+    assert!(az["truth"]["us_volts"].as_f64().unwrap() >= 9.9, "{az}");
+    let e = az["error"].as_str().unwrap();
+    assert!(
+        e.contains("±2.2 V limit") && e.contains("the PWM level us the tune keeps below"),
+        "{e}"
+    );
+    assert!(!e.contains("the drive cannot move the axis"), "{e}");
+}
+
 /// `--distribution FILE` sets any field of the population and keeps the others; a bad file
 /// (unknown key, a range backwards, a probability above 1) is refused with exit 2 before a
 /// director is drawn. At Table 2.1 noise and without resonances (the clean population) the

@@ -2815,7 +2815,27 @@ impl Context {
         reasons.extend(margins);
         // A step the drive could not follow: name the cause, not only its symptoms.
         let saturated = v.saturated_ticks as f64 / v.n_hold.max(1) as f64;
-        if !reasons.is_empty() && saturated >= VERIFY_SATURATED_FRACTION {
+        if !reasons.is_empty()
+            && saturated >= VERIFY_SATURATED_FRACTION
+            && v.u_limit_volts < 0.9 * US_CAP_VOLTS
+        {
+            // The tune's own limit, the PWM level us, not the drive's: a relay whose levels a
+            // resonance or noise shortened reads us low, and the step asks for more.
+            reasons.push(format!(
+                "the command sat at its ±{:.1} V limit for {:.0} % of the step: that is the \
+                 PWM level us the tune keeps below, not the drive's ±{US_CAP_VOLTS:.0} V — \
+                 the step needs more (identified friction u_f {:.2} V); us may read low where \
+                 a resonance or gyro noise shortens the relay's levels{}",
+                v.u_limit_volts,
+                100.0 * saturated,
+                self.identified.uf_volts,
+                if self.identified.us_found {
+                    ""
+                } else {
+                    " (not reached by the ramp)"
+                }
+            ));
+        } else if !reasons.is_empty() && saturated >= VERIFY_SATURATED_FRACTION {
             reasons.push(format!(
                 "the command sat at its ±{:.1} V limit for {:.0} % of the step: the drive cannot \
                  move the axis against its friction (identified friction u_f {:.2} V; PWM level \
