@@ -1627,10 +1627,13 @@ impl Context {
         // The probe's delay with its standard error (statistical and model).
         // The pre-sliding spring the probe and the scan's point below f180 measured (at the
         // probe's own delay: the spring's ωn² is a ratio of gains, which the delay hardly
-        // moves), for the lead its damping gives the probe's phase.
+        // moves), for the lead its damping gives the probe's phase — the share of it α's
+        // correction takes (where the two gains' difference is not large against their
+        // noise, less: without a spring at all the two read one 12–23 rad/s, a 0.5 % excess
+        // of the low point's gain, on the nominal azimuth over seeds 1–3).
         let probe_wn2 = self.probe_result.and_then(|p| {
             spring_corrected_alpha(&p, self.low_scan_point(p.w_rad_s), beta, p.delay_s(beta))
-                .and_then(|a| a.wn2_per_s2)
+                .and_then(|a| a.wn2_per_s2.map(|wn2| a.weight * wn2))
         });
         let probe_delay_se = self
             .probe_result
@@ -2317,14 +2320,14 @@ impl Context {
     /// on its friction's pre-sliding spring, whose damping σ1 leads the phase: the axis at
     /// rest is s/(J·s² + σ1·s + σ0), the sliding axis the judge's 1/(J·s), so the probe reads
     /// the delay short by the lead's `presliding_lead_s` — with the spring `wn2` the probe
-    /// and that point measured (`spring_corrected_alpha`) and the pre-sliding mode's damping
-    /// ratio [`TWO_MASS_REST_ZETA`] (docs/MODEL.md §9.2), ≈ 0.06–0.12 samples. On the
-    /// population without resonances at Table 2.1 noise (N = 500, seed 1) the probe read
-    /// −0.05 samples in azimuth and −0.08 in elevation (medians; −0.10 / −0.13 at 4–5 samples of
-    /// delay), K180 (which carries L's error about once) −1.3 / −1.9 %; with the lead +0.04 /
-    /// 0.00 samples, K180 +1.0 / +0.2 %, and K180 within 5 % 97.9 → 99.5 % (the azimuth's
-    /// spring reads ≈ 20 % stiff from the two gains, σ1/J reads with it). Without a measured
-    /// spring no lead is added. The lead rests on an assumed damping ratio and a spring read
+    /// and that point measured (`spring_corrected_alpha`, the share of it α's correction
+    /// takes) and the pre-sliding mode's damping ratio [`TWO_MASS_REST_ZETA`] (docs/MODEL.md
+    /// §9.2), ≈ 0.06–0.12 samples. On the population without resonances at Table 2.1 noise
+    /// (N = 500, seed 1) the probe read −0.05 samples in azimuth and −0.08 in elevation
+    /// (medians; −0.10 / −0.13 at 4–5 samples of delay), K180 (which carries L's error
+    /// about once) −1.3 / −1.9 %; with the lead +0.04 / −0.01 samples, K180 +0.9 / +0.1 %,
+    /// and K180 within 5 % 97.9 → 99.7 % (the azimuth's spring reads ≈ 20 % stiff from the
+    /// two gains, σ1/J reads with it). Without a measured spring no lead is added. The lead rests on an assumed damping ratio and a spring read
     /// from two gains; what the two points' own delays say of it — the lead makes the delay
     /// shorter at 0.7·f180 than at f180, and their difference extrapolated to the sliding
     /// axis, c·|L1 − L2| with c = ω2²/(ω1² − ω2²), is of the lead's size — is taken as two
@@ -3379,6 +3382,9 @@ struct ProbeAlpha {
     rel_se: f64,
     /// ωn² = σ0/J of the bristle spring, 1/s², where the two points measured one.
     wn2_per_s2: Option<f64>,
+    /// The share of the spring's correction taken (w of `spring_corrected_alpha`; 1 where
+    /// the point had no standard error to shrink it by).
+    weight: f64,
 }
 
 /// The α of the probe `p` (at β, L), corrected for the pre-sliding spring with the scan's
@@ -3405,6 +3411,7 @@ fn spring_corrected_alpha(
         alpha: g1,
         rel_se: p.rel_se,
         wn2_per_s2: None,
+        weight: 0.0,
     };
     let a = match low {
         None => uncorrected,
@@ -3423,6 +3430,7 @@ fn spring_corrected_alpha(
                     alpha: 1.0 / a_inv,
                     rel_se: f64::NAN,
                     wn2_per_s2: Some(wn2),
+                    weight: 1.0,
                 }
             } else {
                 tracing::debug!(
@@ -3442,6 +3450,7 @@ fn spring_corrected_alpha(
                         + ((1.0 - w) * delta).powi(2))
                     .sqrt(),
                     wn2_per_s2: Some(wn2),
+                    weight: w,
                 }
             }
         }
@@ -3879,6 +3888,49 @@ mod tests {
                 SCAN_MEASURE_PERIODS
             );
         }
+    }
+
+    /// The spring correction reads ωn² from a probe and a low point that see the axis as
+    /// α·ω²/(ω² − ωn²) (sampled behind the hold and the delay), and takes all of it where
+    /// the two gains' difference is far above their noise, about half where the noise is as
+    /// large as the difference (the weight the delay's lead takes too).
+    #[test]
+    fn the_spring_correction_reads_the_spring_and_shrinks_it_by_its_noise() {
+        use std::f64::consts::TAU;
+        let (alpha, wn2, delay) = (1.35, 700.0, 3.0 * TS_S);
+        let gain_at = |f: f64| {
+            let w = TAU * f;
+            alpha * w * w / (w * w - wn2) * crate::relay::unit_sampled_gain(0.0, delay, w).unwrap()
+        };
+        let f1 = 30.0;
+        let probe = |rel_se: f64| crate::relay::ProbeResult {
+            w_rad_s: TAU * f1,
+            phase_lag_rad: 2.9,
+            gain: gain_at(f1),
+            periods: 40,
+            amplitude_volts: 0.5,
+            rel_se,
+            batches: 8,
+            input_amplitude_volts: 0.4,
+        };
+        let f2 = 0.7 * f1;
+        let low = FraPoint::clean(f2, nalgebra::Complex::new(gain_at(f2), 0.0));
+        let quiet = spring_corrected_alpha(&probe(1e-5), Some(&low), 0.0, delay).unwrap();
+        assert!(
+            (quiet.wn2_per_s2.unwrap() / wn2 - 1.0).abs() < 1e-6,
+            "{quiet:?}"
+        );
+        assert!((quiet.alpha / alpha - 1.0).abs() < 1e-6, "{quiet:?}");
+        assert!(quiet.weight > 0.999, "{quiet:?}");
+        // The correction δ = c·(1 − g1/g2) against the probe's error c·se1: equal, w = ½.
+        let w1 = TAU * f1;
+        let w2 = TAU * f2;
+        let c = w2 * w2 / (w1 * w1 - w2 * w2);
+        let g = |w: f64| alpha * w * w / (w * w - wn2);
+        let delta = c * (1.0 - g(w1) / g(w2));
+        let noisy = spring_corrected_alpha(&probe(delta / c), Some(&low), 0.0, delay).unwrap();
+        assert!((noisy.weight - 0.5).abs() < 1e-9, "{noisy:?}");
+        assert!(noisy.alpha > alpha && noisy.alpha < g(w1), "{noisy:?}");
     }
 
     /// The pre-sliding damping's lead is the phase of s/(s² + 2ζ·ωn·s + ωn²) over the
