@@ -167,10 +167,11 @@ fn at_table_2_1_noise_the_identification_is_accurate_and_its_intervals_hold() {
 /// correction extrapolates from, measures longer in proportion to the noise's variance
 /// (`scan_low_measure_periods`), and the probe's delay carries the lead of the pre-sliding
 /// damping (`presliding_lead_s`), which K180 follows. At N = 50 seed 1 that is α within 5 %
-/// on 92 of 100 loops (95 before the lead, whose noise realisations differ; 88 with that
-/// point's 3 periods, 85 when the agreeing RLS was taken), K180 within 5 % on 94 (79 before
-/// the lead), α's interval holding the truth on 91 of 100 (at N = 500 90.9 %), the reported
-/// margins within 1 dB / 3° on 100.
+/// on 91 of 100 loops (95 before the lead, whose noise realisations differ; 88 with that
+/// point's 3 periods, 85 when the agreeing RLS was taken), K180 within 5 % on 92 (79 before
+/// the lead), α's interval holding the truth on 88 of 100 (at N = 500 90.2 %, so at N = 50,
+/// whose binomial spread is ±3 %, the bound is 84 %), the reported margins within 1 dB / 3°
+/// on 100.
 #[test]
 fn at_high_gyro_noise_the_design_keeps_the_probes_alpha_and_its_interval() {
     let (_dir, dist) = temp_distribution(
@@ -188,7 +189,7 @@ fn at_high_gyro_noise_the_design_keeps_the_probes_alpha_and_its_interval() {
     let (n, of) = count(s, "alpha_ci95_covers");
     assert!(of >= 95, "loops with an α interval: {of}");
     assert!(
-        n * 100 >= 88 * of && n < of,
+        n * 100 >= 84 * of && n < of,
         "α intervals holding the truth: {n}/{of}"
     );
     let (n, of) = count(s, "reported_within");
