@@ -1624,7 +1624,6 @@ impl Context {
         // (relay.rs, `DelayProbe`), else the one refined by RLS (rls.rs), else the relay's;
         // and the −180° point of α/(s+β)·e^(−sL) at that delay.
         let mut relay = relay0.with_beta(beta);
-        // The probe's delay with its standard error (statistical and model).
         // The pre-sliding spring the probe and the scan's point below f180 measured (at the
         // probe's own delay: the spring's ωn² is a ratio of gains, which the delay hardly
         // moves), for the lead its damping gives the probe's phase — the share of it α's
@@ -1635,6 +1634,7 @@ impl Context {
             spring_corrected_alpha(&p, self.low_scan_point(p.w_rad_s), beta, p.delay_s(beta))
                 .and_then(|a| a.wn2_per_s2.map(|wn2| a.weight * wn2))
         });
+        // The probe's delay with its standard error (statistical and model).
         let probe_delay_se = self
             .probe_result
             .map(|p| self.probe_delay_with_se(&p, beta, probe_wn2));
@@ -2326,9 +2326,10 @@ impl Context {
     /// (N = 500, seed 1) the probe read −0.05 samples in azimuth and −0.08 in elevation
     /// (medians; −0.10 / −0.13 at 4–5 samples of delay), K180 (which carries L's error
     /// about once) −1.3 / −1.9 %; with the lead +0.04 / −0.01 samples, K180 +0.9 / +0.1 %,
-    /// and K180 within 5 % 97.9 → 99.7 % (the azimuth's spring reads ≈ 20 % stiff from the
-    /// two gains, σ1/J reads with it). Without a measured spring no lead is added. The lead rests on an assumed damping ratio and a spring read
-    /// from two gains; what the two points' own delays say of it — the lead makes the delay
+    /// and K180 within 5 % 97.9 → 99.7 % (what is left in azimuth: its two gains read a
+    /// spring of 12–23 rad/s where there is none). Without a measured spring no lead is
+    /// added. The lead rests on an assumed damping ratio and a spring read from two gains;
+    /// what the two points' own delays say of it — the lead makes the delay
     /// shorter at 0.7·f180 than at f180, and their difference extrapolated to the sliding
     /// axis, c·|L1 − L2| with c = ω2²/(ω1² − ω2²), is of the lead's size — is taken as two
     /// standard deviations of its error (a resonance or noise between the points widens it
