@@ -622,18 +622,75 @@ fn friction_beyond_the_drive_is_named() {
 /// read the PWM level us at 2.2 V (director 136 of seed 2, mode at 54 Hz, true us 10 V, u_f
 /// 8.9 V) the step's command sat at ±2.2 V, and the message says that limit is us, not
 /// that the drive cannot move the axis (which it did before, on this loop and two others).
+/// Replayed as `eodtune tune` from the report's plant file, the tune fails cleanly (exit 1,
+/// no panic) with that message, the zero command sent and no gains saved.
 #[test]
 fn a_step_held_at_the_tunes_own_limit_names_us_not_the_drive() {
+    let names_us = |e: &str| {
+        assert!(
+            e.contains("±2.2 V limit") && e.contains("the PWM level us the tune keeps below"),
+            "{e}"
+        );
+        assert!(!e.contains("the drive cannot move the axis"), "{e}");
+    };
     let az = &draw_loops("2", 136)[0];
     assert_eq!(az["axis"], "az");
     assert_eq!(az["saved"], false);
     assert!(az["truth"]["us_volts"].as_f64().unwrap() >= 9.9, "{az}");
-    let e = az["error"].as_str().unwrap();
-    assert!(
-        e.contains("±2.2 V limit") && e.contains("the PWM level us the tune keeps below"),
-        "{e}"
+    names_us(az["error"].as_str().unwrap());
+
+    let dir = util::tempdir();
+    let rep = dir.path().join("rep");
+    let run = util::run(
+        &[
+            "montecarlo",
+            "--n",
+            "500",
+            "--seed",
+            "2",
+            "--shard",
+            "136/500",
+            "--report",
+            rep.to_str().unwrap(),
+        ],
+        T,
     );
-    assert!(!e.contains("the drive cannot move the axis"), "{e}");
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    let md = std::fs::read_to_string(rep.join("montecarlo.md")).unwrap();
+    let line = md
+        .lines()
+        .find(|l| l.contains("| 136 | az |") && l.contains("eodtune tune --plant"))
+        .unwrap_or_else(|| panic!("{md}"));
+    let seed = line
+        .split("--seed ")
+        .nth(1)
+        .unwrap()
+        .trim_end_matches(['`', ' ', '|']);
+    let plant = rep.join("draw-136.toml");
+    let gains = dir.path().join("gains.toml");
+    let out = util::run(
+        &[
+            "tune",
+            "--axis",
+            "az",
+            "--plant",
+            plant.to_str().unwrap(),
+            "--seed",
+            seed,
+            "--json",
+            "--gains-out",
+            gains.to_str().unwrap(),
+        ],
+        T,
+    );
+    out.assert_clean_failure("tune failed (the axes were left at zero current)");
+    let v = util::json(&out.stdout);
+    names_us(v["errors"]["az"].as_str().unwrap_or_default());
+    assert_eq!(v["zero_sent"], true, "{v}");
+    assert!(
+        !gains.exists(),
+        "gains that failed verification are not saved"
+    );
 }
 
 /// `--distribution FILE` sets any field of the population and keeps the others; a bad file

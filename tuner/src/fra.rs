@@ -938,17 +938,22 @@ mod tests {
         assert!(pts[10].phase_deg < -540.0, "{}", pts[10].phase_deg);
     }
 
+    /// One period of settle and `measure_periods` of window, no least durations.
+    fn periods_only(measure_periods: u32) -> FraConfig {
+        FraConfig {
+            settle_periods: 1.0,
+            settle_min_s: 0.0,
+            measure_periods,
+            measure_min_s: 0.0,
+            ..FraConfig::default()
+        }
+    }
+
     /// Each point of `with_windows` measures at least its own number of periods (and the
     /// config's least window); a point of zero periods is refused.
     #[test]
     fn with_windows_gives_each_point_its_window() {
-        let cfg = FraConfig {
-            settle_periods: 1.0,
-            settle_min_s: 0.0,
-            measure_periods: 3,
-            measure_min_s: 0.0,
-            ..FraConfig::default()
-        };
+        let cfg = periods_only(3);
         let mut fra = Fra::with_windows(cfg, &[(16.0, 12), (32.0, 3)]).unwrap();
         let (mut u_prev, mut tick) = (0.0, 0u16);
         while !fra.is_done() {
@@ -981,13 +986,7 @@ mod tests {
     /// flagged sample marks its point saturated; a clean point settles.
     #[test]
     fn halves_and_saturation_flags() {
-        let cfg = FraConfig {
-            settle_periods: 1.0,
-            settle_min_s: 0.0,
-            measure_periods: 8,
-            measure_min_s: 0.0,
-            ..FraConfig::default()
-        };
+        let cfg = periods_only(8);
         let mut fra = Fra::with_frequencies(cfg, &[16.0, 32.0, 64.0]).unwrap();
         let (mut u_prev, mut tick, mut k) = (0.0, 0u16, 0u64);
         while !fra.is_done() {

@@ -2819,41 +2819,42 @@ impl Context {
         reasons.extend(margins);
         // A step the drive could not follow: name the cause, not only its symptoms.
         let saturated = v.saturated_ticks as f64 / v.n_hold.max(1) as f64;
-        if !reasons.is_empty()
-            && saturated >= VERIFY_SATURATED_FRACTION
-            && v.u_limit_volts < 0.9 * US_CAP_VOLTS
-        {
-            // The tune's own limit, the PWM level us, not the drive's: a relay whose levels a
-            // resonance or noise shortened reads us low, and the step asks for more.
-            reasons.push(format!(
-                "the command sat at its ±{:.1} V limit for {:.0} % of the step: that is the \
-                 PWM level us the tune keeps below, not the drive's ±{US_CAP_VOLTS:.0} V — \
-                 the step needs more (identified friction u_f {:.2} V); us may read low where \
-                 a resonance or gyro noise shortens the relay's levels{}",
+        if !reasons.is_empty() && saturated >= VERIFY_SATURATED_FRACTION {
+            let id = &self.identified;
+            let held = format!(
+                "the command sat at its ±{:.1} V limit for {:.0} % of the step",
                 v.u_limit_volts,
-                100.0 * saturated,
-                self.identified.uf_volts,
-                if self.identified.us_found {
-                    ""
-                } else {
-                    " (not reached by the ramp)"
-                }
-            ));
-        } else if !reasons.is_empty() && saturated >= VERIFY_SATURATED_FRACTION {
-            reasons.push(format!(
-                "the command sat at its ±{:.1} V limit for {:.0} % of the step: the drive cannot \
-                 move the axis against its friction (identified friction u_f {:.2} V; PWM level \
-                 us {:.2} V{})",
-                v.u_limit_volts,
-                100.0 * saturated,
-                self.identified.uf_volts,
-                self.identified.us_volts,
-                if self.identified.us_found {
-                    ""
-                } else {
-                    ", not reached by the ramp"
-                }
-            ));
+                100.0 * saturated
+            );
+            reasons.push(if v.u_limit_volts < 0.9 * US_CAP_VOLTS {
+                // The tune's own limit, the PWM level us, not the drive's: a relay whose
+                // levels a resonance or noise shortened reads us low, and the step asks for
+                // more.
+                format!(
+                    "{held}: that is the PWM level us the tune keeps below, not the drive's \
+                     ±{US_CAP_VOLTS:.0} V — the step needs more (identified friction u_f \
+                     {:.2} V); us may read low where a resonance or gyro noise shortens the \
+                     relay's levels{}",
+                    id.uf_volts,
+                    if id.us_found {
+                        ""
+                    } else {
+                        " (not reached by the ramp)"
+                    }
+                )
+            } else {
+                format!(
+                    "{held}: the drive cannot move the axis against its friction (identified \
+                     friction u_f {:.2} V; PWM level us {:.2} V{})",
+                    id.uf_volts,
+                    id.us_volts,
+                    if id.us_found {
+                        ""
+                    } else {
+                        ", not reached by the ramp"
+                    }
+                )
+            });
         } else if !reasons.is_empty() {
             // The axis hardly moved although the command reached the D/A's ±10 V (not a PWM
             // level us the relay may have read low on a resonance), or the sliding point
@@ -3857,21 +3858,27 @@ mod tests {
         assert!(resonance_search_hz(&[at(22.4, 1.0), at(40.0, 1.5)], &model, probe_hz).is_none());
     }
 
-    /// The scan's point below f180 measures 3 periods at the nominal director's noise and
-    /// longer in proportion to the noise's variance the probe read (rel_se·√periods, the
-    /// same for a probe twice as long), up to its cap; without a standard error, 3.
-    #[test]
-    fn the_scan_point_below_f180_measures_longer_on_a_noisy_axis() {
-        let probe = |rel_se: f64, periods: u32| crate::relay::ProbeResult {
-            w_rad_s: std::f64::consts::TAU * 30.0,
+    /// A delay probe's reading at `f_hz` of gain `gain`, relative standard error `rel_se`
+    /// over `periods` (8 batches; phase and amplitudes as the nominal probe's).
+    fn probe_reading(f_hz: f64, gain: f64, rel_se: f64, periods: u32) -> crate::relay::ProbeResult {
+        crate::relay::ProbeResult {
+            w_rad_s: std::f64::consts::TAU * f_hz,
             phase_lag_rad: 2.9,
-            gain: 0.01,
+            gain,
             periods,
             amplitude_volts: 0.5,
             rel_se,
             batches: 8,
             input_amplitude_volts: 0.4,
-        };
+        }
+    }
+
+    /// The scan's point below f180 measures 3 periods at the nominal director's noise and
+    /// longer in proportion to the noise's variance the probe read (rel_se·√periods, the
+    /// same for a probe twice as long), up to its cap; without a standard error, 3.
+    #[test]
+    fn the_scan_point_below_f180_measures_longer_on_a_noisy_axis() {
+        let probe = |rel_se: f64, periods: u32| probe_reading(30.0, 0.01, rel_se, periods);
         // The default plant's elevation: q = 0.0143·√20 = 0.064.
         assert_eq!(scan_low_measure_periods(&probe(0.0143, 20)), 3);
         // Twice the reference noise: four times the variance, 12 periods, whether the
@@ -3904,16 +3911,7 @@ mod tests {
             alpha * w * w / (w * w - wn2) * crate::relay::unit_sampled_gain(0.0, delay, w).unwrap()
         };
         let f1 = 30.0;
-        let probe = |rel_se: f64| crate::relay::ProbeResult {
-            w_rad_s: TAU * f1,
-            phase_lag_rad: 2.9,
-            gain: gain_at(f1),
-            periods: 40,
-            amplitude_volts: 0.5,
-            rel_se,
-            batches: 8,
-            input_amplitude_volts: 0.4,
-        };
+        let probe = |rel_se: f64| probe_reading(f1, gain_at(f1), rel_se, 40);
         let f2 = 0.7 * f1;
         let low = FraPoint::clean(f2, nalgebra::Complex::new(gain_at(f2), 0.0));
         let quiet = spring_corrected_alpha(&probe(1e-5), Some(&low), 0.0, delay).unwrap();
