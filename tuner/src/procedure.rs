@@ -578,10 +578,18 @@ const SLIDE_TARGET_REL_SE: f64 = 0.03;
 /// Integral time of the PI that holds the bias, s: it must find the friction (up to 10 V)
 /// within the settling; at 0.25/K180 its phase lag at the P loop's crossover is ≈ 20°.
 const SLIDE_TI_S: f64 = 0.05;
+/// The scan's point below f180 bounds the α the sliding point's sine is sized on where its
+/// relative error is below this, with that α raised by this many of its standard errors.
+const SLIDE_LOW_POINT_MAX_REL_SE: f64 = 0.1;
+const SLIDE_LOW_POINT_SIGMAS: f64 = 2.0;
 /// The mean rate over the window at least this fraction of the bias: the axis slid.
 const SLIDE_MIN_MEAN_FRACTION: f64 = 0.5;
-/// The point's relative standard error at most this.
+/// The point's relative standard error at most this...
 const SLIDE_MAX_REL_SE: f64 = 0.1;
+/// ... or at most this where the probe's α near f180 lies above the point's raised by
+/// [`SLIDE_LIFT_SIGMAS`] of its standard errors.
+const SLIDE_MAX_REL_SE_LIFTED: f64 = 0.2;
+const SLIDE_LIFT_SIGMAS: f64 = 3.0;
 /// The axis at rest as the two-mass fit models it: the pre-sliding spring where the probe
 /// did not measure it, Hz (σ0/J of docs/MODEL.md §9.2: √(2000/3)/2π in azimuth), its
 /// damping ratio, and the load's share of the inertia.
@@ -1156,6 +1164,15 @@ impl Context {
         if !sc.fra.is_done() {
             return Ok(Tick::stay(u));
         }
+        for p in sc.fra.results() {
+            tracing::debug!(
+                f_hz = p.freq_hz,
+                gain_db = p.gain_db,
+                phase_deg = p.phase_deg,
+                coherence = p.coherence,
+                "scan point"
+            );
+        }
         let points: Vec<FraPoint> = sc
             .fra
             .results()
@@ -1356,7 +1373,7 @@ impl Context {
         // The sine's rate swing at most SLIDE_SWING_FRACTION of the bias, on the largest α
         // of the three views (open loop: the P loop only shrinks it), so the axis never
         // reverses; at most a third of the PWM level.
-        let alpha_hi = [
+        let alpha_near_f180 = [
             relay0.alpha_hat,
             rls.alpha,
             probe.alpha(0.0, relay0.delay_s),
@@ -1364,6 +1381,22 @@ impl Context {
         .into_iter()
         .filter(|a| a.is_finite() && *a > 0.0)
         .fold(0.0, f64::max);
+        // The scan's point below f180 bounds that from above by less: the mode lifts it by
+        // 1/(1 − (f/fr)²), at most ≈ 2× at 0.7·f180 with fr above f180, where the views near
+        // f180 read up to 5× (the sine then swung the rate by a tenth of its intended share
+        // on noisy elevations, whose room keeps the bias at a third: coherence 0.02–0.08).
+        // The spring of the friction at rest lifts it too (≈ 4 % at 20 Hz), never lowers it.
+        let alpha_low = self
+            .low_scan_point(probe.w_rad_s)
+            .filter(|p| p.rel_se.is_finite() && p.rel_se < SLIDE_LOW_POINT_MAX_REL_SE)
+            .map(|p| {
+                p.response().norm()
+                    * std::f64::consts::TAU
+                    * p.freq_hz
+                    * (1.0 + SLIDE_LOW_POINT_SIGMAS * p.rel_se)
+            })
+            .filter(|a| a.is_finite() && *a > 0.0);
+        let alpha_hi = alpha_low.map_or(alpha_near_f180, |a| a.min(alpha_near_f180));
         let us = relay0.us_volts.min(10.0);
         if !(alpha_hi > 0.0 && us > 0.0 && relay0.k180.is_finite() && relay0.k180 > 0.0) {
             return Ok(None);
@@ -1567,12 +1600,28 @@ impl Context {
                 sl.bias_rad_s
             ));
         }
+        // A point noisier than SLIDE_MAX_REL_SE still beats the views near f180 where they
+        // lie far above it, beyond its own error: the mode's lift then outweighs its noise
+        // (a noisy elevation read 4.97 ± 11 % sliding where its probe read 7.12 and the
+        // true α was 4.60; designed on the probe, it came out 1.6× slower).
+        let alpha_near_f180 = self
+            .probe_result
+            .map_or(f64::NAN, |pr| pr.alpha(0.0, sl.relay.delay_s));
+        let usable_se = |p: &FraPoint| {
+            p.rel_se <= SLIDE_MAX_REL_SE
+                || (p.rel_se <= SLIDE_MAX_REL_SE_LIFTED
+                    && p.response().norm()
+                        * std::f64::consts::TAU
+                        * p.freq_hz
+                        * (1.0 + SLIDE_LIFT_SIGMAS * p.rel_se)
+                        < alpha_near_f180)
+        };
         match point {
             Some(p)
                 if mean >= SLIDE_MIN_MEAN_FRACTION * sl.bias_rad_s
                     && !p.saturated
                     && p.rel_se.is_finite()
-                    && p.rel_se <= SLIDE_MAX_REL_SE =>
+                    && usable_se(&p) =>
             {
                 self.slide_point = Some(p);
             }
