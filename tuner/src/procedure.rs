@@ -1213,6 +1213,21 @@ impl Context {
         most_above_model(&self.scan_points, &model).map(|(f, _)| f)
     }
 
+    /// A verification failure's reason with what the identification saw of a resonance:
+    /// the pre-flight's excess of the plant over the model, else the scan's peak.
+    fn with_resonance_note(&self, mut why: String) -> String {
+        let note = self.resonance_note.clone().or_else(|| {
+            self.scan_peak_hz(self.identified.delay_s)
+                .map(|f| format!("the scan found a resonance near {f:.1} Hz"))
+        });
+        if let Some(n) = note {
+            why.push_str(" (");
+            why.push_str(&n);
+            why.push(')');
+        }
+        why
+    }
+
     /// The probe's model: its α at `delay_s`, β = 0 (`None` without a probe).
     fn probe_model(&self, delay_s: f64) -> Option<FirstOrderDelay> {
         let p = self.probe_result?;
@@ -2654,10 +2669,11 @@ impl Context {
             if !settled {
                 v.settle_ticks += 1;
                 if v.settle_ticks > SETTLE_MAX_TICKS {
-                    return Err(TuneError::VerificationFailed(format!(
+                    let why = format!(
                         "the axis did not come to rest under the new controller ({y:+.4} rad/s after {:.2} s)",
                         SETTLE_MAX_TICKS as f64 * TS_S
-                    )));
+                    );
+                    return Err(TuneError::VerificationFailed(self.with_resonance_note(why)));
                 }
                 return Ok(Tick::stay(v.pid.update(0.0, y)));
             }
@@ -3061,12 +3077,7 @@ impl Context {
             traces: std::mem::take(&mut self.traces),
         };
         if !reasons.is_empty() {
-            let mut why = reasons.join("; ");
-            if let Some(n) = &self.resonance_note {
-                why.push_str(" (");
-                why.push_str(n);
-                why.push(')');
-            }
+            let why = self.with_resonance_note(reasons.join("; "));
             self.outcome = Some(outcome);
             return Err(TuneError::VerificationFailed(why));
         }
