@@ -298,6 +298,14 @@ pub struct Truth {
         deserialize_with = "tuner::serde_float::nan_if_null"
     )]
     pub gyro_noise_factor: f64,
+    /// The constant load (the elevation's unbalance, ·cos φ at the start angle) in the volts
+    /// of the tuner's commands, signed as the emulator applies it (NaN in files written
+    /// before it was recorded).
+    #[serde(
+        default = "tuner::serde_float::nan",
+        deserialize_with = "tuner::serde_float::nan_if_null"
+    )]
+    pub unbalance_volts: f64,
 }
 
 /// Margins of a controller on a plant.
@@ -527,6 +535,13 @@ pub fn truth(plant: &Plant, axis: Axis, tuner_offset_rad: f64) -> (Truth, Sample
                     .noise
                     .fine_white_var_rad2_s2)
                 .sqrt(),
+            unbalance_volts: if c.coulomb_friction_nm > 0.0 && sm.input_gain > 0.0 {
+                c.unbalance_torque_nm * c.initial_angle_rad.cos() * lm.coulomb_volts
+                    / c.coulomb_friction_nm
+                    / sm.input_gain
+            } else {
+                f64::NAN
+            },
         },
         sm,
     )
@@ -1205,6 +1220,27 @@ mod tests {
             "{}",
             nominal.uf_volts
         );
+    }
+
+    /// The elevation's unbalance in the truth is the load the command holds: its torque
+    /// ·cos φ at the start angle in the volts u_f is in (0.3 of the friction at 60° reads
+    /// 0.15·u_f); balanced, 0.
+    #[test]
+    fn the_truth_states_the_unbalance_in_command_volts() {
+        let mut cfg = PlantConfig::default();
+        cfg.el.unbalance_torque_nm = 0.3 * cfg.el.coulomb_friction_nm;
+        cfg.el.initial_angle_rad = 60f64.to_radians();
+        let (t, _) = truth(&Plant::new(&cfg, 0).unwrap(), Axis::El, 0.0);
+        assert!(
+            (t.unbalance_volts / t.uf_volts - 0.15).abs() < 1e-9,
+            "{t:?}"
+        );
+        let (n, _) = truth(
+            &Plant::new(&PlantConfig::default(), 0).unwrap(),
+            Axis::El,
+            0.0,
+        );
+        assert_eq!(n.unbalance_volts, 0.0);
     }
 
     /// Every drawn plant is a valid plant file within the documented ranges.
