@@ -511,6 +511,52 @@ fn a_noisy_resonant_elevation_is_measured_sliding() {
     }
 }
 
+/// Resonant loops whose sliding point could not read α: an elevation with no room for it in
+/// its soft band (director 111 of seed 1, mode 38.3 Hz, 4.9° / 4.0° of room) and an azimuth
+/// whose friction (10.1 V) the drive cannot slide at the point's bias (director 27, mode
+/// 38.2 Hz). Their α was the one read near f180 (−56 % and +197 %: the probe on the mode's
+/// flank). The scan's point at 0.7·f180 is lifted by the mode by 1/(1 − (f/fr)²) only;
+/// with that lift taken out with the scan's peak (and the friction's spring at rest with
+/// its nominal frequency) α reads −3.2 % and −2.5 %, each 95 % interval holding the truth.
+/// The elevation is now saved with its true margins (GM 8.6 dB, PM 58.1°) as fast as
+/// designed (true rise ratio 1.01); the azimuth's verification still fails, naming its
+/// friction and the resonance.
+#[test]
+fn a_resonant_loop_without_a_sliding_point_takes_alpha_below_f180() {
+    for (index, axis) in [(111, 1), (27, 0)] {
+        let l = &draw_loops("1", index)[axis];
+        assert!(l["truth"]["resonance_hz"].as_f64().is_some(), "{l}");
+        let w = warnings(l);
+        assert!(
+            w.iter()
+                .any(|w| w.contains("no sliding point read α: α from the scan's point")),
+            "{index}: {w:?}"
+        );
+        let truth = l["truth"]["alpha"].as_f64().unwrap();
+        let id = &l["identified"];
+        let alpha = id["alpha"].as_f64().unwrap();
+        assert!(
+            (alpha / truth - 1.0).abs() < 0.05,
+            "{index}: α {alpha} vs {truth}"
+        );
+        let ci = id["alpha_ci95"].as_array().expect("an interval");
+        let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+        assert!(
+            lo <= truth && truth <= hi,
+            "{index}: [{lo}, {hi}] vs {truth}"
+        );
+        if index == 111 {
+            assert_eq!(l["saved"], true, "{l}");
+            keeps_true_margins(l);
+            let ratio = l["true_rise_ratio"].as_f64().unwrap();
+            assert!(ratio < 1.2, "{ratio}");
+        } else {
+            let e = l["error"].as_str().unwrap();
+            assert!(e.contains("resonance") && e.contains("friction"), "{e}");
+        }
+    }
+}
+
 /// Resonant elevations whose K180, f180 and margins are reported on the two-mass model
 /// fitted to the scan with the sliding point's α (`tuner::twomass`). Director 96 of seed 1
 /// (a 47.9 Hz mode): the relay read K180 28.7 % low and f180 7.4 % high, and the rigid

@@ -613,6 +613,14 @@ const TWO_MASS_MAX_RMS_RATIO: f64 = 0.5;
 /// The lift of the two-mass mode is taken out where the scan's peak lies at least this many
 /// times above the sliding point.
 const SLIDE_PEAK_MIN_RATIO: f64 = 3.0;
+/// The scan's point below f180 gives a resonant axis its α where its sliding point read
+/// nothing and the scan's peak lies at least this many times above it...
+const LOW_POINT_PEAK_MIN_RATIO: f64 = 1.2;
+/// ... with the peak's frequency read within this (relative standard deviation: the fit
+/// places it within +0.2 % median, 10–90 % −0.9…+2.9 %, the scan's points 4 % apart)...
+const LOW_POINT_FR_REL_SD: f64 = 0.02;
+/// ... and the spring at rest's lift (4–6 % at 20 Hz for fb ×0.7–1.4) known to this.
+const LOW_POINT_SPRING_REL_SD: f64 = 0.02;
 /// The sliding point's travel is planned for this many times its window.
 const SLIDE_TRAVEL_FACTOR: f64 = 1.5;
 /// The sliding point gives up after this many times its planned ticks.
@@ -1228,6 +1236,44 @@ impl Context {
         why
     }
 
+    /// α from the scan's point below f180 on a resonant axis, with its relative standard
+    /// error (its own and the model's) and its frequency: the point's gain over the sampled
+    /// integrator's, less the mode's lift 1/(1 − (f/fr)²) with fr the scan's `peak_hz` and
+    /// the friction's spring at rest 1/(1 − (fb/f)²) with the nominal fb. The model's error:
+    /// fb within ×0.7–1.4 of the nominal ([`LOW_POINT_SPRING_REL_SD`]) and fr read within
+    /// [`LOW_POINT_FR_REL_SD`], which the lift amplifies by 2r²/(1 − r²), r = f/fr. `None`
+    /// without a peak at least [`LOW_POINT_PEAK_MIN_RATIO`] above the point or with the
+    /// point's own error above [`SLIDE_LOW_POINT_MAX_REL_SE`]. Last, the point's α with
+    /// the lift left in: what it says of the plant itself.
+    fn low_point_alpha(
+        &self,
+        peak_hz: Option<f64>,
+        beta: f64,
+        delay_s: f64,
+    ) -> Option<(f64, f64, f64, f64)> {
+        let probe = self.probe_result?;
+        let fr = peak_hz?;
+        let p = self.low_scan_point(probe.w_rad_s)?;
+        let f = p.freq_hz;
+        if !(fr > LOW_POINT_PEAK_MIN_RATIO * f
+            && p.rel_se.is_finite()
+            && p.rel_se < SLIDE_LOW_POINT_MAX_REL_SE)
+        {
+            return None;
+        }
+        let r2 = (f / fr).powi(2);
+        let spring = 1.0 - (TWO_MASS_REST_WB_HZ / f).powi(2);
+        let u = crate::relay::unit_sampled_gain(beta, delay_s, std::f64::consts::TAU * f)?;
+        let a = (1.0 - r2) * spring * p.response().norm() / u;
+        let model = (2.0 * r2 / (1.0 - r2) * LOW_POINT_FR_REL_SD).hypot(LOW_POINT_SPRING_REL_SD);
+        (a.is_finite() && a > 0.0 && spring > 0.0).then_some((
+            a,
+            p.rel_se.hypot(model),
+            f,
+            a / (1.0 - r2),
+        ))
+    }
+
     /// The probe's model: its α at `delay_s`, β = 0 (`None` without a probe).
     fn probe_model(&self, delay_s: f64) -> Option<FirstOrderDelay> {
         let p = self.probe_result?;
@@ -1817,17 +1863,38 @@ impl Context {
         });
         let alpha_f180 = alpha;
         self.slide_used = slide.is_some();
-        let alpha = match slide {
-            Some((a, _, f)) => {
+        // Where the sliding point read nothing (no room in the band, friction the drive
+        // cannot slide, noise), the scan's point below f180 is the view the mode lifts least:
+        // 1/(1 − (f/fr)²) at f ≈ 0.7·f180, taken out with the scan's peak for fr, and the
+        // friction's spring at rest, 1/(1 − (fb/f)²), with the nominal fb (the probe's and
+        // that point's reading of it is the mode's there).
+        let low = if slide.is_none() {
+            self.low_point_alpha(peak_hz, beta, relay.delay_s)
+                .filter(|&(_, se, _, raw)| raw * (1.0 + SLIDE_LIFT_SIGMAS * se) < alpha)
+                .map(|(a, se, f, _)| (a, se, f))
+        } else {
+            None
+        };
+        let alpha = match (slide, low) {
+            (Some((a, _, f)), _) => {
                 self.warnings.push(format!(
                     "the scan found a resonance: α measured on the sliding axis at {f:.1} Hz, \
                      {a:.4} (near f180 it read {alpha:.4}); the model is designed on it"
                 ));
                 a
             }
-            None => alpha,
+            (None, Some((a, _, f))) => {
+                self.warnings.push(format!(
+                    "the scan found a resonance and no sliding point read α: α from the scan's \
+                     point at {f:.1} Hz below f180 with the mode's lift taken out, {a:.4} (near \
+                     f180 it read {alpha:.4}); the model is designed on it"
+                ));
+                a
+            }
+            (None, None) => alpha,
         };
         self.two_mass = slide
+            .or(low)
             .zip(peak_hz)
             .and_then(|((a, _, _), fr)| self.fit_two_mass(a, beta, relay.delay_s, fr));
         let id = design::Identified {
@@ -1849,7 +1916,7 @@ impl Context {
         self.identified.us_volts = relay.us_volts.min(US_CAP_VOLTS);
         self.identified.us_found = relay.us_found;
         self.set_derived_intervals((rls.uf_volts, rls.uf_std_volts), &relay, beta);
-        if let Some((a, se, _)) = slide {
+        if let Some((a, se, _)) = slide.or(low) {
             self.identified.alpha_ci95 = (se.is_finite() && se > 0.0)
                 .then_some([a * (1.0 - NORMAL_95 * se), a * (1.0 + NORMAL_95 * se)]);
         }
