@@ -461,6 +461,21 @@ fn a_resonant_loop_is_designed_on_the_alpha_of_the_sliding_axis() {
     assert!(ratio < 1.5, "{ratio}");
 }
 
+/// A resonant loop designed on the α a warning containing `view` names: that α within 5 %
+/// of the truth and its 95 % interval holding it.
+fn resonant_alpha_from(l: &serde_json::Value, view: &str) {
+    assert!(l["truth"]["resonance_hz"].as_f64().is_some(), "{l}");
+    let w = warnings(l);
+    assert!(w.iter().any(|w| w.contains(view)), "{w:?}");
+    let truth = l["truth"]["alpha"].as_f64().unwrap();
+    let id = &l["identified"];
+    let alpha = id["alpha"].as_f64().unwrap();
+    assert!((alpha / truth - 1.0).abs() < 0.05, "α {alpha} vs {truth}");
+    let ci = id["alpha_ci95"].as_array().expect("an interval");
+    let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+    assert!(lo <= truth && truth <= hi, "[{lo}, {hi}] vs {truth}");
+}
+
 /// Noisy resonant elevations whose soft band keeps the sliding point's bias at a third to
 /// two thirds: the point's sine was sized on the largest α of the views near f180, which the
 /// mode lifts up to 5×, and swung the rate by a fraction of its intended share, so the
@@ -478,27 +493,10 @@ fn a_noisy_resonant_elevation_is_measured_sliding() {
     for index in [1, 496] {
         let el = &draw_loops("1", index)[1];
         assert_eq!(el["axis"], "el");
-        assert!(el["truth"]["resonance_hz"].as_f64().is_some(), "{el}");
-        let w = warnings(el);
-        assert!(
-            w.iter()
-                .any(|w| w.contains("α measured on the sliding axis")),
-            "{index}: {w:?}"
-        );
+        resonant_alpha_from(el, "α measured on the sliding axis");
         let truth = el["truth"]["alpha"].as_f64().unwrap();
         let id = &el["identified"];
-        let alpha = id["alpha"].as_f64().unwrap();
-        assert!(
-            (alpha / truth - 1.0).abs() < 0.05,
-            "{index}: α {alpha} vs {truth}"
-        );
         assert!(id["alpha_probe"].as_f64().unwrap() > 1.4 * truth, "{id}");
-        let ci = id["alpha_ci95"].as_array().expect("an interval");
-        let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
-        assert!(
-            lo <= truth && truth <= hi,
-            "{index}: [{lo}, {hi}] vs {truth}"
-        );
         assert!(index != 496 || el["saved"] == true, "{el}");
         if el["saved"] == true {
             keeps_true_margins(el);
@@ -525,26 +523,7 @@ fn a_noisy_resonant_elevation_is_measured_sliding() {
 fn a_resonant_loop_without_a_sliding_point_takes_alpha_below_f180() {
     for (index, axis) in [(111, 1), (27, 0)] {
         let l = &draw_loops("1", index)[axis];
-        assert!(l["truth"]["resonance_hz"].as_f64().is_some(), "{l}");
-        let w = warnings(l);
-        assert!(
-            w.iter()
-                .any(|w| w.contains("no sliding point read α: α from the scan's point")),
-            "{index}: {w:?}"
-        );
-        let truth = l["truth"]["alpha"].as_f64().unwrap();
-        let id = &l["identified"];
-        let alpha = id["alpha"].as_f64().unwrap();
-        assert!(
-            (alpha / truth - 1.0).abs() < 0.05,
-            "{index}: α {alpha} vs {truth}"
-        );
-        let ci = id["alpha_ci95"].as_array().expect("an interval");
-        let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
-        assert!(
-            lo <= truth && truth <= hi,
-            "{index}: [{lo}, {hi}] vs {truth}"
-        );
+        resonant_alpha_from(l, "no sliding point read α: α from the scan's point");
         if index == 111 {
             assert_eq!(l["saved"], true, "{l}");
             keeps_true_margins(l);
