@@ -1868,13 +1868,25 @@ impl Context {
         // 1/(1 − (f/fr)²) at f ≈ 0.7·f180, taken out with the scan's peak for fr, and the
         // friction's spring at rest, 1/(1 − (fb/f)²), with the nominal fb (the probe's and
         // that point's reading of it is the mode's there).
-        let low = if slide.is_none() {
-            self.low_point_alpha(peak_hz, beta, relay.delay_s)
-                .filter(|&(_, se, _, raw)| raw * (1.0 + SLIDE_LIFT_SIGMAS * se) < alpha)
+        // The lift is taken out with the scan's peak, then once more with the mode of the
+        // two-mass model fitted on that α (the peak is a grid point, 4 % apart, or the first
+        // round's 1.25·f180; the fit places the mode within ≈ 1 %).
+        let lifted = |l: Option<(f64, f64, f64, f64)>| {
+            l.filter(|&(_, se, _, raw)| raw * (1.0 + SLIDE_LIFT_SIGMAS * se) < alpha)
                 .map(|(a, se, f, _)| (a, se, f))
+        };
+        let mut low = if slide.is_none() {
+            lifted(self.low_point_alpha(peak_hz, beta, relay.delay_s))
         } else {
             None
         };
+        if let Some(fr) = low
+            .zip(peak_hz)
+            .and_then(|((a, _, _), p)| self.fit_two_mass(a, beta, relay.delay_s, p))
+            .map(|m| m.fr_hz)
+        {
+            low = lifted(self.low_point_alpha(Some(fr), beta, relay.delay_s)).or(low);
+        }
         let alpha = match (slide, low) {
             (Some((a, _, f)), _) => {
                 self.warnings.push(format!(
