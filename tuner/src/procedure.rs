@@ -1865,12 +1865,13 @@ impl Context {
         self.slide_used = slide.is_some();
         // Where the sliding point read nothing (no room in the band, friction the drive
         // cannot slide, noise), the scan's point below f180 is the view the mode lifts least:
-        // 1/(1 − (f/fr)²) at f ≈ 0.7·f180, taken out with the scan's peak for fr, and the
-        // friction's spring at rest, 1/(1 − (fb/f)²), with the nominal fb (the probe's and
-        // that point's reading of it is the mode's there).
-        // The lift is taken out with the scan's peak, then once more with the mode of the
-        // two-mass model fitted on that α (the peak is a grid point, 4 % apart, or the first
-        // round's 1.25·f180; the fit places the mode within ≈ 1 %).
+        // 1/(1 − (f/fr)²) at f ≈ 0.7·f180, and the friction's spring at rest 1/(1 − (fb/f)²)
+        // with the nominal fb (the probe's and that point's reading of the spring is the
+        // mode's on such an axis). The lift is taken out with the scan's peak for fr (a grid
+        // point 4 % from its neighbours, or the first round's 1.25·f180), then once more with
+        // the mode of the two-mass model fitted on that α (within ≈ 1 %). It is used where
+        // the point as measured, the lift left in, lies beyond three of its errors below the
+        // α near f180: the plant is measurably lifted there (a phantom peak is not).
         let lifted = |l: Option<(f64, f64, f64, f64)>| {
             l.filter(|&(_, se, _, raw)| raw * (1.0 + SLIDE_LIFT_SIGMAS * se) < alpha)
                 .map(|(a, se, f, _)| (a, se, f))
