@@ -536,6 +536,25 @@ fn a_resonant_loop_without_a_sliding_point_takes_alpha_below_f180() {
     }
 }
 
+/// A guard that stops a resonant axis says what the identification saw of its mode: on
+/// director 210 of seed 1 (an elevation with a 10° band and a mode at 43.9 Hz) the
+/// verification's response leaves the band and the guard brakes it; the error names the
+/// soft limit, the zero current and the plant's excess over the model at the mode.
+#[test]
+fn a_guard_on_a_resonant_axis_names_the_resonance() {
+    let el = &draw_loops("1", 210)[1];
+    assert!(el["truth"]["resonance_hz"].as_f64().is_some(), "{el}");
+    assert_eq!(el["saved"], false);
+    let e = el["error"].as_str().unwrap();
+    assert!(
+        e.starts_with("soft limit: elevation")
+            && e.contains("zero current")
+            && e.contains("the identification saw a resonance: the plant measured")
+            && e.contains("43.9 Hz"),
+        "{e}"
+    );
+}
+
 /// Resonant elevations whose K180, f180 and margins are reported on the two-mass model
 /// fitted to the scan with the sliding point's α (`tuner::twomass`). Director 96 of seed 1
 /// (a 47.9 Hz mode): the relay read K180 28.7 % low and f180 7.4 % high, and the rigid

@@ -713,6 +713,17 @@ pub fn tune_axis<H: Hal>(
         st.max_excursion_rad = st.max_excursion_rad.max(probe_stats.max_excursion_rad);
         st
     });
+    // A guard that stopped a resonant axis says what the identification saw of the mode.
+    let result = result.map_err(|e| match (&e, proc.resonance_seen()) {
+        (
+            TuneError::SoftLimit { .. } | TuneError::BrakeFailed { .. } | TuneError::SensorFault(_),
+            Some(note),
+        ) => TuneError::Noted {
+            error: Box::new(e),
+            note,
+        },
+        _ => e,
+    });
     let mut outcome = proc.take_outcome();
     if let Some(o) = outcome.as_mut() {
         o.wall_time_s = started.elapsed().as_secs_f64();

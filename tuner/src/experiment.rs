@@ -83,6 +83,11 @@ pub enum TuneError {
     TickRestart { last: u16, got: u16, count: u32 },
     #[error("sensor fault, {0}; zero current")]
     SensorFault(crate::guard::SensorFault),
+    /// A guard's error (soft limit, brake, sensor fault) on an axis whose identification saw
+    /// a resonance, with what it saw: on a two-mass axis the gyro on the load and the resolver
+    /// on the motor part, and a loop near its mode overshoots.
+    #[error("{error} (the identification saw a resonance: {note})")]
+    Noted { error: Box<TuneError>, note: String },
     #[error("start-up probe: {0}; nothing tuned, zero current")]
     StartupProbe(crate::startup::ProbeFault),
     #[error("{soft_limit}; the brake gave up ({reason}), zero current")]

@@ -879,6 +879,12 @@ impl AxisTuning {
         &self.ctx.identified
     }
 
+    /// What the identification saw of a resonance (the pre-flight's excess of the plant over
+    /// the model, else the scan's peak), for an error a guard raised on this axis.
+    pub fn resonance_seen(&self) -> Option<String> {
+        self.ctx.resonance_seen_note()
+    }
+
     fn enter(&mut self, phase: Phase) {
         tracing::debug!(
             from = self.phase.name(),
@@ -1224,16 +1230,20 @@ impl Context {
     /// A verification failure's reason with what the identification saw of a resonance:
     /// the pre-flight's excess of the plant over the model, else the scan's peak.
     fn with_resonance_note(&self, mut why: String) -> String {
-        let note = self.resonance_note.clone().or_else(|| {
-            self.scan_peak_hz(self.identified.delay_s)
-                .map(|f| format!("the scan found a resonance near {f:.1} Hz"))
-        });
-        if let Some(n) = note {
+        if let Some(n) = self.resonance_seen_note() {
             why.push_str(" (");
             why.push_str(&n);
             why.push(')');
         }
         why
+    }
+
+    /// The pre-flight's note of the plant's excess over the model, else the scan's peak.
+    fn resonance_seen_note(&self) -> Option<String> {
+        self.resonance_note.clone().or_else(|| {
+            self.scan_peak_hz(self.identified.delay_s)
+                .map(|f| format!("the scan found a resonance near {f:.1} Hz"))
+        })
     }
 
     /// α from the scan's point below f180 on a resonant axis, with its relative standard
