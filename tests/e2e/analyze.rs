@@ -64,6 +64,9 @@ fn has_unidentified(axis: &serde_json::Value, key: &str) -> bool {
 /// is reproduced.
 #[test]
 fn analyze_reproduces_a_tune_over_a_link_through_the_hold_of_its_design() {
+    // The driver times the link (10 ms without sensor data is a lost link): a population
+    // beside it on this 2-core machine starved it 37 ms once.
+    let _cores = util::exclusive_cores();
     let dir = util::tempdir();
     let log = dir.path().join("tune.log");
     let (mut sim, path) = util::spawn_serial_sim(&["--mode", "lockstep"]);

@@ -309,6 +309,9 @@ fn an_slcan_port_that_goes_away_and_comes_back_is_reopened() {
 /// fails (link lost), the port is reopened, and elevation tunes on the restarted node.
 #[test]
 fn tune_survives_an_emulator_restart_between_axes() {
+    // A tune over a lockstep link, timed by the driver (10 ms without sensor data is a lost
+    // link): not beside a population on this 2-core machine (`util::exclusive_cores`).
+    let _cores = util::exclusive_cores();
     let dir = util::tempdir();
     let link = dir.path().join("adapter");
     let plant = util::clean_plant(dir.path());

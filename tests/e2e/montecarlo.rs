@@ -385,20 +385,23 @@ fn draw_loops(seed: &str, index: u32) -> Vec<serde_json::Value> {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("slice.json");
     let shard = format!("{index}/500");
-    let run = util::run(
-        &[
-            "montecarlo",
-            "--n",
-            "500",
-            "--seed",
-            seed,
-            "--shard",
-            &shard,
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        T,
-    );
+    let run = {
+        let _cores = util::exclusive_cores();
+        util::run(
+            &[
+                "montecarlo",
+                "--n",
+                "500",
+                "--seed",
+                seed,
+                "--shard",
+                &shard,
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            T,
+        )
+    };
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
