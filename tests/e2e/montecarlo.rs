@@ -380,10 +380,9 @@ fn the_report_writes_reproducible_worst_cases() {
     assert_eq!(bad.code, Some(2), "{}", bad.stderr);
 }
 
-/// One draw of the default population, seed `seed`, director `index`: its loops (az, el).
-fn draw_loops(seed: &str, index: u32) -> Vec<serde_json::Value> {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("slice.json");
+/// `eodtune montecarlo --n 500 --seed SEED --shard INDEX/500 FLAG PATH` (`--out` or
+/// `--report`), holding the cores as the other population runs do; it must succeed.
+fn run_shard(seed: &str, index: u32, flag: &str, path: &std::path::Path) {
     let shard = format!("{index}/500");
     let run = {
         let _cores = util::exclusive_cores();
@@ -396,16 +395,62 @@ fn draw_loops(seed: &str, index: u32) -> Vec<serde_json::Value> {
                 seed,
                 "--shard",
                 &shard,
-                "--out",
-                out.to_str().unwrap(),
+                flag,
+                path.to_str().unwrap(),
             ],
             T,
         )
     };
     assert_eq!(run.code, Some(0), "{}", run.stderr);
+}
+
+/// One draw of the default population, seed `seed`, director `index`: its loops (az, el).
+fn draw_loops(seed: &str, index: u32) -> Vec<serde_json::Value> {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("slice.json");
+    run_shard(seed, index, "--out", &out);
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     v["draws"][0]["loops"].as_array().unwrap().clone()
+}
+
+/// Director `index` replayed as `eodtune tune --plant FILE --seed S --json --gains-out G`
+/// from the plant file and seed its montecarlo report gives for `axis` — that axis alone
+/// where `only`, both as the report's command does otherwise (an axis tuned second sees the
+/// noise after the first): the tune's output, and whether it wrote the gains file.
+fn replay_from_report(seed: &str, index: u32, axis: &str, only: bool) -> (util::Output, bool) {
+    let dir = util::tempdir();
+    let rep = dir.path().join("rep");
+    run_shard(seed, index, "--report", &rep);
+    let md = std::fs::read_to_string(rep.join("montecarlo.md")).unwrap();
+    let row = format!("| {index} | {axis} |");
+    let line = md
+        .lines()
+        .find(|l| l.contains(&row) && l.contains("eodtune tune --plant"))
+        .unwrap_or_else(|| panic!("{md}"));
+    let tune_seed = line
+        .split("--seed ")
+        .nth(1)
+        .unwrap()
+        .trim_end_matches(['`', ' ', '|']);
+    let plant = rep.join(format!("draw-{index}.toml"));
+    let gains = dir.path().join("gains.toml");
+    let mut args = vec![
+        "tune",
+        "--plant",
+        plant.to_str().unwrap(),
+        "--seed",
+        tune_seed,
+        "--json",
+        "--gains-out",
+        gains.to_str().unwrap(),
+    ];
+    if only {
+        args.extend(["--axis", axis]);
+    }
+    let out = util::run(&args, T);
+    let saved = gains.exists();
+    (out, saved)
 }
 
 fn warnings(l: &serde_json::Value) -> Vec<String> {
@@ -542,20 +587,31 @@ fn a_resonant_loop_without_a_sliding_point_takes_alpha_below_f180() {
 /// A guard that stops a resonant axis says what the identification saw of its mode: on
 /// director 210 of seed 1 (an elevation with a 10° band and a mode at 43.9 Hz) the
 /// verification's response leaves the band and the guard brakes it; the error names the
-/// soft limit, the zero current and the plant's excess over the model at the mode.
+/// soft limit, the zero current and the plant's excess over the model at the mode. Replayed
+/// as `eodtune tune` from the report's plant file, the tune fails cleanly (exit 1) with the
+/// same message, the zero command sent and no gains saved.
 #[test]
 fn a_guard_on_a_resonant_axis_names_the_resonance() {
+    let names_it = |e: &str| {
+        assert!(
+            e.starts_with("soft limit: elevation")
+                && e.contains("zero current")
+                && e.contains("the identification saw a resonance: the plant measured")
+                && e.contains("43.9 Hz"),
+            "{e}"
+        );
+    };
     let el = &draw_loops("1", 210)[1];
     assert!(el["truth"]["resonance_hz"].as_f64().is_some(), "{el}");
     assert_eq!(el["saved"], false);
-    let e = el["error"].as_str().unwrap();
-    assert!(
-        e.starts_with("soft limit: elevation")
-            && e.contains("zero current")
-            && e.contains("the identification saw a resonance: the plant measured")
-            && e.contains("43.9 Hz"),
-        "{e}"
-    );
+    names_it(el["error"].as_str().unwrap());
+
+    let (out, saved) = replay_from_report("1", 210, "el", false);
+    out.assert_clean_failure("tune failed (the axes were left at zero current)");
+    let v = util::json(&out.stdout);
+    names_it(v["errors"]["el"].as_str().unwrap_or_default());
+    assert_eq!(v["zero_sent"], true, "{v}");
+    assert!(!saved, "gains that failed verification are not saved");
 }
 
 /// Resonant elevations whose K180, f180 and margins are reported on the two-mass model
@@ -742,58 +798,12 @@ fn a_step_held_at_the_tunes_own_limit_names_us_not_the_drive() {
     assert!(az["truth"]["us_volts"].as_f64().unwrap() >= 9.9, "{az}");
     names_us(az["error"].as_str().unwrap());
 
-    let dir = util::tempdir();
-    let rep = dir.path().join("rep");
-    let run = util::run(
-        &[
-            "montecarlo",
-            "--n",
-            "500",
-            "--seed",
-            "2",
-            "--shard",
-            "136/500",
-            "--report",
-            rep.to_str().unwrap(),
-        ],
-        T,
-    );
-    assert_eq!(run.code, Some(0), "{}", run.stderr);
-    let md = std::fs::read_to_string(rep.join("montecarlo.md")).unwrap();
-    let line = md
-        .lines()
-        .find(|l| l.contains("| 136 | az |") && l.contains("eodtune tune --plant"))
-        .unwrap_or_else(|| panic!("{md}"));
-    let seed = line
-        .split("--seed ")
-        .nth(1)
-        .unwrap()
-        .trim_end_matches(['`', ' ', '|']);
-    let plant = rep.join("draw-136.toml");
-    let gains = dir.path().join("gains.toml");
-    let out = util::run(
-        &[
-            "tune",
-            "--axis",
-            "az",
-            "--plant",
-            plant.to_str().unwrap(),
-            "--seed",
-            seed,
-            "--json",
-            "--gains-out",
-            gains.to_str().unwrap(),
-        ],
-        T,
-    );
+    let (out, saved) = replay_from_report("2", 136, "az", true);
     out.assert_clean_failure("tune failed (the axes were left at zero current)");
     let v = util::json(&out.stdout);
     names_us(v["errors"]["az"].as_str().unwrap_or_default());
     assert_eq!(v["zero_sent"], true, "{v}");
-    assert!(
-        !gains.exists(),
-        "gains that failed verification are not saved"
-    );
+    assert!(!saved, "gains that failed verification are not saved");
 }
 
 /// `--distribution FILE` sets any field of the population and keeps the others; a bad file
