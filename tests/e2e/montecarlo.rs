@@ -414,6 +414,17 @@ fn draw_loops(seed: &str, index: u32) -> Vec<serde_json::Value> {
     v["draws"][0]["loops"].as_array().unwrap().clone()
 }
 
+/// [`replay_from_report`] of a tune that fails: exit 1 with the driver's zero-current
+/// message, `axis`'s error passing `check`, the zero command sent and no gains saved.
+fn replay_fails_cleanly(seed: &str, index: u32, axis: &str, only: bool, check: impl Fn(&str)) {
+    let (out, saved) = replay_from_report(seed, index, axis, only);
+    out.assert_clean_failure("tune failed (the axes were left at zero current)");
+    let v = util::json(&out.stdout);
+    check(v["errors"][axis].as_str().unwrap_or_default());
+    assert_eq!(v["zero_sent"], true, "{v}");
+    assert!(!saved, "gains that failed verification are not saved");
+}
+
 /// Director `index` replayed as `eodtune tune --plant FILE --seed S --json --gains-out G`
 /// from the plant file and seed its montecarlo report gives for `axis` — that axis alone
 /// where `only`, both as the report's command does otherwise (an axis tuned second sees the
@@ -606,12 +617,7 @@ fn a_guard_on_a_resonant_axis_names_the_resonance() {
     assert_eq!(el["saved"], false);
     names_it(el["error"].as_str().unwrap());
 
-    let (out, saved) = replay_from_report("1", 210, "el", false);
-    out.assert_clean_failure("tune failed (the axes were left at zero current)");
-    let v = util::json(&out.stdout);
-    names_it(v["errors"]["el"].as_str().unwrap_or_default());
-    assert_eq!(v["zero_sent"], true, "{v}");
-    assert!(!saved, "gains that failed verification are not saved");
+    replay_fails_cleanly("1", 210, "el", false, names_it);
 }
 
 /// Resonant elevations whose K180, f180 and margins are reported on the two-mass model
@@ -798,12 +804,7 @@ fn a_step_held_at_the_tunes_own_limit_names_us_not_the_drive() {
     assert!(az["truth"]["us_volts"].as_f64().unwrap() >= 9.9, "{az}");
     names_us(az["error"].as_str().unwrap());
 
-    let (out, saved) = replay_from_report("2", 136, "az", true);
-    out.assert_clean_failure("tune failed (the axes were left at zero current)");
-    let v = util::json(&out.stdout);
-    names_us(v["errors"]["az"].as_str().unwrap_or_default());
-    assert_eq!(v["zero_sent"], true, "{v}");
-    assert!(!saved, "gains that failed verification are not saved");
+    replay_fails_cleanly("2", 136, "az", true, names_us);
 }
 
 /// `--distribution FILE` sets any field of the population and keeps the others; a bad file

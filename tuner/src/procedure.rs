@@ -1273,8 +1273,7 @@ impl Context {
         }
         let r2 = (f / fr).powi(2);
         let spring = 1.0 - (TWO_MASS_REST_WB_HZ / f).powi(2);
-        let u = crate::relay::unit_sampled_gain(beta, delay_s, std::f64::consts::TAU * f)?;
-        let a = (1.0 - r2) * spring * p.response().norm() / u;
+        let a = (1.0 - r2) * spring * point_alpha(p, beta, delay_s)?;
         let model = (2.0 * r2 / (1.0 - r2) * LOW_POINT_FR_REL_SD).hypot(LOW_POINT_SPRING_REL_SD);
         (a.is_finite() && a > 0.0 && spring > 0.0).then_some((
             a,
@@ -1460,12 +1459,7 @@ impl Context {
         let alpha_low = self
             .low_scan_point(probe.w_rad_s)
             .filter(|p| p.rel_se.is_finite() && p.rel_se < SLIDE_LOW_POINT_MAX_REL_SE)
-            .map(|p| {
-                p.response().norm()
-                    * std::f64::consts::TAU
-                    * p.freq_hz
-                    * (1.0 + SLIDE_LOW_POINT_SIGMAS * p.rel_se)
-            })
+            .map(|p| integrator_alpha(p) * (1.0 + SLIDE_LOW_POINT_SIGMAS * p.rel_se))
             .filter(|a| a.is_finite() && *a > 0.0);
         let alpha_hi = alpha_low.map_or(alpha_near_f180, |a| a.min(alpha_near_f180));
         let us = relay0.us_volts.min(10.0);
@@ -1681,11 +1675,7 @@ impl Context {
         let usable_se = |p: &FraPoint| {
             p.rel_se <= SLIDE_MAX_REL_SE
                 || (p.rel_se <= SLIDE_MAX_REL_SE_LIFTED
-                    && p.response().norm()
-                        * std::f64::consts::TAU
-                        * p.freq_hz
-                        * (1.0 + SLIDE_LIFT_SIGMAS * p.rel_se)
-                        < alpha_near_f180)
+                    && integrator_alpha(p) * (1.0 + SLIDE_LIFT_SIGMAS * p.rel_se) < alpha_near_f180)
         };
         match point {
             Some(p)
@@ -1863,12 +1853,11 @@ impl Context {
         // scan's peak for ωr, which a 20 % error there changes by 0.3 %.
         let peak_hz = self.scan_peak_hz(relay.delay_s);
         let slide = self.slide_point.and_then(|p| {
-            let w = std::f64::consts::TAU * p.freq_hz;
             let lift = peak_hz
                 .filter(|fr| *fr > SLIDE_PEAK_MIN_RATIO * p.freq_hz)
                 .map_or(1.0, |fr| 1.0 - (p.freq_hz / fr).powi(2));
-            crate::relay::unit_sampled_gain(beta, relay.delay_s, w)
-                .map(|u| (lift * p.response().norm() / u, p.rel_se, p.freq_hz))
+            point_alpha(&p, beta, relay.delay_s)
+                .map(|a| (lift * a, p.rel_se, p.freq_hz))
                 .filter(|(a, _, _)| a.is_finite() && *a > 0.0)
         });
         let alpha_f180 = alpha;
@@ -3552,6 +3541,19 @@ struct ProbeAlpha {
 /// what it leaves of δ is carried in the standard error. A spring is accepted below ω2/2
 /// only (b ≥ 0, ωn < 0.5·ω2); otherwise the points are not explained by it (a resonance,
 /// noise) and the f180 point stands. `None` if α is not finite and positive.
+/// The α of α/(s+β)·e^(−sL), as the sampled loop sees it, that puts its gain through the
+/// measured point `p` (`None` where that model's gain there is not defined).
+fn point_alpha(p: &FraPoint, beta: f64, delay_s: f64) -> Option<f64> {
+    crate::relay::unit_sampled_gain(beta, delay_s, std::f64::consts::TAU * p.freq_hz)
+        .map(|u| p.response().norm() / u)
+}
+
+/// The α of a continuous integrator α/s through `p`, |G|·ω: the bound the sliding point's
+/// sine is sized on and its noisier reading judged against.
+fn integrator_alpha(p: &FraPoint) -> f64 {
+    p.response().norm() * std::f64::consts::TAU * p.freq_hz
+}
+
 fn spring_corrected_alpha(
     p: &crate::relay::ProbeResult,
     low: Option<&FraPoint>,
@@ -3569,8 +3571,7 @@ fn spring_corrected_alpha(
         None => uncorrected,
         Some(s) => {
             let (w1, w2) = (p.w_rad_s, 2.0 * std::f64::consts::PI * s.freq_hz);
-            let g2 = crate::relay::unit_sampled_gain(beta, delay_s, w2)
-                .map_or(f64::NAN, |u| s.response().norm() / u);
+            let g2 = point_alpha(s, beta, delay_s).unwrap_or(f64::NAN);
             let b = (1.0 / g1 - 1.0 / g2) / (1.0 / (w2 * w2) - 1.0 / (w1 * w1));
             let a_inv = 1.0 / g1 + b / (w1 * w1);
             let wn2 = b / a_inv;
