@@ -226,6 +226,11 @@ pub fn excitation_for(
 
 /// The probe's target relative standard error of α: 5 % is 3 of them.
 pub const PROBE_TARGET_REL_SE: f64 = 0.015;
+/// The probe's low sine: a third of its frequency where that period is at most this many
+/// samples (10 Hz), else half.
+const PROBE_LOW_MAX_PERIOD_SAMPLES: u32 = 51;
+/// The low sine's amplitude over the probe's.
+const PROBE_LOW_RATIO: f64 = 0.5;
 /// The probe's longest run: 6 s of correlation.
 pub const PROBE_MAX_SAMPLES: u32 = 3072;
 
@@ -1021,6 +1026,14 @@ impl Context {
             self.cfg.probe_target_rel_se,
             self.cfg.probe_max_samples.div_ceil(period),
         );
+        let divisor = if period * 3 <= PROBE_LOW_MAX_PERIOD_SAMPLES {
+            3
+        } else {
+            2
+        };
+        let probe = probe
+            .with_low_component(divisor, PROBE_LOW_RATIO)
+            .map_err(TuneError::Relay)?;
         Ok(Phase::Probe {
             probe: Box::new(probe),
             relay: Box::new(relay),
@@ -1263,24 +1276,49 @@ impl Context {
     ) -> Option<(f64, f64, f64, f64)> {
         let probe = self.probe_result?;
         let fr = peak_hz?;
-        let p = self.low_scan_point(probe.w_rad_s)?;
-        let f = p.freq_hz;
-        if !(fr > LOW_POINT_PEAK_MIN_RATIO * f
-            && p.rel_se.is_finite()
-            && p.rel_se < SLIDE_LOW_POINT_MAX_REL_SE)
-        {
-            return None;
+        // (frequency, α as measured, its relative standard error) of the two candidates: the
+        // scan's point and the probe's own low sine (a third or half of f180, lifted less).
+        let scan = self
+            .low_scan_point(probe.w_rad_s)
+            .and_then(|p| Some((p.freq_hz, point_alpha(p, beta, delay_s)?, p.rel_se)));
+        let own = probe.low.and_then(|l| {
+            let u = crate::relay::unit_sampled_gain(beta, delay_s, l.w_rad_s)?;
+            Some((l.w_rad_s / std::f64::consts::TAU, l.gain / u, l.rel_se))
+        });
+        let read = |(f, g, se): (f64, f64, f64), own: bool| {
+            if !(fr > LOW_POINT_PEAK_MIN_RATIO * f
+                && se.is_finite()
+                && se < SLIDE_LOW_POINT_MAX_REL_SE)
+            {
+                return None;
+            }
+            let r2 = (f / fr).powi(2);
+            let fb2 = (TWO_MASS_REST_WB_HZ / f).powi(2);
+            let spring = 1.0 - fb2;
+            let a = (1.0 - r2) * spring * g;
+            // The nominal spring's error (fb ×0.7–1.4) is a share of its lift (fb/f)²: at the
+            // probe's low sine (10–20 Hz) that share is what the scan's point's 2 % was at
+            // 20 Hz, scaled by the lift.
+            let spring_sd = if own {
+                LOW_POINT_SPRING_REL_SD * fb2 / (spring * (TWO_MASS_REST_WB_HZ / 20.0).powi(2))
+            } else {
+                LOW_POINT_SPRING_REL_SD
+            };
+            let model = (2.0 * r2 / (1.0 - r2) * LOW_POINT_FR_REL_SD).hypot(spring_sd);
+            (a.is_finite() && a > 0.0 && spring > 0.0).then_some((
+                a,
+                se.hypot(model),
+                f,
+                a / (1.0 - r2),
+            ))
+        };
+        match (
+            scan.and_then(|c| read(c, false)),
+            own.and_then(|c| read(c, true)),
+        ) {
+            (Some(a), Some(b)) => Some(if b.1 < a.1 { b } else { a }),
+            (a, b) => a.or(b),
         }
-        let r2 = (f / fr).powi(2);
-        let spring = 1.0 - (TWO_MASS_REST_WB_HZ / f).powi(2);
-        let a = (1.0 - r2) * spring * point_alpha(p, beta, delay_s)?;
-        let model = (2.0 * r2 / (1.0 - r2) * LOW_POINT_FR_REL_SD).hypot(LOW_POINT_SPRING_REL_SD);
-        (a.is_finite() && a > 0.0 && spring > 0.0).then_some((
-            a,
-            p.rel_se.hypot(model),
-            f,
-            a / (1.0 - r2),
-        ))
     }
 
     /// The probe's model: its α at `delay_s`, β = 0 (`None` without a probe).
@@ -1741,7 +1779,8 @@ impl Context {
         // noise, less: without a spring at all the two read one 12–23 rad/s, a 0.5 % excess
         // of the low point's gain, on the nominal azimuth over seeds 1–3).
         let probe_wn2 = self.probe_result.and_then(|p| {
-            spring_corrected_alpha(&p, self.low_scan_point(p.w_rad_s), beta, p.delay_s(beta))
+            let l = p.delay_s(beta);
+            spring_corrected_alpha(&p, self.spring_point(&p, beta, l), beta, l)
                 .and_then(|a| a.wn2_per_s2.map(|wn2| a.weight * wn2))
         });
         // The probe's delay with its standard error (statistical and model).
@@ -1775,10 +1814,11 @@ impl Context {
         let alpha_rls = (rls.alpha.is_finite() && rls.alpha > 0.0).then_some(rls.alpha);
         let delay = relay.delay_s;
         // The probe's α with its relative standard error, corrected for the pre-sliding
-        // spring where the scan's point below f180 measures it (`spring_corrected_alpha`).
-        let probe_alpha = self
-            .probe_result
-            .and_then(|p| spring_corrected_alpha(&p, self.low_scan_point(p.w_rad_s), beta, delay));
+        // spring its own low sine measures, else the scan's point below f180
+        // (`spring_corrected_alpha`).
+        let probe_alpha = self.probe_result.and_then(|p| {
+            spring_corrected_alpha(&p, self.spring_point(&p, beta, delay), beta, delay)
+        });
         let alpha_probe = probe_alpha.map(|a| a.alpha);
         self.presliding_wn2 = probe_alpha.and_then(|a| a.wn2_per_s2);
         // The probe's α is the design's wherever the probe ran: on the population without
@@ -2446,6 +2486,22 @@ impl Context {
         }
     }
 
+    /// The point below the probe that reads the friction's spring: the probe's own low sine
+    /// where it measured one, else the scan's point below f180.
+    fn spring_point(
+        &self,
+        p: &crate::relay::ProbeResult,
+        beta: f64,
+        delay_s: f64,
+    ) -> Option<SpringPoint> {
+        match p.low.filter(|l| l.rel_se.is_finite()) {
+            Some(l) => Some(SpringPoint::from_probe(&l, beta, delay_s)),
+            None => self
+                .low_scan_point(p.w_rad_s)
+                .map(|s| SpringPoint::from_scan(s, beta, delay_s)),
+        }
+    }
+
     /// The scan's point between 0.5 and 0.85 of the probe frequency (the lowest), where the
     /// pre-sliding spring and damping show twice as much as at f180.
     fn low_scan_point(&self, w_probe_rad_s: f64) -> Option<&FraPoint> {
@@ -2488,6 +2544,13 @@ impl Context {
         let w1 = p.w_rad_s;
         let l1 = p.delay_s(beta);
         let l = l1 + wn2.map_or(0.0, |wn2| presliding_lead_s(w1, wn2));
+        tracing::debug!(
+            raw = l1 / TS_S,
+            lead = (l - l1) / TS_S,
+            wn2 = wn2.unwrap_or(f64::NAN),
+            w1,
+            "probe delay and lead"
+        );
         let sd1 = p.rel_se / p.w_rad_s;
         let Some(s) = self.low_scan_point(p.w_rad_s) else {
             return (l, sd1);
@@ -3554,9 +3617,44 @@ fn integrator_alpha(p: &FraPoint) -> f64 {
     p.response().norm() * std::f64::consts::TAU * p.freq_hz
 }
 
+/// A point below the probe's frequency that the spring correction reads: its frequency,
+/// rad/s, the α that puts the sampled model through its gain, and that gain's relative
+/// standard error.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SpringPoint {
+    w_rad_s: f64,
+    alpha: f64,
+    rel_se: f64,
+    /// The probe's own low sine (read with the damped spring, see [`probe_spring_alpha`]).
+    own: bool,
+}
+
+impl SpringPoint {
+    /// The scan's point (its error from its two halves, like the probe's per component).
+    fn from_scan(s: &FraPoint, beta: f64, delay_s: f64) -> Self {
+        SpringPoint {
+            w_rad_s: std::f64::consts::TAU * s.freq_hz,
+            alpha: point_alpha(s, beta, delay_s).unwrap_or(f64::NAN),
+            rel_se: s.half_mismatch / (2.0 * std::f64::consts::SQRT_2),
+            own: false,
+        }
+    }
+
+    /// The probe's own low sine.
+    fn from_probe(l: &crate::relay::LowPoint, beta: f64, delay_s: f64) -> Self {
+        SpringPoint {
+            w_rad_s: l.w_rad_s,
+            alpha: crate::relay::unit_sampled_gain(beta, delay_s, l.w_rad_s)
+                .map_or(f64::NAN, |u| l.gain / u),
+            rel_se: l.rel_se,
+            own: true,
+        }
+    }
+}
+
 fn spring_corrected_alpha(
     p: &crate::relay::ProbeResult,
-    low: Option<&FraPoint>,
+    low: Option<SpringPoint>,
     beta: f64,
     delay_s: f64,
 ) -> Option<ProbeAlpha> {
@@ -3569,13 +3667,14 @@ fn spring_corrected_alpha(
     };
     let a = match low {
         None => uncorrected,
+        Some(s) if s.own => probe_spring_alpha(p, g1, &s).unwrap_or(uncorrected),
         Some(s) => {
-            let (w1, w2) = (p.w_rad_s, 2.0 * std::f64::consts::PI * s.freq_hz);
-            let g2 = point_alpha(s, beta, delay_s).unwrap_or(f64::NAN);
+            let (w1, w2) = (p.w_rad_s, s.w_rad_s);
+            let g2 = s.alpha;
             let b = (1.0 / g1 - 1.0 / g2) / (1.0 / (w2 * w2) - 1.0 / (w1 * w1));
             let a_inv = 1.0 / g1 + b / (w1 * w1);
             let wn2 = b / a_inv;
-            let se2 = s.half_mismatch / (2.0 * std::f64::consts::SQRT_2);
+            let se2 = s.rel_se;
             if !(b > 0.0 && a_inv > 0.0 && wn2 < 0.25 * w2 * w2) {
                 uncorrected
             } else if !se2.is_finite() {
@@ -3609,6 +3708,82 @@ fn spring_corrected_alpha(
         }
     };
     (a.alpha.is_finite() && a.alpha > 0.0).then_some(a)
+}
+
+/// The gain of the axis on its bristles at rest over the sliding axis' α/ω at ω, for the
+/// spring ωn: 1/|1 − r² − j·2ζ·r|, r = ωn/ω, ζ = [`TWO_MASS_REST_ZETA`].
+fn rest_lift(wn_rad_s: f64, w_rad_s: f64) -> f64 {
+    let r = wn_rad_s / w_rad_s;
+    1.0 / ((1.0 - r * r).powi(2) + (2.0 * TWO_MASS_REST_ZETA * r).powi(2)).sqrt()
+}
+
+/// The probe's low sine reads a spring up to this fraction of its own frequency (its gain
+/// lifted 3.1×; the lift's ratio to the probe's grows with ωn up to there).
+const PROBE_SPRING_WN_MAX_OF_LOW: f64 = 0.85;
+
+/// The spring ωn whose damped lift puts the low sine's α at `q` times the probe's, rad/s
+/// (`None` where no spring below [`PROBE_SPRING_WN_MAX_OF_LOW`]·ω2 has that ratio: q ≤ 1,
+/// the axis not on its bristles, or noise).
+fn spring_from_ratio(q: f64, w1: f64, w2: f64) -> Option<f64> {
+    let ratio = |wn: f64| rest_lift(wn, w2) / rest_lift(wn, w1);
+    let hi = PROBE_SPRING_WN_MAX_OF_LOW * w2;
+    (q > 1.0 && q < ratio(hi) && w1 > w2)
+        .then(|| crate::model::bisect_increasing(|wn| ratio(wn) - q, 0.0, hi))
+}
+
+/// The probe's α with the spring its own low sine measured (`SpringPoint::own`): the two
+/// gains in one window, the low one at a third (or half) of the frequency, where the
+/// spring lifts the gain nine (four) times as much — so the correction amplifies the
+/// probe's error by only ≈ 1 + c, c = ω2²/(ω1² − ω2²) = 1/8 (1/3), where the scan's point
+/// at 0.7·f180 amplified it ≈ 2× (docs/ROBUSTNESS.md). The spring is solved with its
+/// damping (the low sine may sit at 1.2–2× ωn), the correction δ = ln(g1/α) taken in full
+/// where it stands out of its own noise and shrunk by w = δ²/(δ² + var) where not, as for
+/// the scan's point; its error by the partial derivatives of δ in ln g1 and ln g2.
+fn probe_spring_alpha(
+    p: &crate::relay::ProbeResult,
+    g1: f64,
+    s: &SpringPoint,
+) -> Option<ProbeAlpha> {
+    let (w1, w2, g2, se1, se2) = (p.w_rad_s, s.w_rad_s, s.alpha, p.rel_se, s.rel_se);
+    let delta_of =
+        |g1: f64, g2: f64| spring_from_ratio(g2 / g1, w1, w2).map(|wn| rest_lift(wn, w1).ln());
+    let wn = spring_from_ratio(g2 / g1, w1, w2)?;
+    let delta = rest_lift(wn, w1).ln();
+    if !(se1.is_finite() && se2.is_finite()) {
+        return Some(ProbeAlpha {
+            alpha: g1 / delta.exp(),
+            rel_se: f64::NAN,
+            wn2_per_s2: Some(wn * wn),
+            weight: 1.0,
+        });
+    }
+    // ∂δ/∂ln g: δ depends on g2/g1 only, so the two partials are equal and opposite.
+    let h = 1e-4;
+    let d2 = (delta_of(g1, g2 * (1.0 + h))
+        .or(delta_of(g1, g2 * (1.0 - h)).map(|d| 2.0 * delta - d))?
+        - delta)
+        / h;
+    let d1 = -d2;
+    let var = d1 * d1 * se1 * se1 + d2 * d2 * se2 * se2;
+    let w = delta * delta / (delta * delta + var);
+    tracing::debug!(
+        wn,
+        delta,
+        w,
+        d2,
+        se1,
+        se2,
+        "pre-sliding spring from the probe's two sines"
+    );
+    Some(ProbeAlpha {
+        alpha: g1 * (-w * delta).exp(),
+        rel_se: ((1.0 - w * d1).powi(2) * se1 * se1
+            + (w * d2 * se2).powi(2)
+            + ((1.0 - w) * delta).powi(2))
+        .sqrt(),
+        wn2_per_s2: Some(wn * wn),
+        weight: w,
+    })
 }
 
 /// The largest model-error term of the probe's delay taken from the scan point, s
@@ -4021,6 +4196,7 @@ mod tests {
             rel_se,
             batches: 8,
             input_amplitude_volts: 0.4,
+            low: None,
         }
     }
 
@@ -4065,7 +4241,8 @@ mod tests {
         let probe = |rel_se: f64| probe_reading(f1, gain_at(f1), rel_se, 40);
         let f2 = 0.7 * f1;
         let low = FraPoint::clean(f2, nalgebra::Complex::new(gain_at(f2), 0.0));
-        let quiet = spring_corrected_alpha(&probe(1e-5), Some(&low), 0.0, delay).unwrap();
+        let low = SpringPoint::from_scan(&low, 0.0, delay);
+        let quiet = spring_corrected_alpha(&probe(1e-5), Some(low), 0.0, delay).unwrap();
         assert!(
             (quiet.wn2_per_s2.unwrap() / wn2 - 1.0).abs() < 1e-6,
             "{quiet:?}"
@@ -4078,9 +4255,69 @@ mod tests {
         let c = w2 * w2 / (w1 * w1 - w2 * w2);
         let g = |w: f64| alpha * w * w / (w * w - wn2);
         let delta = c * (1.0 - g(w1) / g(w2));
-        let noisy = spring_corrected_alpha(&probe(delta / c), Some(&low), 0.0, delay).unwrap();
+        let noisy = spring_corrected_alpha(&probe(delta / c), Some(low), 0.0, delay).unwrap();
         assert!((noisy.weight - 0.5).abs() < 1e-9, "{noisy:?}");
         assert!(noisy.alpha > alpha && noisy.alpha < g(w1), "{noisy:?}");
+    }
+
+    /// The probe's own low sine (a third of its frequency) reads the spring with its damping:
+    /// on the gains of the axis at rest, α·ω/|ω² − ωn² − j·2ζ·ωn·ω| times the sampled
+    /// model's unit gain, α and ωn come back to rounding from ωn = 0.3 to 0.8 of the low
+    /// sine's frequency; with the spring's share of the correction no larger than its noise the correction
+    /// is shrunk to half; a low gain not above the probe's is no spring, α stays the probe's.
+    #[test]
+    fn the_probes_low_sine_reads_the_damped_spring() {
+        use std::f64::consts::TAU;
+        let (alpha, delay, f1) = (1.35, 3.0 * TS_S, 42.0);
+        let (w1, w2) = (TAU * f1, TAU * f1 / 3.0);
+        for frac in [0.3, 0.6, 0.8] {
+            let wn = frac * w2;
+            let g = |w: f64| alpha * rest_lift(wn, w);
+            let unit = |w: f64| crate::relay::unit_sampled_gain(0.0, delay, w).unwrap();
+            let mut probe = probe_reading(f1, g(w1) * unit(w1), 1e-6, 40);
+            let point = |se: f64| crate::relay::LowPoint {
+                w_rad_s: w2,
+                gain: g(w2) * unit(w2),
+                phase_lag_rad: 1.0,
+                rel_se: se,
+                batches: 8,
+            };
+            probe.low = Some(point(1e-6));
+            let sp = SpringPoint::from_probe(&point(1e-6), 0.0, delay);
+            let a = spring_corrected_alpha(&probe, Some(sp), 0.0, delay).unwrap();
+            assert!((a.alpha / alpha - 1.0).abs() < 1e-6, "{frac}: {a:?}");
+            assert!(
+                (a.wn2_per_s2.unwrap() / (wn * wn) - 1.0).abs() < 1e-6,
+                "{frac}: {a:?}"
+            );
+            assert!(a.weight > 0.999, "{frac}: {a:?}");
+            // Noise on the low point alone whose effect on δ equals δ: half the correction.
+            let delta = rest_lift(wn, w1).ln();
+            let d2 = {
+                let q = g(w2) / g(w1);
+                let wn_hi = spring_from_ratio(q * 1.0001, w1, w2).unwrap();
+                (rest_lift(wn_hi, w1).ln() - delta) / 1e-4
+            };
+            let noisy = SpringPoint::from_probe(&point(delta / d2), 0.0, delay);
+            let mut quiet_probe = probe;
+            quiet_probe.rel_se = 1e-9;
+            let b = spring_corrected_alpha(&quiet_probe, Some(noisy), 0.0, delay).unwrap();
+            assert!((b.weight - 0.5).abs() < 1e-3, "{frac}: {b:?}");
+            assert!(b.alpha > alpha && b.alpha < g(w1), "{frac}: {b:?}");
+        }
+        // No lift at the low sine: no spring, α is the probe's own.
+        let probe = probe_reading(f1, 0.01, 1e-3, 40);
+        let flat = SpringPoint {
+            w_rad_s: w2,
+            alpha: probe.alpha(0.0, delay) * 0.99,
+            rel_se: 1e-3,
+            own: true,
+        };
+        let a = spring_corrected_alpha(&probe, Some(flat), 0.0, delay).unwrap();
+        assert_eq!(
+            (a.alpha, a.weight, a.wn2_per_s2),
+            (probe.alpha(0.0, delay), 0.0, None)
+        );
     }
 
     /// The pre-sliding damping's lead is the phase of s/(s² + 2ζ·ωn·s + ωn²) over the

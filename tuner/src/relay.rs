@@ -987,6 +987,16 @@ pub fn probe_period_for(f180_hz: f64) -> u32 {
 /// −conj(K/(1+KG))·E|N|²/E|U|² as a bias (real at f180, so |G| read high, +5.5 % median on
 /// the elevation population at gyro noise ×7–10), while in ΣY/ΣU the noise averages out
 /// against the reference, which adds up coherently.
+///
+/// **The low sine** ([`with_low_component`](Self::with_low_component)): a second sine at a
+/// third (or half) of the probe's frequency, correlated over the same window, reads the
+/// plant where the friction's spring at rest lifts the gain nine (four) times as much as at
+/// f180 — the spring the probe's α is corrected for, measured in the same window at no
+/// cost in plant time (docs/ROBUSTNESS.md). The window and its batches are whole low
+/// periods, so each sine cancels in the other's bins. On low-friction elevations, whose
+/// probe alone slipped the bristles in part of each period and read L 1.6–2.2 samples
+/// short, the low sine slides the axis through the friction at its peaks and the probe's
+/// sine rides on the sliding axis (a dither).
 #[derive(Debug, Clone)]
 pub struct DelayProbe {
     cfg: ProbeConfig,
@@ -1014,6 +1024,43 @@ pub struct DelayProbe {
     target_rel_se: f64,
     /// ...or at this many periods.
     max_periods: u32,
+    /// The second sine below the probe's (see [`DelayProbe::with_low_component`]).
+    low: Option<LowComponent>,
+}
+
+/// A second sine at 1/`divisor` of the probe's frequency, of `ratio` times its amplitude,
+/// correlated over the same window: a point well below f180 where the friction's spring at
+/// rest lifts the gain `divisor²` times as much as at the probe's own frequency.
+#[derive(Debug, Clone)]
+struct LowComponent {
+    divisor: u32,
+    ratio: f64,
+    reference: SineReference,
+    /// This low period's bins, and whether it is usable (no gap, past the settling).
+    cur: SineBins,
+    skip: bool,
+    sum: SineBins,
+    used: u32,
+    /// Low periods per batch (the probe's batches), the batch under way (its bins, low
+    /// periods) and the batches' G.
+    batch_periods: u32,
+    batch: (SineBins, u32),
+    batches: Vec<Complex<f64>>,
+}
+
+/// The relative standard error of |G| from batch means (NaN with fewer than
+/// [`PROBE_MIN_BATCHES`]): the complex scatter of the batches' G about their mean, per
+/// component, over √B, relative to |mean|.
+fn batch_rel_se(batches: &[Complex<f64>]) -> f64 {
+    let n = batches.len();
+    if n < PROBE_MIN_BATCHES {
+        return f64::NAN;
+    }
+    let nf = n as f64;
+    let mean = batches.iter().sum::<Complex<f64>>() / nf;
+    let ss: f64 = batches.iter().map(|g| (g - mean).norm_sqr()).sum();
+    let var_component = ss / (2.0 * (nf - 1.0));
+    (var_component / nf).sqrt() / mean.norm()
 }
 
 /// Samples per batch of the probe's batch-means standard error: 64 (an eighth of a second)
@@ -1041,6 +1088,21 @@ pub struct ProbeResult {
     /// Amplitude of the plant's input at the probe frequency (the injection less the P
     /// hold's feedback), V: what the friction is to be compared with.
     pub input_amplitude_volts: f64,
+    /// The low sine's point, where the probe ran one ([`DelayProbe::with_low_component`]).
+    pub low: Option<LowPoint>,
+}
+
+/// The response at the probe's low sine.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct LowPoint {
+    /// Its frequency, rad/s.
+    pub w_rad_s: f64,
+    /// |G|, rad/s per V, and the phase lag −arg G, rad.
+    pub gain: f64,
+    pub phase_lag_rad: f64,
+    /// Relative standard error of `gain` from its batch means (NaN with fewer than four).
+    pub rel_se: f64,
+    pub batches: u32,
 }
 
 impl ProbeResult {
@@ -1134,7 +1196,50 @@ impl DelayProbe {
             ),
             target_rel_se: 0.0,
             max_periods: cfg.periods,
+            low: None,
         })
+    }
+
+    /// Add a sine at 1/`divisor` of the probe frequency (`divisor` 2–4), `ratio` (0–1] of the
+    /// probe's amplitude, measured over the probe's window: the low sine's phase starts
+    /// where the settling ends, the probe's batches are whole low periods (the number nearest
+    /// to 64 samples) and the probe ends on one (up to `divisor` − 1 periods more). Call after
+    /// [`extend_until`](Self::extend_until).
+    pub fn with_low_component(mut self, divisor: u32, ratio: f64) -> Result<Self, RelayError> {
+        let reference =
+            SineReference::new(1, u64::from(divisor) * u64::from(self.cfg.period_samples))
+                .filter(|_| {
+                    (2..=4).contains(&divisor) && ratio.is_finite() && ratio > 0.0 && ratio <= 1.0
+                })
+                .ok_or(RelayError::InvalidConfig(
+                    "low component: divisor 2–4 and amplitude ratio in (0, 1]",
+                ))?;
+        // The probe's batches hold whole low periods too (the low sine cancels in each): the
+        // whole number of low periods nearest to the 64 samples of a batch, at least one; the
+        // low sine's batches are the same stretches of the window.
+        let low_samples = f64::from(divisor * self.cfg.period_samples);
+        let batch_periods = ((f64::from(PROBE_BATCH_SAMPLES) / low_samples).round() as u32).max(1);
+        self.batch_periods = batch_periods * divisor;
+        let want = self.max_periods.div_ceil(self.batch_periods).min(4096) as usize + 1;
+        self.batches
+            .reserve_exact(want.saturating_sub(self.batches.len()));
+        let cap = (self.max_periods / divisor)
+            .div_ceil(batch_periods)
+            .min(4096) as usize
+            + 1;
+        self.low = Some(LowComponent {
+            divisor,
+            ratio,
+            reference,
+            batch_periods,
+            cur: SineBins::default(),
+            skip: true,
+            sum: SineBins::default(),
+            used: 0,
+            batch: (SineBins::default(), 0),
+            batches: Vec::with_capacity(cap),
+        });
+        Ok(self)
     }
 
     /// Run past `periods` until the relative standard error of |G| (batch means) is at
@@ -1156,26 +1261,22 @@ impl DelayProbe {
     /// A fresh probe with this one's configuration (period, hold, settle, extension) but
     /// the injection `amplitude_volts`.
     pub fn restarted_at(&self, amplitude_volts: f64) -> Result<DelayProbe, RelayError> {
-        Ok(DelayProbe::new(ProbeConfig {
+        let p = DelayProbe::new(ProbeConfig {
             amplitude_volts,
             ..self.cfg
         })?
-        .extend_until(self.target_rel_se, self.max_periods))
+        .extend_until(self.target_rel_se, self.max_periods);
+        match &self.low {
+            Some(l) => p.with_low_component(l.divisor, l.ratio),
+            None => Ok(p),
+        }
     }
 
     /// Relative standard error of |G| from the batch means so far (NaN with fewer than
     /// [`PROBE_MIN_BATCHES`]): the complex scatter of the batches' G about their mean, per
     /// component, over √B, relative to |mean|.
     fn rel_se(&self) -> f64 {
-        let n = self.batches.len();
-        if n < PROBE_MIN_BATCHES {
-            return f64::NAN;
-        }
-        let nf = n as f64;
-        let mean = self.batches.iter().sum::<Complex<f64>>() / nf;
-        let ss: f64 = self.batches.iter().map(|g| (g - mean).norm_sqr()).sum();
-        let var_component = ss / (2.0 * (nf - 1.0));
-        (var_component / nf).sqrt() / mean.norm()
+        batch_rel_se(&self.batches)
     }
 
     pub fn is_done(&self) -> bool {
@@ -1206,19 +1307,66 @@ impl DelayProbe {
         let y = rate_rad_s - self.cfg.offset_rad_s;
         let (s, c) = self.reference.sin_cos(u64::from(self.k));
         let lim = self.cfg.u_limit_volts;
-        let u = (-self.cfg.gain_v_per_rad_s * y + self.cfg.amplitude_volts * s).clamp(-lim, lim);
+        // The low sine's sample, its phase zero where the settling ends (so its whole periods
+        // and the probe's window start together).
+        let at = self.low.as_ref().map_or(0, |l| {
+            let p = u64::from(self.cfg.period_samples);
+            let n = u64::from(l.divisor) * p;
+            let lead = n - u64::from(self.cfg.settle_periods) % u64::from(l.divisor) * p;
+            u64::from(self.periods_seen) * p + u64::from(self.k) + lead
+        });
+        let low_sc = self.low.as_ref().map(|l| l.reference.sin_cos(at));
+        let low_u = self
+            .low
+            .as_ref()
+            .zip(low_sc)
+            .map_or(0.0, |(l, (s2, _))| l.ratio * self.cfg.amplitude_volts * s2);
+        let u = (-self.cfg.gain_v_per_rad_s * y + self.cfg.amplitude_volts * s + low_u)
+            .clamp(-lim, lim);
         match self.prev {
             Some((y0, u0)) => {
                 self.cur.add_y(y - y0, (s, c));
                 self.cur.add_u(u - u0, (s, c));
+                if let (Some(l), Some(sc)) = (self.low.as_mut(), low_sc) {
+                    l.cur.add_y(y - y0, sc);
+                    l.cur.add_u(u - u0, sc);
+                }
             }
-            None => self.skip = true,
+            None => {
+                self.skip = true;
+                if let Some(l) = self.low.as_mut() {
+                    l.skip = true;
+                }
+            }
         }
         self.prev = Some((y, u));
         self.k += 1;
         if self.k == self.cfg.period_samples {
             self.k = 0;
             self.periods_seen += 1;
+            let settle = self.cfg.settle_periods;
+            if let Some(l) = self.low.as_mut()
+                && self.periods_seen.abs_diff(settle).is_multiple_of(l.divisor)
+            {
+                // A whole low period: used if it had no gap and began after the settling.
+                if !l.skip && self.periods_seen >= settle + l.divisor {
+                    l.sum += l.cur;
+                    l.used += 1;
+                    l.batch.0 += l.cur;
+                    l.batch.1 += 1;
+                    if l.batch.1 == l.batch_periods {
+                        if let Some(g) = l.batch.0.response()
+                            && l.batches.len() < l.batches.capacity()
+                        {
+                            l.batches.push(g);
+                        }
+                        l.batch = (SineBins::default(), 0);
+                    }
+                }
+                l.cur = SineBins::default();
+                l.skip = false;
+            }
+
             if !self.skip && self.periods_seen > self.cfg.settle_periods {
                 self.sum += self.cur;
                 self.used += 1;
@@ -1237,7 +1385,14 @@ impl DelayProbe {
             }
             self.cur = SineBins::default();
             self.skip = false;
-            if self.used >= self.cfg.periods {
+            // The probe's window is whole low periods, so that the two sines do not leak
+            // into each other's bins.
+            let low_boundary = self.low.as_ref().is_none_or(|l| {
+                self.periods_seen
+                    .saturating_sub(self.cfg.settle_periods)
+                    .is_multiple_of(l.divisor)
+            });
+            if self.used >= self.cfg.periods && low_boundary {
                 let se = self.rel_se();
                 // Without a standard error yet (too few batches) an extended probe goes on.
                 let precise = if se.is_nan() {
@@ -1275,6 +1430,17 @@ impl DelayProbe {
             rel_se: self.rel_se(),
             batches: self.batches.len() as u32,
             input_amplitude_volts,
+            low: self.low.as_ref().and_then(|l| {
+                let g = l.sum.response()?;
+                let w_low = l.reference.w_rad_per_sample();
+                (l.used > 0 && g.re.is_finite() && g.im.is_finite()).then(|| LowPoint {
+                    w_rad_s: w_low * FS_HZ,
+                    gain: g.norm(),
+                    phase_lag_rad: (-g.arg()).rem_euclid(2.0 * PI),
+                    rel_se: batch_rel_se(&l.batches),
+                    batches: l.batches.len() as u32,
+                })
+            }),
         })
     }
 }
@@ -1412,6 +1578,73 @@ mod tests {
             (lag - r.phase_lag_rad).abs() < 1e-9,
             "{lag} vs {}",
             r.phase_lag_rad
+        );
+    }
+
+    /// The same plant with the low sine at a third of the probe's frequency, at half its
+    /// amplitude: the linear plant maps each sine alone, and over whole periods of each the
+    /// two correlations do not see each other — the probe's point is the one above to
+    /// rounding, the low point the sampled integrator's at 14.2 Hz (|G| =
+    /// α·Ts·cos(ω/2)/(2·sin(ω/2)), phase −π/2 − 3ω).
+    #[test]
+    fn a_low_sine_reads_the_plant_at_a_third_of_the_probe_frequency() {
+        let alpha = 3.75;
+        let cfg = ProbeConfig {
+            amplitude_volts: 0.8,
+            period_samples: 12,
+            gain_v_per_rad_s: 18.0,
+            u_limit_volts: 4.0,
+            offset_rad_s: 0.0,
+            settle_periods: 5,
+            periods: 16,
+        };
+        let mut probe = DelayProbe::new(cfg)
+            .unwrap()
+            .extend_until(0.0, 16)
+            .with_low_component(3, 0.5)
+            .unwrap();
+        let (mut y, mut u_hist) = (0.0, [0.0f64; 4]);
+        let mut tick = 0u16;
+        let mut n = 0u32;
+        while !probe.is_done() {
+            let u = probe.handle_sample(tick, y);
+            u_hist = [u, u_hist[0], u_hist[1], u_hist[2]];
+            y += alpha * TS_S * 0.5 * (u_hist[2] + u_hist[3]);
+            tick = tick.wrapping_add(1);
+            n += 1;
+        }
+        let r = probe.result().unwrap();
+        // 5 periods of settling, 16 rounded up to 18 (six low periods).
+        assert_eq!((r.periods, n), (18, 23 * 12));
+        let sampled_integrator = |w: f64| alpha * TS_S * (w / 2.0).cos() / (2.0 * (w / 2.0).sin());
+        let w = 2.0 * PI / 12.0;
+        assert!((r.gain / sampled_integrator(w) - 1.0).abs() < 1e-6, "{r:?}");
+        assert!((r.delay_s(0.0) / TS_S - 3.0).abs() < 1e-6, "{r:?}");
+        let low = r.low.expect("a low point");
+        let w2 = w / 3.0;
+        assert!((low.w_rad_s / (w2 * FS_HZ) - 1.0).abs() < 1e-12);
+        assert!(
+            (low.gain / sampled_integrator(w2) - 1.0).abs() < 1e-6,
+            "{low:?}"
+        );
+        assert!(
+            (low.phase_lag_rad - (FRAC_PI_2 + 3.0 * w2)).abs() < 1e-6,
+            "{low:?}"
+        );
+        // Batches of two low periods (72 samples): three of them, too few for a standard error.
+        assert_eq!(low.batches, 3);
+        assert!(low.rel_se.is_nan());
+        assert!(
+            DelayProbe::new(cfg)
+                .unwrap()
+                .with_low_component(5, 0.5)
+                .is_err()
+        );
+        assert!(
+            DelayProbe::new(cfg)
+                .unwrap()
+                .with_low_component(2, 1.5)
+                .is_err()
         );
     }
 

@@ -362,8 +362,11 @@ fn run_plant(name: &str, toml: &str) -> Vec<String> {
 /// three phases added ≈ 1.9 s to the 8.4 s the tune took without them, and the default plant
 /// now takes 9.6–10.0 s over seeds 1–10, the test plants up to 10.7 s; the probe that runs
 /// on until its α is precise (1.5 % standard error) adds up to 0.1 s on the heavier, weaker
-/// plant (10.81 s). The budget here is the measured worst case, not the target.
-const PLANT_TIME_BUDGET_S: f64 = 10.9;
+/// plant (10.81 s). The probe's low sine (its batches whole low periods, its end on one)
+/// takes the perturbed plant from 10.56 to 10.92 s: its elevation, whose probe drives it at
+/// 1.7× its friction, scatters more under the low sine's dither and runs 24 periods instead
+/// of 16. The budget here is the measured worst case, not the target.
+const PLANT_TIME_BUDGET_S: f64 = 11.0;
 
 /// Both axes within [`PLANT_TIME_BUDGET_S`].
 fn check_time(name: &str, runs: &[AxisRunResult; 2]) -> Vec<String> {
