@@ -1273,7 +1273,8 @@ impl Context {
         peak_hz: Option<f64>,
         beta: f64,
         delay_s: f64,
-    ) -> Option<(f64, f64, f64, f64)> {
+        own_sine: bool,
+    ) -> Option<(f64, f64, f64, f64, &'static str)> {
         let probe = self.probe_result?;
         let fr = peak_hz?;
         // (frequency, α as measured, its relative standard error) of the two candidates: the
@@ -1285,7 +1286,9 @@ impl Context {
             let u = crate::relay::unit_sampled_gain(beta, delay_s, l.w_rad_s)?;
             Some((l.w_rad_s / std::f64::consts::TAU, l.gain / u, l.rel_se))
         });
-        let read = |(f, g, se): (f64, f64, f64), own: bool| {
+        let read = |(f, g, se): (f64, f64, f64),
+                    own: bool|
+         -> Option<(f64, f64, f64, f64, &'static str)> {
             if !(fr > LOW_POINT_PEAK_MIN_RATIO * f
                 && se.is_finite()
                 && se < SLIDE_LOW_POINT_MAX_REL_SE)
@@ -1305,19 +1308,23 @@ impl Context {
                 LOW_POINT_SPRING_REL_SD
             };
             let model = (2.0 * r2 / (1.0 - r2) * LOW_POINT_FR_REL_SD).hypot(spring_sd);
+            let source = if own {
+                "the probe's low sine"
+            } else {
+                "the scan's point"
+            };
             (a.is_finite() && a > 0.0 && spring > 0.0).then_some((
                 a,
                 se.hypot(model),
                 f,
                 a / (1.0 - r2),
+                source,
             ))
         };
-        match (
-            scan.and_then(|c| read(c, false)),
-            own.and_then(|c| read(c, true)),
-        ) {
-            (Some(a), Some(b)) => Some(if b.1 < a.1 { b } else { a }),
-            (a, b) => a.or(b),
+        if own_sine {
+            own.and_then(|c| read(c, true))
+        } else {
+            scan.and_then(|c| read(c, false))
         }
     }
 
@@ -1911,22 +1918,33 @@ impl Context {
         // the mode of the two-mass model fitted on that α (within ≈ 1 %). It is used where
         // the point as measured, the lift left in, lies beyond three of its errors below the
         // α near f180: the plant is measurably lifted there (a phantom peak is not).
-        let lifted = |l: Option<(f64, f64, f64, f64)>| {
-            l.filter(|&(_, se, _, raw)| raw * (1.0 + SLIDE_LIFT_SIGMAS * se) < alpha)
-                .map(|(a, se, f, _)| (a, se, f))
+        let lifted = |l: Option<(f64, f64, f64, f64, &'static str)>| {
+            l.filter(|&(_, se, _, raw, _)| raw * (1.0 + SLIDE_LIFT_SIGMAS * se) < alpha)
+                .map(|(a, se, f, _, source)| (a, se, f, source))
         };
-        let mut low = if slide.is_none() {
-            lifted(self.low_point_alpha(peak_hz, beta, relay.delay_s))
-        } else {
-            None
-        };
+        // The scan's point first; the probe's low sine where that point reads nothing or is
+        // not measurably lifted: at 10–20 Hz the nominal spring's lift (fb/f)² is 2–6× the
+        // scan point's and the axis' own spring differs from it ×0.5–2 (on seed 1 the low
+        // sine's α, where both read, was within 5 % on 1 of 6 loops, the scan point's on 15
+        // of 21).
+        let mut own_sine = false;
+        let mut low = None;
+        if slide.is_none() {
+            low = lifted(self.low_point_alpha(peak_hz, beta, relay.delay_s, false));
+            if low.is_none() {
+                own_sine = true;
+                low = lifted(self.low_point_alpha(peak_hz, beta, relay.delay_s, true));
+            }
+        }
         if let Some(fr) = low
             .zip(peak_hz)
-            .and_then(|((a, _, _), p)| self.fit_two_mass(a, beta, relay.delay_s, p))
+            .and_then(|((a, _, _, _), p)| self.fit_two_mass(a, beta, relay.delay_s, p))
             .map(|m| m.fr_hz)
         {
-            low = lifted(self.low_point_alpha(Some(fr), beta, relay.delay_s)).or(low);
+            low = lifted(self.low_point_alpha(Some(fr), beta, relay.delay_s, own_sine)).or(low);
         }
+        let low_source = low.map(|l| l.3);
+        let low = low.map(|(a, se, f, _)| (a, se, f));
         let alpha = match (slide, low) {
             (Some((a, _, f)), _) => {
                 self.warnings.push(format!(
@@ -1936,9 +1954,10 @@ impl Context {
                 a
             }
             (None, Some((a, _, f))) => {
+                let source = low_source.unwrap_or("the scan's point");
                 self.warnings.push(format!(
-                    "the scan found a resonance and no sliding point read α: α from the scan's \
-                     point at {f:.1} Hz below f180 with the mode's lift taken out, {a:.4} (near \
+                    "the scan found a resonance and no sliding point read α: α from {source} \
+                     at {f:.1} Hz below f180 with the mode's lift taken out, {a:.4} (near \
                      f180 it read {alpha:.4}); the model is designed on it"
                 ));
                 a
