@@ -1521,6 +1521,22 @@ mod tests {
         assert!(RelayExperiment::new(bad).is_err());
     }
 
+    /// Run `probe` to its end on y(n+1) = y(n) + α·Ts·(u(n−2) + u(n−3))/2 (below); the ticks
+    /// it took.
+    fn on_the_sampled_integrator(probe: &mut DelayProbe, alpha: f64) -> u32 {
+        let (mut y, mut u_hist) = (0.0, [0.0f64; 4]);
+        let mut tick = 0u16;
+        let mut n = 0u32;
+        while !probe.is_done() {
+            let u = probe.handle_sample(tick, y);
+            u_hist = [u, u_hist[0], u_hist[1], u_hist[2]];
+            y += alpha * TS_S * 0.5 * (u_hist[2] + u_hist[3]);
+            tick = tick.wrapping_add(1);
+            n += 1;
+        }
+        n
+    }
+
     /// The ZOH-sampled integrator with a 2.5-sample step delay behind the D/A hold, the
     /// emulator's loop (docs/MODEL.md §3): y(n+1) = y(n) + α·Ts·(u(n−2) + u(n−3))/2, whose phase is
     /// exactly −π/2 − 3ω per sample, i.e. L = 3 samples. The probe returns it to rounding.
@@ -1537,14 +1553,7 @@ mod tests {
             periods: 16,
         };
         let mut probe = DelayProbe::new(cfg).unwrap();
-        let (mut y, mut u_hist) = (0.0, [0.0f64; 4]);
-        let mut tick = 0u16;
-        while !probe.is_done() {
-            let u = probe.handle_sample(tick, y);
-            u_hist = [u, u_hist[0], u_hist[1], u_hist[2]];
-            y += alpha * TS_S * 0.5 * (u_hist[2] + u_hist[3]);
-            tick = tick.wrapping_add(1);
-        }
+        on_the_sampled_integrator(&mut probe, alpha);
         let r = probe.result().unwrap();
         let l = r.delay_s(0.0) / TS_S;
         assert!((l - 3.0).abs() < 1e-6, "L = {l} samples");
@@ -1603,16 +1612,7 @@ mod tests {
             .extend_until(0.0, 16)
             .with_low_component(3, 0.5)
             .unwrap();
-        let (mut y, mut u_hist) = (0.0, [0.0f64; 4]);
-        let mut tick = 0u16;
-        let mut n = 0u32;
-        while !probe.is_done() {
-            let u = probe.handle_sample(tick, y);
-            u_hist = [u, u_hist[0], u_hist[1], u_hist[2]];
-            y += alpha * TS_S * 0.5 * (u_hist[2] + u_hist[3]);
-            tick = tick.wrapping_add(1);
-            n += 1;
-        }
+        let n = on_the_sampled_integrator(&mut probe, alpha);
         let r = probe.result().unwrap();
         // 5 periods of settling, 16 rounded up to 18 (six low periods).
         assert_eq!((r.periods, n), (18, 23 * 12));
