@@ -309,18 +309,27 @@ fn an_slcan_port_that_goes_away_and_comes_back_is_reopened() {
 /// fails (link lost), the port is reopened, and elevation tunes on the restarted node.
 #[test]
 fn tune_survives_an_emulator_restart_between_axes() {
-    // A tune over a lockstep link, timed by the driver (10 ms without sensor data is a lost
-    // link): not beside a population on this 2-core machine (`util::exclusive_cores`).
+    // A tune over a lockstep link, timed by the driver: not beside a population on this
+    // 2-core machine (`util::exclusive_cores`). What this test asks is that the restart is
+    // survived, not the hardware's 10 ms sensor-loss bound (`serial.rs` tests that): with
+    // it, a debug build beside the other tests' processes lost elevation's link to a 10.5 ms
+    // scheduling gap on the restarted node (the old build too, 5 of 5 runs with a population
+    // beside it), so the bound here is 50 ms; the restart itself is still seen at once, as
+    // the port closing under azimuth.
     let _cores = util::exclusive_cores();
     let dir = util::tempdir();
     let link = dir.path().join("adapter");
     let plant = util::clean_plant(dir.path());
     let plant = plant.to_str().expect("utf-8");
+    let cfg = util::tuner_config(dir.path(), 50.0);
+    let cfg = cfg.to_str().expect("utf-8");
     let (sim_a, pts_a) =
         util::spawn_serial_sim(&["--mode", "lockstep", "--plant", plant, "--log", "info"]);
     std::os::unix::fs::symlink(&pts_a, &link).expect("symlink");
     let iface = format!("slcan:{}", link.display());
-    let mut tune = util::Proc::eodtune(&["tune", "--iface", &iface, "--arm", "--json"]);
+    let mut tune = util::Proc::eodtune(&[
+        "tune", "--iface", &iface, "--arm", "--json", "--config", cfg,
+    ]);
     assert!(
         sim_a.wait_stderr("opened the channel", Duration::from_secs(20)),
         "{}",
