@@ -1259,15 +1259,17 @@ impl Context {
         })
     }
 
-    /// α from the scan's point below f180 on a resonant axis, with its relative standard
-    /// error (its own and the model's) and its frequency: the point's gain over the sampled
-    /// integrator's, less the mode's lift 1/(1 − (f/fr)²) with fr the scan's `peak_hz` and
-    /// the friction's spring at rest 1/(1 − (fb/f)²) with the nominal fb. The model's error:
-    /// fb within ×0.7–1.4 of the nominal ([`LOW_POINT_SPRING_REL_SD`]) and fr read within
-    /// [`LOW_POINT_FR_REL_SD`], which the lift amplifies by 2r²/(1 − r²), r = f/fr. `None`
-    /// without a peak at least [`LOW_POINT_PEAK_MIN_RATIO`] above the point or with the
-    /// point's own error above [`SLIDE_LOW_POINT_MAX_REL_SE`]. Last, the point's α with
-    /// the lift left in: what it says of the plant itself.
+    /// α from the scan's point below f180 on a resonant axis (with `own_sine`, from the
+    /// delay probe's low sine instead), with its relative standard error (its own and the
+    /// model's) and its frequency: the point's gain over the sampled model's unit gain, less
+    /// the mode's lift 1/(1 − (f/fr)²) with fr the scan's `peak_hz` and the friction's
+    /// spring at rest 1/(1 − (fb/f)²) with the nominal fb. The model's error: fb within
+    /// ×0.7–1.4 of the nominal ([`LOW_POINT_SPRING_REL_SD`] at the scan's point; at the low
+    /// sine, whose lift (fb/f)² is larger, that share of it at 20 Hz scaled by the lift) and
+    /// fr read within [`LOW_POINT_FR_REL_SD`], which the lift amplifies by 2r²/(1 − r²), r =
+    /// f/fr. `None` without a peak at least [`LOW_POINT_PEAK_MIN_RATIO`] above the point or
+    /// with the point's own error above [`SLIDE_LOW_POINT_MAX_REL_SE`]. Last, the point's α
+    /// with the lift left in (what it says of the plant itself) and the point's name.
     fn low_point_alpha(
         &self,
         peak_hz: Option<f64>,
