@@ -3731,11 +3731,16 @@ fn spring_corrected_alpha(
     (a.alpha.is_finite() && a.alpha > 0.0).then_some(a)
 }
 
-/// The gain of the axis on its bristles at rest over the sliding axis' α/ω at ω, for the
-/// spring ωn: 1/|1 − r² − j·2ζ·r|, r = ωn/ω, ζ = [`TWO_MASS_REST_ZETA`].
+/// The gain of the rigid axis on its bristles at rest over the sliding axis' α/ω at ω, for
+/// the spring ωn: |C| of [`crate::twomass::rest_factor`] without a mode, 1/|1 − r² −
+/// j·2ζ·r|, r = ωn/ω, ζ = [`TWO_MASS_REST_ZETA`].
 fn rest_lift(wn_rad_s: f64, w_rad_s: f64) -> f64 {
-    let r = wn_rad_s / w_rad_s;
-    1.0 / ((1.0 - r * r).powi(2) + (2.0 * TWO_MASS_REST_ZETA * r).powi(2)).sqrt()
+    let rest = crate::twomass::AtRest {
+        wb2_per_s2: wn_rad_s * wn_rad_s,
+        zeta_b: TWO_MASS_REST_ZETA,
+        load_fraction: 0.0,
+    };
+    crate::twomass::rest_factor(f64::INFINITY, 0.0, &rest, w_rad_s).norm()
 }
 
 /// The probe's low sine reads a spring up to this fraction of its own frequency (its gain

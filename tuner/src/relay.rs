@@ -1521,6 +1521,17 @@ mod tests {
         assert!(RelayExperiment::new(bad).is_err());
     }
 
+    /// The probe the sampled-integrator tests run: 0.8 V at 12 samples per period.
+    const INTEGRATOR_PROBE: ProbeConfig = ProbeConfig {
+        amplitude_volts: 0.8,
+        period_samples: 12,
+        gain_v_per_rad_s: 18.0,
+        u_limit_volts: 2.0,
+        offset_rad_s: 0.0,
+        settle_periods: 6,
+        periods: 16,
+    };
+
     /// Run `probe` to its end on y(n+1) = y(n) + α·Ts·(u(n−2) + u(n−3))/2 (below); the ticks
     /// it took.
     fn on_the_sampled_integrator(probe: &mut DelayProbe, alpha: f64) -> u32 {
@@ -1543,15 +1554,7 @@ mod tests {
     #[test]
     fn probe_measures_the_delay_of_a_sampled_integrator() {
         let alpha = 3.75;
-        let cfg = ProbeConfig {
-            amplitude_volts: 0.8,
-            period_samples: 12,
-            gain_v_per_rad_s: 18.0,
-            u_limit_volts: 2.0,
-            offset_rad_s: 0.0,
-            settle_periods: 6,
-            periods: 16,
-        };
+        let cfg = INTEGRATOR_PROBE;
         let mut probe = DelayProbe::new(cfg).unwrap();
         on_the_sampled_integrator(&mut probe, alpha);
         let r = probe.result().unwrap();
@@ -1599,13 +1602,9 @@ mod tests {
     fn a_low_sine_reads_the_plant_at_a_third_of_the_probe_frequency() {
         let alpha = 3.75;
         let cfg = ProbeConfig {
-            amplitude_volts: 0.8,
-            period_samples: 12,
-            gain_v_per_rad_s: 18.0,
             u_limit_volts: 4.0,
-            offset_rad_s: 0.0,
             settle_periods: 5,
-            periods: 16,
+            ..INTEGRATOR_PROBE
         };
         let mut probe = DelayProbe::new(cfg)
             .unwrap()
